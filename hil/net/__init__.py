@@ -1,0 +1,1 @@
+"""Network layer: key expressions, message codec, HMAC signing, replay guard, Zenoh sessions."""

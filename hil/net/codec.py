@@ -1,0 +1,129 @@
+"""The compact binary message codec shared by every node, the simulator and the recorder.
+
+Layout (little-endian), documented in README "Message format" so that any Zenoh client can
+decode and produce messages:
+
+    offset size field
+    0      2    magic   b"HL"
+    2      1    version 1
+    3      1    kind    see Kind
+    4      2    agent   1-based agent id (0: none)
+    6      2    flags   bit 0: UNSIGNED (a measurement without a real tag, simulator only)
+    8      8    seq     u64, the sender's sequence number on this key
+    16     8    t_send  i64, sender's clock at send, ns (wall clock; virtual in hil sim)
+    24     8    t_sim   f64, scenario time of the sample, s since the run's t0
+    32     2    n       u16, number of float64 values
+    34     8n   values  float64[n]
+    34+8n  32   tag     HMAC-SHA256, kind MEAS only (see hil.net.auth)
+
+Values per kind: Y, MEAS (ybar), YHAT, U, UC: the p-vector; TRUTH_X: the true state (m);
+TRUTH_UA: the true injection (p); STATUS: STATUS_FIELDS followed by uahat (p).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+Array = np.ndarray
+
+MAGIC = b"HL"
+VERSION = 1
+HEADER = struct.Struct("<2sBBHHQqdH")
+HEADER_SIZE = HEADER.size
+TAG_SIZE = 32
+MAX_VALUES = 4096
+FLAG_UNSIGNED = 1
+
+
+class Kind(IntEnum):
+    Y = 1
+    MEAS = 2
+    YHAT = 3
+    U = 4
+    UC = 5
+    STATUS = 6
+    TRUTH_X = 7
+    TRUTH_UA = 8
+
+
+#: int -> Kind without the enum machinery (``Kind(x)`` costs ~0.5 us per call).
+_KIND_BY_VALUE = {k.value: k for k in Kind}
+_F8 = np.dtype("<f8")
+#: Up to this many values, finiteness is checked on Python floats (struct + math.isfinite,
+#: ~0.2 us); above it numpy's vectorised check is cheaper than the per-value loop.
+_SMALL_N = 64
+_VALUES_STRUCTS = [struct.Struct(f"<{n}d") for n in range(_SMALL_N + 1)]
+
+
+#: Leading values of a STATUS message, then uahat (p values).
+STATUS_FIELDS = ("mode", "detected", "armed", "violation", "S", "dS", "supply", "statistic",
+                 "accepted", "rejected_tag", "rejected_replay", "rejected_stale",
+                 "rejected_malformed")
+
+
+class CodecError(ValueError):
+    """A payload that is not a well-formed message (the receiver counts and drops it)."""
+
+
+@dataclass(frozen=True)
+class Message:
+    kind: Kind
+    agent: int
+    seq: int
+    t_send_ns: int
+    t_sim: float
+    values: Array
+    flags: int = 0
+    tag: bytes = b""
+
+    @property
+    def signed_part_len(self) -> int:
+        return HEADER_SIZE + 8 * len(self.values)
+
+
+def encode(kind: Kind, agent: int, seq: int, t_send_ns: int, t_sim: float, values: Array,
+           flags: int = 0, tag: bytes = b"") -> bytes:
+    """Serialise one message; ``tag`` (32 bytes) is appended for MEAS."""
+    vals = np.ascontiguousarray(values, dtype=_F8).ravel()
+    head = HEADER.pack(MAGIC, VERSION, int(kind), agent, flags, seq, t_send_ns, t_sim, vals.size)
+    return head + vals.tobytes() + tag
+
+
+def _all_finite(b: bytes, n: int) -> bool:
+    """Whether the n float64 values after the header are finite (NaN/inf are rejected)."""
+    if n <= _SMALL_N:
+        return all(map(math.isfinite, _VALUES_STRUCTS[n].unpack_from(b, HEADER_SIZE)))
+    return bool(np.isfinite(np.frombuffer(b, dtype=_F8, count=n, offset=HEADER_SIZE)).all())
+
+
+def decode(buf: bytes | bytearray | memoryview) -> Message:
+    """Parse one message; any malformation is a CodecError with a one-line reason."""
+    b = bytes(buf)
+    if len(b) < HEADER_SIZE:
+        raise CodecError(f"payload of {len(b)} bytes is shorter than the {HEADER_SIZE}-byte header")
+    magic, ver, kind, agent, flags, seq, t_send, t_sim, n = HEADER.unpack_from(b)
+    if magic != MAGIC:
+        raise CodecError(f"bad magic {magic!r}")
+    if ver != VERSION:
+        raise CodecError(f"unsupported version {ver}")
+    k = _KIND_BY_VALUE.get(kind)
+    if k is None:
+        raise CodecError(f"unknown kind {kind}")
+    if n > MAX_VALUES:
+        raise CodecError(f"{n} values is more than {MAX_VALUES}")
+    tag_len = TAG_SIZE if k is Kind.MEAS else 0
+    want = HEADER_SIZE + 8 * n + tag_len
+    if len(b) != want:
+        raise CodecError(f"{k.name} payload is {len(b)} bytes, its header says {want}")
+    if not _all_finite(b, n):
+        raise CodecError("non-finite value")
+    if not math.isfinite(t_sim):
+        raise CodecError("non-finite t_sim")
+    vals = np.frombuffer(b, dtype=_F8, count=n, offset=HEADER_SIZE)
+    tag = b[HEADER_SIZE + 8 * n:] if tag_len else b""
+    return Message(k, agent, seq, t_send, t_sim, vals, flags, tag)

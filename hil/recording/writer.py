@@ -1,0 +1,73 @@
+"""Write a run's messages to MCAP (see hil.recording for the layout)."""
+
+from __future__ import annotations
+
+from typing import IO
+
+from mcap.writer import CompressionType, Writer
+
+from hil.net.codec import Kind
+
+MESSAGE_ENCODING = "hil-v1"
+SCHEMA_ENCODING = "hil-v1-text"
+
+
+def schema_text(kind: Kind) -> bytes:
+    """Human-readable description of a kind's payload, stored as the channel's schema."""
+    return (f"hil.net.codec message kind {kind.name} ({int(kind)}): little-endian header "
+            "<2sBBHHQqdH (magic, version, kind, agent, flags, seq, t_send_ns, t_sim, n) + "
+            "float64[n]" + (" + HMAC-SHA256 tag[32]" if kind is Kind.MEAS else "")).encode()
+
+
+class RecordingWriter:
+    """Appends raw codec payloads to an MCAP file; channels are registered on first use."""
+
+    def __init__(self, out: str | IO[bytes], chunk_size: int = 1 << 20,
+                 compression: CompressionType = CompressionType.ZSTD) -> None:
+        self._own = isinstance(out, str)
+        self._stream: IO[bytes] = open(out, "wb") if isinstance(out, str) else out  # noqa: SIM115
+        self._w = Writer(self._stream, chunk_size=chunk_size, compression=compression)
+        self._w.start(profile="hil", library="hil")
+        self._schemas: dict[Kind, int] = {}
+        self._channels: dict[str, int] = {}
+        self.count = 0
+
+    def channel(self, topic: str, kind: Kind) -> int:
+        """Channel id of a topic (registered with its kind's schema on first use)."""
+        cid = self._channels.get(topic)
+        if cid is None:
+            sid = self._schemas.get(kind)
+            if sid is None:
+                sid = self._w.register_schema(kind.name, SCHEMA_ENCODING, schema_text(kind))
+                self._schemas[kind] = sid
+            cid = self._w.register_channel(topic, MESSAGE_ENCODING, sid,
+                                           {"kind": kind.name})
+            self._channels[topic] = cid
+        return cid
+
+    def write(self, topic: str, kind: Kind, payload: bytes, log_time_ns: int,
+              publish_time_ns: int, sequence: int) -> None:
+        self._w.add_message(self.channel(topic, kind), log_time_ns, payload, publish_time_ns,
+                            sequence & 0xFFFFFFFF)
+        self.count += 1
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        self._w.add_metadata(name, data)
+
+    def attachment(self, name: str, media_type: str, data: bytes, time_ns: int = 0) -> None:
+        self._w.add_attachment(time_ns, time_ns, name, media_type, data)
+
+    def flush(self) -> None:
+        """Close the chunk in progress so that a killed process loses at most this chunk."""
+        self._w.flush()
+
+    def close(self) -> None:
+        self._w.finish()
+        if self._own:
+            self._stream.close()
+
+    def __enter__(self) -> RecordingWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,65 @@
+"""Build the core objects of a scenario for any subset of agents.
+
+The simulator asks for all agents at once; a network node asks for its own agent. Both get
+the same objects with the same constants, which is what makes the simulation a reference
+for the networked run.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from hil.core.attacks import AttackSchedule, AttackSpec
+from hil.core.controller import ControllerBank, SwitchingLaw
+from hil.core.design import estimator_period_ticks
+from hil.core.detector import PassivityDetector
+from hil.core.estimator import AttackEstimator
+from hil.core.observer import Observer
+from hil.core.plant import PlantBank
+from hil.core.trigger import EventTrigger
+from hil.scenario.load import Scenario
+
+
+def _ticks(seconds: float, dt: float) -> int:
+    return max(1, int(round(seconds / dt)))
+
+
+def plants(sc: Scenario, agents: Sequence[int]) -> PlantBank:
+    """Plants of the given 0-based agents, at their seeded initial states."""
+    return PlantBank([sc.models[i] for i in agents], sc.dt, [sc.x0[i] for i in agents])
+
+
+def triggers(sc: Scenario, agents: Sequence[int]) -> EventTrigger:
+    """Event triggers (aux, event_cond) with each agent's derived constants."""
+    ds = [sc.designs[i] for i in agents]
+    t = [d.trigger for d in ds]
+    return EventTrigger(
+        gamma=np.array([d.gamma for d in ds]),
+        beta_phi2=np.array([d.beta * d.Phi**2 for d in ds]),
+        epsilon=np.array([x.epsilon for x in t]), c1=np.array([x.c1 for x in t]),
+        c2=np.array([x.c2 for x in t]), d=np.array([x.d for x in t]), dt=sc.dt,
+        eta0=np.array([x.eta0 for x in t]), p=sc.p)
+
+
+def controllers(sc: Scenario, agents: Sequence[int], defense: bool = True) -> ControllerBank:
+    """Observer + estimator + detector + switching law of the given agents."""
+    cfg = sc.cfg
+    ds = [sc.designs[i] for i in agents]
+    observer = Observer([sc.models[i] for i in agents], [d.gains.H for d in ds], sc.dt)
+    periods = [estimator_period_ticks(d.gains, sc.dt) for d in ds]
+    estimator = AttackEstimator([d.gains.G_a * k * sc.dt for d, k in zip(ds, periods,
+                                                                         strict=True)], periods)
+    det = cfg.detector
+    detector = PassivityDetector(
+        len(agents), sc.dt, det.form, _ticks(det.window_s, sc.dt), det.margin, det.arm_tol,
+        _ticks(det.arm_hold_s, sc.dt), 1 + int(round(det.confirm_s / sc.dt)))
+    law = SwitchingLaw(len(agents), cfg.control.policy, _ticks(cfg.control.release_s, sc.dt),
+                       cfg.control.release_level, defense and cfg.control.defense)
+    return ControllerBank(observer, estimator, detector, law)
+
+
+def schedule(sc: Scenario, attacks: Sequence[AttackSpec] | None = None) -> AttackSchedule:
+    """The attack schedule of the whole run (the attacker injects on every agent)."""
+    return AttackSchedule(list(sc.attacks if attacks is None else attacks), sc.n, sc.p)

@@ -1,0 +1,179 @@
+"""The scenario file schema (TOML), validated with pydantic. Unknown fields are errors."""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+Matrix = list[list[float]]
+Range = Annotated[list[float], Field(min_length=2, max_length=2)]
+Pos = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _finite_matrix(v: Matrix) -> Matrix:
+    if not v or not all(isinstance(r, list) and r for r in v):
+        raise ValueError("must be a non-empty list of rows")
+    width = len(v[0])
+    for r, row in enumerate(v):
+        if len(row) != width:
+            raise ValueError(f"row {r + 1} has {len(row)} entries, row 1 has {width}")
+        for x in row:
+            if not math.isfinite(x):
+                raise ValueError(f"row {r + 1} has a non-finite entry ({x})")
+    return v
+
+
+class ObserverCfg(Strict):
+    method: Literal["place", "paper-search", "eso", "given"] = "paper-search"
+    t_d: Pos = 1e-3
+    poles: list[float] = []
+    penalty: NonNeg = 2.0
+    starts: Annotated[int, Field(ge=1, le=64)] = 4
+    H: Matrix | None = None
+
+    @field_validator("poles")
+    @classmethod
+    def _stable_poles(cls, v: list[float]) -> list[float]:
+        for x in v:
+            if not math.isfinite(x) or x >= 0:
+                raise ValueError(f"observer poles must be finite and negative, got {x}")
+        return v
+
+
+class TriggerCfg(Strict):
+    q: Pos = 1.0
+    c: Pos = 0.25
+    c1: Pos = 1.0
+    c2: NonNeg = 1.0
+    d: Pos = 1.0
+    epsilon: Pos = 1.0
+    psi: NonNeg = 100.0
+    eta0: NonNeg = 0.0
+
+
+class AgentCfg(Strict):
+    A: Matrix
+    B: Matrix
+    C: Matrix
+    x0: list[float] | None = None
+    observer: ObserverCfg | None = None
+    trigger: TriggerCfg | None = None
+
+    _fin = field_validator("A", "B", "C")(_finite_matrix)
+
+
+class GraphCfg(Strict):
+    laplacian: Matrix | None = None
+    edges: list[list[float]] | None = None
+
+    @model_validator(mode="after")
+    def _one_of(self) -> GraphCfg:
+        if (self.laplacian is None) == (self.edges is None):
+            raise ValueError("give exactly one of laplacian or edges")
+        if self.laplacian is not None:
+            _finite_matrix(self.laplacian)
+        return self
+
+
+class ControlCfg(Strict):
+    K: Pos = 1.0
+    policy: Literal["latched", "hysteresis"] = "hysteresis"
+    release_s: Pos = 0.5
+    release_level: NonNeg = 1.0
+    defense: bool = True
+
+
+class DetectorCfg(Strict):
+    form: Literal["instantaneous", "windowed"] = "windowed"
+    window_s: Pos = 0.05
+    margin: NonNeg = 1.0
+    arm_tol: Pos = 0.5
+    arm_hold_s: Pos = 0.2
+    confirm_s: NonNeg = 0.0
+
+
+class InitCfg(Strict):
+    x_low: float = -20.0
+    x_high: float = 25.0
+
+    @model_validator(mode="after")
+    def _order(self) -> InitCfg:
+        if not (math.isfinite(self.x_low) and math.isfinite(self.x_high)) or \
+                self.x_high < self.x_low:
+            raise ValueError("need finite x_low <= x_high")
+        return self
+
+
+class NetworkCfg(Strict):
+    """Conditions of the actuator hop (applied by the attacker node) and node safety."""
+
+    latency_ms: NonNeg = 0.0
+    jitter_ms: NonNeg = 0.0
+    loss: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    watchdog_s: Pos = 0.5
+    failsafe: Literal["hold", "zero"] = "zero"
+    freshness_s: Pos = 1.0
+    restart: list[Literal["plant", "gateway", "controller", "attacker", "recorder"]] = []
+
+
+class RecordCfg(Strict):
+    """Decimation of the high-rate channels (every k-th tick is recorded)."""
+
+    truth_every: Annotated[int, Field(ge=1)] = 1
+    status_every: Annotated[int, Field(ge=1)] = 1
+
+
+Scalar = float | Range
+
+
+class AttackCfg(Strict):
+    agent: Annotated[int, Field(ge=1)]
+    kind: Literal["sine", "step", "ramp", "random", "decaying"] = "sine"
+    amplitude: Scalar = 10.0
+    omega: Scalar = 6.283185307179586
+    phase: Scalar = 0.0
+    offset: float = 0.0
+    slope: float = 1.0
+    rate: Pos = 1.0
+    hold_s: Pos = 0.1
+    start_s: NonNeg = 0.0
+    stop_s: float | None = None
+    when: Literal["time", "output_above", "output_below"] = "time"
+    level: float = 0.0
+    duration_s: Pos | None = None
+
+    @model_validator(mode="after")
+    def _window(self) -> AttackCfg:
+        for name in ("amplitude", "omega", "phase"):
+            v = getattr(self, name)
+            vals = v if isinstance(v, list) else [v]
+            if not all(math.isfinite(x) for x in vals) or (isinstance(v, list) and v[1] < v[0]):
+                raise ValueError(f"{name} must be finite (a range must be [low, high])")
+        if self.stop_s is not None and self.stop_s <= self.start_s:
+            raise ValueError(f"stop_s ({self.stop_s}) must be after start_s ({self.start_s})")
+        return self
+
+
+class ScenarioCfg(Strict):
+    name: str
+    description: str = ""
+    seed: int = 0
+    duration_s: Pos = 10.0
+    tick_hz: Pos = 1000.0
+    agents: Annotated[list[AgentCfg], Field(min_length=1)]
+    graph: GraphCfg
+    control: ControlCfg = ControlCfg()
+    observer: ObserverCfg = ObserverCfg()
+    trigger: TriggerCfg = TriggerCfg()
+    detector: DetectorCfg = DetectorCfg()
+    init: InitCfg = InitCfg()
+    network: NetworkCfg = NetworkCfg()
+    record: RecordCfg = RecordCfg()
+    attacks: list[AttackCfg] = []

@@ -1,0 +1,1 @@
+"""The deterministic simulator: core objects driven on a virtual clock, all agents at once."""

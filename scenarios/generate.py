@@ -1,0 +1,187 @@
+"""Regenerate the shipped scenario files: ``python scenarios/generate.py``.
+
+The paper's cases (Section Sim) with every constant the paper leaves open made explicit, and
+one larger heterogeneous scenario on a random strongly connected digraph. Edit a constant
+here, regenerate, and commit both.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).parent
+PAPER_L = [[1, 0, 0, -1, 0], [-1, 1, 0, 0, 0], [0, -1, 1, 0, 0], [0, 0, -1, 2, -1],
+           [0, 0, -1, 0, 1]]
+
+
+def _m(M) -> str:
+    return "[" + ", ".join("[" + ", ".join(f"{float(v):.12g}" for v in row) + "]"
+                           for row in np.atleast_2d(M)) + "]"
+
+
+def common(observer: str, detector_form: str = "instantaneous", margin: float = 0.5) -> str:
+    return f"""
+[control]
+K = 1.0
+policy = "hysteresis"      # back to normal after release_s without violation and |uahat| small
+release_s = 0.5
+release_level = 5.0
+defense = true
+
+[observer]
+{observer}
+
+[trigger]                  # (aux) and (event_cond); c in (0, lambda_min(Q)/2), Q = q I
+q = 1.0
+c = 0.25
+c1 = 1.0
+c2 = 1.0
+d = 1.0
+epsilon = 1.0
+psi = 100.0                # Lipschitz bound of uahat in (lipsch); Phi = psi t_d ||B||
+
+[detector]
+form = "{detector_form}"   # or "windowed" (dissipation over window_s)
+window_s = 0.05
+margin = {margin}
+arm_tol = 0.5              # arm once ||ybar - yhat|| <= arm_tol and the inequality held ...
+arm_hold_s = 1.0           # ... for this long (Assumption assum_obs)
+confirm_s = 0.0
+
+[init]                     # initial states drawn uniformly (Section Sim: [-20, 25])
+x_low = -20.0
+x_high = 25.0
+
+[network]                  # the actuator hop of hil run (applied by the attacker node)
+latency_ms = 0.0
+jitter_ms = 0.0
+loss = 0.0
+watchdog_s = 0.5
+failsafe = "zero"
+freshness_s = 1.0
+
+[record]
+truth_every = 1
+status_every = 1
+"""
+
+
+def paper_attacks(agents=(1, 2, 4, 5), start=2.0, stop=5.0) -> str:
+    out = []
+    for i in agents:
+        out.append(f"""
+[[attacks]]                # u^a_i = a_i sin(w_i t), a_i in [10, 20], w_i in [0, 10 pi]
+agent = {i}
+kind = "sine"
+amplitude = [10.0, 20.0]
+omega = [0.0, {10 * math.pi:.12g}]
+start_s = {start}
+stop_s = {stop}""")
+    return "\n".join(out) + "\n"
+
+
+def header(name: str, description: str, seed: int = 1, duration: float = 10.0) -> str:
+    return f'''name = "{name}"
+description = """{description}"""
+seed = {seed}
+duration_s = {duration}
+tick_hz = 1000.0
+
+[graph]                    # Section Sim, Fig. topology: directed, not balanced
+laplacian = {_m(PAPER_L)}
+'''
+
+
+def agents_toml(models) -> str:
+    return "".join(f"\n[[agents]]\nA = {_m(A)}\nB = {_m(B)}\nC = {_m(C)}\n" for A, B, C in models)
+
+
+def case_a_models():
+    for i in range(1, 6):
+        A = i * np.array([[-6, i, 0.5 * i], [i, -9, 0.4 * i], [0.5 * i, 0.4 * i, -9.0]])
+        yield A, i * np.array([[0.0], [0.0], [0.5]]), (1 / i) * np.array([[2.0, 0.0, 0.0]])
+
+
+def oscillators(a22: float):
+    A = np.array([[0.0, 1.0], [-1.0, a22]])
+    return [(A, np.array([[0.0], [1.0]]), np.array([[0.0, 1.0]]))] * 5
+
+
+SEARCH = """method = "paper-search"    # H minimises the spectral abscissa of the estimator error
+t_d = 0.001                # matrix (DESIGN note 2) + penalty * log10(1 + ||H||)
+penalty = 2.0"""
+PLACE = """method = "place"           # eig(A - HC) = poles; the estimator keeps an eigenvalue at 0
+t_d = 0.001                # (transmission zero at s = 0 of a velocity output)
+poles = [-5.0, -6.0]"""
+
+
+def write(name: str, text: str) -> None:
+    (HERE / f"{name}.toml").write_text(text)
+    print("wrote", HERE / f"{name}.toml")
+
+
+def large(n: int = 24, seed: int = 20) -> str:
+    rng = np.random.default_rng(seed)
+    models = []
+    for _ in range(n):
+        m = int(rng.integers(2, 5))
+        S = rng.normal(size=(m, m))
+        R = rng.normal(size=(m, m))
+        A = (S - S.T) - (R @ R.T + 0.5 * np.eye(m))  # A + A^T < 0
+        b = rng.normal(size=(m, 1))
+        models.append((A, b, b.T))                      # B = C^T: passive with S = x^T x / 2
+    edges = {(i, i % n + 1) for i in range(1, n + 1)}
+    while len(edges) < 2 * n:
+        j, i = (int(v) for v in rng.integers(1, n + 1, size=2))
+        if i != j:
+            edges.add((j, i))
+    edge_text = "[" + ", ".join(f"[{j}, {i}]" for j, i in sorted(edges)) + "]"
+    attacked = sorted(int(v) for v in rng.choice(np.arange(1, n + 1), size=6, replace=False))
+    return (f'''name = "large_hetero_{n}"
+description = """{n} heterogeneous passive agents (A + A^T < 0, B = C^T, 2 to 4 states) on a
+random strongly connected digraph (a directed ring plus {n} random chords); sine attacks on
+agents {attacked} over [2, 5] s."""
+seed = 3
+duration_s = 8.0
+tick_hz = 1000.0
+
+[graph]                    # edges [j, i]: agent i listens to agent j
+edges = {edge_text}
+''' + common(SEARCH) + agents_toml(models) + paper_attacks(attacked))
+
+
+def main() -> None:
+    write("paper_case_a", header("paper_case_a", "Section Sim, case A: heterogeneous passive "
+          "agents with real poles; sine attacks on agents 1, 2, 4, 5 over [2, 5] s.")
+          + common(SEARCH) + agents_toml(case_a_models()) + paper_attacks())
+    write("paper_case_b", header("paper_case_b", "Section Sim, case B exactly as printed: "
+          "A = [[0, 1], [-1, 1]] has eigenvalues 0.5 +/- 0.866j (unstable, not passive). "
+          "hil check fails on it; see paper_case_b_damped.")
+          + common(PLACE) + agents_toml(oscillators(1.0)) + paper_attacks())
+    write("paper_case_b_damped", header("paper_case_b_damped", "Case B corrected: A22 = -1 "
+          "(damped oscillators, passive), probably what the paper meant.")
+          + common(PLACE) + agents_toml(oscillators(-1.0)) + paper_attacks())
+    write("paper_case_c", header("paper_case_c", "Section Sim, case C: lossless harmonic "
+          "oscillators A = [[0, 1], [-1, 0]] (imaginary poles).")
+          + common(PLACE) + agents_toml(oscillators(0.0)) + paper_attacks())
+    write("paper_undetectable", header("paper_undetectable", "Conclusion, Fig. Attackud: the "
+          "agents of case A; agent 2 under a decaying attack a exp(-rate t) sin(w t) over "
+          "[0, 10] s, which keeps passivity and is expected to stay undetected.")
+          + common(SEARCH) + agents_toml(case_a_models()) + """
+[[attacks]]
+agent = 2
+kind = "decaying"
+amplitude = 10.0
+omega = 5.0
+rate = 1.0
+start_s = 0.0
+stop_s = 10.0
+""")
+    write("large_hetero_24", large())
+
+
+if __name__ == "__main__":
+    main()
