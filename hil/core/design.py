@@ -75,7 +75,7 @@ def estimator_error_matrix(model: AgentModel, H: Array, G_a: Array) -> Array:
     With xi = x - xhat and epsilon = u^a - uahat (u^a constant):
     d/dt [xi; epsilon] = [[A - HC, B], [-G_a C, 0]] [xi; epsilon] (e = 0).
     """
-    m, p = model.m, model.p
+    p = model.p
     top = np.hstack([model.A - H @ model.C, model.B])
     bottom = np.hstack([-G_a @ model.C, np.zeros((p, p))])
     return np.vstack([top, bottom])
@@ -101,7 +101,7 @@ def estimator_period_ticks(gains: Gains, dt: float) -> int:
     """Ticks between two estimator steps: round(t_d / dt) (at least 1) in the paper form."""
     if not gains.paper_form:
         return 1
-    return max(1, int(round(gains.t_d / dt)))
+    return max(1, round(gains.t_d / dt))
 
 
 def design_gains(model: AgentModel, spec: GainSpec) -> Gains:

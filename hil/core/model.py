@@ -109,7 +109,8 @@ def relative_degree(model: AgentModel, tol: float = 1e-12) -> int:
     """Smallest k >= 1 with C A^(k-1) B != 0 (m + 1 when G is identically zero)."""
     M = model.B
     for k in range(1, model.m + 1):
-        if np.linalg.norm(model.C @ M) > tol * max(1.0, np.linalg.norm(model.C) * np.linalg.norm(M)):
+        scale = max(1.0, float(np.linalg.norm(model.C) * np.linalg.norm(M)))
+        if np.linalg.norm(model.C @ M) > tol * scale:
             return k
         M = model.A @ M
     return model.m + 1

@@ -23,7 +23,7 @@ from hil.scenario.load import Scenario
 
 
 def _ticks(seconds: float, dt: float) -> int:
-    return max(1, int(round(seconds / dt)))
+    return max(1, round(seconds / dt))
 
 
 def plants(sc: Scenario, agents: Sequence[int]) -> PlantBank:
@@ -54,7 +54,7 @@ def controllers(sc: Scenario, agents: Sequence[int], defense: bool = True) -> Co
     det = cfg.detector
     detector = PassivityDetector(
         len(agents), sc.dt, det.form, _ticks(det.window_s, sc.dt), det.margin, det.arm_tol,
-        _ticks(det.arm_hold_s, sc.dt), 1 + int(round(det.confirm_s / sc.dt)))
+        _ticks(det.arm_hold_s, sc.dt), 1 + round(det.confirm_s / sc.dt))
     law = SwitchingLaw(len(agents), cfg.control.policy, _ticks(cfg.control.release_s, sc.dt),
                        cfg.control.release_level, defense and cfg.control.defense)
     return ControllerBank(observer, estimator, detector, law)

@@ -56,7 +56,7 @@ class Scenario:
         return self.cfg.duration_s
 
     def ticks(self, duration: float | None = None) -> int:
-        return int(round((self.duration if duration is None else duration) * self.cfg.tick_hz))
+        return round((self.duration if duration is None else duration) * self.cfg.tick_hz)
 
     def observer_cfg(self, i: int) -> ObserverCfg:
         return self.cfg.agents[i].observer or self.cfg.observer
