@@ -143,7 +143,7 @@ def passivity(model: AgentModel, w: Array | None = None, tol: float = 1e-9) -> P
     reasons = []
     if max_re > 1e-9:
         bad = eig[eig.real > 1e-9]
-        reasons.append("unstable eigenvalues " + ", ".join(_fmt_complex(z) for z in bad))
+        reasons.append("unstable eigenvalues " + ", ".join(fmt_complex(z) for z in bad))
     if mins[k] < -tol:
         reasons.append(f"min Re G(jw) = {mins[k]:.3g} at w = {w[k]:.3g} rad/s")
     if rd > 1:
@@ -153,7 +153,7 @@ def passivity(model: AgentModel, w: Array | None = None, tol: float = 1e-9) -> P
                            "; ".join(reasons) if reasons else "positive real")
 
 
-def _fmt_complex(z: complex) -> str:
+def fmt_complex(z: complex) -> str:
     if abs(z.imag) < 1e-12:
         return f"{z.real:.4g}"
     return f"{z.real:.4g}{'+' if z.imag >= 0 else '-'}{abs(z.imag):.4g}j"

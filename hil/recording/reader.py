@@ -10,12 +10,13 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
+from hil.errors import UserError
 from hil.net.codec import CodecError, Kind, decode
 
 Array = np.ndarray
 
 
-class RecordingError(ValueError):
+class RecordingError(ValueError, UserError):
     """A file that is not a readable recording at all (one line, names the file)."""
 
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from hil.errors import UserError
 
-class ScenarioError(ValueError):
+
+class ScenarioError(ValueError, UserError):
     """A scenario file that cannot be run: ``file: field: reason``."""
 
     def __init__(self, path: str, field: str, reason: str) -> None:

@@ -1,0 +1,41 @@
+"""``hil keys``: make the per-agent HMAC key files (format: hil.net.keys, keys/README.md)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from hil.net import keys as keyfiles
+
+EXIT_USAGE = 2
+
+
+def _fail(message: str) -> None:
+    """One line on stderr and exit code 2: no traceback for an expected failure."""
+    click.echo(f"error: {message}", err=True)
+    raise click.exceptions.Exit(EXIT_USAGE)
+
+
+@click.group("keys")
+def keys() -> None:
+    """Manage the per-agent HMAC keys that sign sensor measurements."""
+
+
+@keys.command("gen")
+@click.option("--agents", "n", type=int, required=True, help="Number of agents (keys 1..N).")
+@click.option("--dir", "directory", type=click.Path(file_okay=False, path_type=Path),
+              default=keyfiles.DEFAULT_DIR, show_default=True, help="Key directory.")
+@click.option("--force", is_flag=True, help="Overwrite existing key files.")
+def gen(n: int, directory: Path, force: bool) -> None:
+    """Write agent-1.key .. agent-N.key (32 random bytes as hex, mode 0600)."""
+    if n < 1:
+        _fail(f"--agents must be at least 1, got {n}")
+    try:
+        paths = keyfiles.generate(directory, n, overwrite=force)
+    except keyfiles.KeyFileExistsError as e:
+        _fail(f"{e}; use --force to replace them")
+    except keyfiles.KeyFileError as e:
+        _fail(str(e))
+    for p in paths:
+        click.echo(f"wrote {p} (mode 0600)")

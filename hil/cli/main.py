@@ -1,0 +1,59 @@
+"""Entry point of the ``hil`` command: one click group, one module per verb.
+
+Verb modules register themselves by defining a click command named after the module; a
+verb whose module is absent is simply not offered. User errors (hil.errors.UserError and
+friends) are printed as one line with exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+
+import click
+
+from hil import __version__
+from hil.errors import UserError
+
+#: (module under hil.cli, attribute) of every verb, in help order.
+VERBS = [("check", "check"), ("sim", "sim"), ("run", "run"), ("attack", "attack"),
+         ("report", "report"), ("bench", "bench"), ("keys", "keys"), ("compose", "compose"),
+         ("node", "node")]
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="hil")
+def cli() -> None:
+    """Passivity-based FDI attack detection on a networked HIL emulator (Zenoh + MCAP)."""
+
+
+def _register() -> None:
+    for mod, attr in VERBS:
+        name = f"hil.cli.{mod}"
+        if importlib.util.find_spec(name) is None:
+            continue
+        cli.add_command(getattr(importlib.import_module(name), attr))
+
+
+_register()
+
+
+def main(argv: list[str] | None = None) -> None:
+    try:
+        cli.main(args=argv, prog_name="hil", standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("hil: interrupted", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except UserError as exc:
+        click.echo(f"hil: error: {exc}", err=True)
+        sys.exit(2)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,92 @@
+"""The one place that configures Zenoh sessions for hil (eclipse-zenoh 1.x).
+
+Choices, measured with eclipse-zenoh 1.10.2 on the 2-core development machine:
+
+- multicast scouting off: discovery goes through configured endpoints only (a router or
+  a fixed peer), which keeps runs on one network apart and makes ``zenoh.open`` return
+  in about 1 ms instead of 0.5 s;
+- ``scouting/delay: 0``: even with multicast off, a *router* session waits the scouting
+  delay (500 ms) inside ``zenoh.open``; with nothing to scout for, that is pure start-up
+  latency (0.5 s -> 2 ms);
+- ``transport/unicast/lowlatency: true`` with ``qos/enabled: false``: Zenoh 1.x refuses
+  lowlatency while QoS is on ("'qos' and 'lowlatency' options are incompatible"). The
+  lowlatency transport cut the 100-byte ping-pong round trip between two processes from
+  about 103 to 79 us peer to peer and from about 310 to 170 us through a router (medians
+  over 2000 round trips; the machine is shared, so absolute figures vary by 2x between
+  runs, the ordering did not). The cost: no priorities, so ``priority=``/``express=`` on a
+  put have no effect. A peer with the default config (QoS on) still connects to a
+  lowlatency peer or router: the transport falls back to the universal one, so plain
+  Zenoh clients can watch a run;
+- timestamps are off unless asked for: in peer mode samples carry no timestamp unless
+  ``timestamping/enabled`` is set (hil messages carry their own send time anyway).
+
+Pitfalls this module's helpers avoid: a session left open with callback subscribers can
+hang interpreter exit (``open_session`` always closes), and a subscriber or queryable
+object that is dropped is undeclared at once, so callers must keep a reference.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+
+import zenoh
+
+MODES = ("peer", "router", "client")
+
+
+def make_config(mode: str = "peer", listen: Sequence[str] = (), connect: Sequence[str] = (),
+                timestamps: bool = False, lowlatency: bool = True) -> zenoh.Config:
+    """A Zenoh config for one hil process; see the module docstring for why each setting.
+
+    ``listen``/``connect`` are Zenoh endpoints such as ``tcp/127.0.0.1:7447``.
+    """
+    if mode not in MODES:
+        raise ValueError(f"unknown Zenoh mode {mode!r}: expected one of {', '.join(MODES)}")
+    settings: dict[str, object] = {
+        "mode": mode,
+        "listen/endpoints": list(listen),
+        "connect/endpoints": list(connect),
+        "scouting/multicast/enabled": False,
+        "scouting/delay": 0,
+        "transport/unicast/lowlatency": lowlatency,
+        "transport/unicast/qos/enabled": not lowlatency,
+    }
+    if timestamps:
+        settings["timestamping/enabled"] = True
+    cfg = zenoh.Config()
+    for path, value in settings.items():
+        _insert(cfg, path, value)
+    return cfg
+
+
+def _insert(cfg: zenoh.Config, path: str, value: object) -> None:
+    """Set one config entry; a refused value is a ValueError naming the entry."""
+    try:
+        cfg.insert_json5(path, json.dumps(value))
+    except zenoh.ZError as e:
+        raise ValueError(f"Zenoh config {path} = {value!r} refused: {e}") from None
+
+
+@contextmanager
+def open_session(cfg: zenoh.Config) -> Iterator[zenoh.Session]:
+    """Open a session and close it however the block ends (see the exit-hang pitfall)."""
+    session = zenoh.open(cfg)
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that was free a moment ago (for tests: another process may still take it)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def tcp_endpoint(host: str, port: int) -> str:
+    """The Zenoh locator for a TCP address."""
+    return f"tcp/{host}:{port}"

@@ -1,0 +1,1 @@
+"""Metrics, tables, plots and HTML from a recording (or a simulator trace)."""

@@ -1,0 +1,180 @@
+"""Per-agent detection, event and consensus metrics from a run's channels.
+
+Works on the channels of any run (``dict[topic, Series]``): read from an MCAP file, or
+built in memory by the simulator. The same function therefore summarises ``hil sim`` and
+``hil run``. Definitions:
+
+* attack windows: the segments where the recorded true injection is non-zero, joined across
+  gaps shorter than ``join_gap_s`` (a sine crosses zero);
+* a detection is a rising edge of the controller's alarm (status field ``detected``); it is
+  true when it falls inside an attack window of that agent, false otherwise;
+* output spread: max over output channels of (max_i y_i - min_i y_i), sampled on the plant
+  ticks, before the first onset, between first onset and last end, and after.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hil.net.codec import STATUS_FIELDS
+from hil.recording.reader import Series
+
+Array = np.ndarray
+F = {name: k for k, name in enumerate(STATUS_FIELDS)}
+
+
+@dataclass
+class AgentMetrics:
+    id: int
+    attacked: bool
+    windows: list[tuple[float, float]]
+    attack_onset_s: float | None
+    detected_at_s: float | None
+    detection_delay_s: float | None
+    false_alarms: int
+    false_alarm_times_s: list[float]
+    alarms: list[tuple[float, float | None]]
+    armed_at_s: float | None
+    events: int
+    min_inter_event_s: float | None
+    sigma: float | None
+    max_estimation_error: float | None
+
+    def as_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d["windows"] = [list(w) for w in self.windows]
+        d["alarms"] = [list(a) for a in self.alarms]
+        return d
+
+
+def attack_windows(s: Series | None, join_gap_s: float = 0.25) -> list[tuple[float, float]]:
+    """Segments of non-zero true injection, as (start, end) in scenario seconds."""
+    if s is None or len(s) == 0:
+        return []
+    t = s.t_sim
+    on = np.any(np.abs(np.nan_to_num(s.values)) > 0, axis=1)
+    idx = np.flatnonzero(on)
+    if idx.size == 0:
+        return []
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    out: list[list[float]] = [[t[idx[0]], t[idx[0]] + dt]]
+    for k in idx[1:]:
+        if t[k] - out[-1][1] <= join_gap_s:
+            out[-1][1] = t[k] + dt
+        else:
+            out.append([t[k], t[k] + dt])
+    return [(float(a), float(b)) for a, b in out]
+
+
+def _edges(t: Array, flag: Array) -> list[tuple[float, float | None]]:
+    """(raise, release) pairs of a boolean signal; release None when still up at the end."""
+    f = flag.astype(np.int8)
+    d = np.diff(np.concatenate([[0], f]))
+    ups = t[d == 1]
+    downs = t[d == -1]
+    out: list[tuple[float, float | None]] = []
+    for k, u in enumerate(ups):
+        out.append((float(u), float(downs[k]) if k < len(downs) else None))
+    return out
+
+
+def _inside(t: float, windows: list[tuple[float, float]]) -> tuple[float, float] | None:
+    for w in windows:
+        if w[0] <= t < w[1]:
+            return w
+    return None
+
+
+def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25) -> AgentMetrics:
+    """Metrics of agent i (1-based) from its channels."""
+    windows = attack_windows(ch.get(f"truth/{i}/ua"), join_gap_s)
+    status = ch.get(f"agent/{i}/status")
+    alarms: list[tuple[float, float | None]] = []
+    armed_at = None
+    if status is not None and len(status):
+        alarms = _edges(status.t_sim, status.values[:, F["detected"]] > 0.5)
+        armed = np.flatnonzero(status.values[:, F["armed"]] > 0.5)
+        armed_at = float(status.t_sim[armed[0]]) if armed.size else None
+    onset = windows[0][0] if windows else None
+    detected_at = next((a for a, _ in alarms if _inside(a, windows)), None)
+    false_times = [a for a, _ in alarms if not _inside(a, windows)]
+    meas = ch.get(f"agent/{i}/meas")
+    n_events = len(meas) if meas is not None else 0
+    min_iet = None
+    if meas is not None and len(meas) > 1:
+        min_iet = float(np.min(np.diff(np.sort(meas.t_sim))))
+    y = ch.get(f"agent/{i}/y")
+    sigma = None
+    if y is not None and len(y) > 1:
+        dy = np.linalg.norm(np.diff(y.values, axis=0), axis=1) / np.maximum(np.diff(y.t_sim),
+                                                                              1e-12)
+        sigma = float(np.max(dy))
+    return AgentMetrics(
+        id=i, attacked=bool(windows), windows=windows, attack_onset_s=onset,
+        detected_at_s=detected_at,
+        detection_delay_s=None if detected_at is None or onset is None else detected_at - (
+            _inside(detected_at, windows) or (onset, 0))[0],
+        false_alarms=len(false_times), false_alarm_times_s=false_times, alarms=alarms,
+        armed_at_s=armed_at, events=n_events, min_inter_event_s=min_iet, sigma=sigma,
+        max_estimation_error=_estimation_error(ch.get(f"truth/{i}/ua"), status))
+
+
+def _estimation_error(ua: Series | None, status: Series | None) -> float | None:
+    """max ||u^a - uahat|| over the ticks spent in defense mode while under attack."""
+    if ua is None or status is None or len(ua) == 0 or len(status) == 0:
+        return None
+    nf = len(STATUS_FIELDS)
+    uahat = status.values[:, nf:]
+    defense = status.values[:, F["mode"]] > 0.5
+    if not defense.any():
+        return None
+    cols = [np.interp(status.t_sim, ua.t_sim, ua.values[:, c]) for c in range(uahat.shape[1])]
+    true = np.stack(cols, axis=1)
+    mask = defense & np.any(np.abs(true) > 0, axis=1)
+    if not mask.any():
+        return None
+    return float(np.max(np.linalg.norm(true[mask] - uahat[mask], axis=1)))
+
+
+def output_spread(ch: dict[str, Series], agents: list[int],
+                  phases: dict[str, tuple[float, float]]) -> dict[str, dict | None]:
+    """Spread of the outputs per phase: max, mean and value at the phase's end."""
+    ys = [ch.get(f"agent/{i}/y") for i in agents]
+    if any(y is None or len(y) == 0 for y in ys):
+        return {k: None for k in phases}
+    t = ys[0].t_sim
+    Y = np.stack([np.stack([np.interp(t, y.t_sim, y.values[:, c])
+                            for c in range(y.values.shape[1])], axis=1) for y in ys])
+    spread = np.max(Y.max(axis=0) - Y.min(axis=0), axis=1)
+    out: dict[str, dict | None] = {}
+    for name, (a, b) in phases.items():
+        m = (t >= a) & (t < b)
+        out[name] = None if not m.any() else {
+            "max": float(spread[m].max()), "mean": float(spread[m].mean()),
+            "end": float(spread[m][-1])}
+    out["initial"] = {"max": float(spread[0]), "mean": float(spread[0]), "end": float(spread[0])}
+    return out
+
+
+def phases_of(metrics: list[AgentMetrics], t_end: float) -> dict[str, tuple[float, float]]:
+    windows = [w for m in metrics for w in m.windows]
+    if not windows:
+        return {"before_attack": (0.0, t_end), "during_attack": (t_end, t_end),
+                "after_attack": (t_end, t_end)}
+    a = min(w[0] for w in windows)
+    b = max(w[1] for w in windows)
+    return {"before_attack": (0.0, a), "during_attack": (a, b), "after_attack": (b, t_end)}
+
+
+def event_rates(ch: dict[str, Series], agents: list[int],
+                phases: dict[str, tuple[float, float]]) -> dict[str, float | None]:
+    """Events per second per agent in each phase (all agents pooled)."""
+    times = np.concatenate([ch[f"agent/{i}/meas"].t_sim for i in agents
+                            if f"agent/{i}/meas" in ch] or [np.zeros(0)])
+    out: dict[str, float | None] = {}
+    for name, (a, b) in phases.items():
+        out[name] = None if b <= a else float(
+            np.sum((times >= a) & (times < b)) / (b - a) / max(1, len(agents)))
+    return out
