@@ -1,0 +1,80 @@
+"""The codec round-trips every kind and turns every malformation into a CodecError."""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+import pytest
+
+from hil.net import codec
+from hil.net.codec import HEADER_SIZE, TAG_SIZE, CodecError, Kind, decode, encode
+
+TAG = bytes(range(TAG_SIZE))
+
+
+def _encode(kind: Kind, values: object, **kw: object) -> bytes:
+    tag = TAG if kind is Kind.MEAS else b""
+    return encode(kind, 3, 42, 1_700_000_000_123_456_789, 1.25, values, tag=tag, **kw)
+
+
+@pytest.mark.parametrize("kind", list(Kind))
+def test_round_trip_every_kind(kind: Kind) -> None:
+    values = np.array([0.5, -1e300, 3.0])
+    m = decode(_encode(kind, values, flags=codec.FLAG_UNSIGNED))
+    assert (m.kind, m.agent, m.seq, m.t_send_ns, m.t_sim) == (kind, 3, 42,
+                                                              1_700_000_000_123_456_789, 1.25)
+    assert m.flags == codec.FLAG_UNSIGNED
+    np.testing.assert_array_equal(m.values, values)
+    assert m.tag == (TAG if kind is Kind.MEAS else b"")
+
+
+@pytest.mark.parametrize("n", [0, 1, codec._SMALL_N, codec._SMALL_N + 1, 1000])
+def test_round_trip_sizes_and_input_types(n: int) -> None:
+    values = [float(i) / 7 for i in range(n)]
+    b = _encode(Kind.Y, values)
+    assert len(b) == HEADER_SIZE + 8 * n
+    np.testing.assert_array_equal(decode(memoryview(b)).values, values)
+    assert decode(bytearray(b)).values.dtype == np.float64
+
+
+def test_layout_is_the_documented_one() -> None:
+    b = _encode(Kind.MEAS, [2.0])
+    assert b[:4] == b"HL\x01\x02"
+    assert struct.unpack_from("<HHQqdH", b, 4) == (3, 0, 42, 1_700_000_000_123_456_789, 1.25, 1)
+    assert struct.unpack_from("<d", b, HEADER_SIZE) == (2.0,)
+    assert b[-TAG_SIZE:] == TAG
+
+
+def _with_byte(b: bytes, offset: int, value: int) -> bytes:
+    return b[:offset] + bytes([value]) + b[offset + 1:]
+
+
+GOOD = _encode(Kind.U, [1.0, 2.0])
+MALFORMED = {
+    "empty": b"",
+    "shorter than header": GOOD[: HEADER_SIZE - 1],
+    "truncated values": GOOD[:-1],
+    "trailing byte": GOOD + b"\0",
+    "bad magic": b"XX" + GOOD[2:],
+    "bad version": _with_byte(GOOD, 2, 9),
+    "unknown kind": _with_byte(GOOD, 3, 99),
+    "kind zero": _with_byte(GOOD, 3, 0),
+    "meas without tag": _encode(Kind.MEAS, [1.0])[:-TAG_SIZE],
+    "too many values": GOOD[:32] + struct.pack("<H", codec.MAX_VALUES + 1),
+    "nan value": _encode(Kind.U, [1.0, float("nan")]),
+    "inf value": _encode(Kind.U, [float("-inf")]),
+    "nan in large vector": _encode(Kind.TRUTH_X, [0.0] * 100 + [float("nan")]),
+    "nan t_sim": encode(Kind.U, 1, 1, 1, float("nan"), [1.0]),
+}
+
+
+@pytest.mark.parametrize("name", list(MALFORMED))
+def test_malformed_payloads_raise_codec_error(name: str) -> None:
+    with pytest.raises(CodecError) as info:
+        decode(MALFORMED[name])
+    assert "\n" not in str(info.value)
+
+
+def test_codec_error_is_a_value_error() -> None:
+    assert issubclass(CodecError, ValueError)
