@@ -62,8 +62,8 @@ _VALUES_STRUCTS = [struct.Struct(f"<{n}d") for n in range(_SMALL_N + 1)]
 
 #: Leading values of a STATUS message, then uahat (p values).
 STATUS_FIELDS = ("mode", "detected", "armed", "violation", "S", "dS", "supply", "statistic",
-                 "accepted", "rejected_tag", "rejected_replay", "rejected_stale",
-                 "rejected_malformed")
+                 "accepted", "rejected_tag", "rejected_agent", "rejected_replay",
+                 "rejected_stale", "rejected_malformed")
 
 
 class CodecError(ValueError):
