@@ -14,11 +14,13 @@ def detection_table(summary: dict) -> Table:
     t = Table(title=f"{summary['scenario']} ({summary['mode']}, seed {summary['seed']}, "
               f"{summary['duration_s']:g} s, detector {summary['detector']['form']})",
               header_style="bold")
-    for col in ("agent", "attacked", "onset s", "flagged at s", "delay s", "false alarms",
+    for col in ("agent", "attacked", "armed at s", "onset s", "flagged at s", "delay s",
+                "false alarms",
                 "events", "min IET ms", "MIET bound ms", "max |ua-uahat|"):
         t.add_column(col, justify="right")
     for a in summary["agents"]:
-        t.add_row(str(a["id"]), "yes" if a["attacked"] else "no", _s(a["attack_onset_s"]),
+        t.add_row(str(a["id"]), "yes" if a["attacked"] else "no", _s(a["armed_at_s"]),
+                  _s(a["attack_onset_s"]),
                   _s(a["detected_at_s"]) if a["attacked"] else (
                       _s(a["alarms"][0][0]) if a["alarms"] else "-"),
                   _s(a["detection_delay_s"]),

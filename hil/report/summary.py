@@ -1,32 +1,66 @@
-"""summary.json: the same document for ``hil sim`` (mode "sim") and ``hil run`` (mode "hil")."""
+"""summary.json: the same document for ``hil sim`` (mode "sim") and ``hil run`` (mode "hil").
+
+``summarise`` is the scenario-free core (what ``hil report`` falls back to when a recording's
+scenario cannot be parsed): it needs only the channels; the agents' designs, when given, add
+the MIET bound and the estimate-error bound. ``build_summary`` adds the scenario's facts.
+"""
 
 from __future__ import annotations
 
+import json
+from collections.abc import Sequence
+
 from hil.core.attacks import AttackSpec
+from hil.core.design import AgentDesign
 from hil.recording.reader import Series
 from hil.report import claims as claims_mod
 from hil.report.metrics import agent_metrics, event_rates, output_spread, phases_of
 from hil.scenario.load import Scenario
 
 
-def build_summary(sc: Scenario, ch: dict[str, Series], mode: str, duration: float,
-                  attacks: list[AttackSpec], defense: bool = True,
-                  spread_without_defense: dict | None = None, **extra: object) -> dict:
-    agents = list(range(1, sc.n + 1))
+def summarise(ch: dict[str, Series], agents: list[int], duration: float,
+              designs: Sequence[AgentDesign] | None = None, dt: float | None = None,
+              decaying: set[int] | frozenset[int] = frozenset(), defense: bool = True,
+              spread_without_defense: dict | None = None) -> dict:
+    """Per-agent rows, output spread, event rates and the claims of one run's channels.
+
+    ``designs[i - 1]`` is agent i's design; ``dt`` (the tick) stands in for a missing t_d.
+    """
     metrics = [agent_metrics(i, ch) for i in agents]
     phases = phases_of(metrics, duration)
     spread = output_spread(ch, agents, phases)
     rates = event_rates(ch, agents, phases)
-    miet = {m.id: sc.designs[m.id - 1].miet(m.sigma) for m in metrics if m.sigma}
-    bound = {m.id: sc.designs[m.id - 1].trigger.psi * (sc.designs[m.id - 1].gains.t_d or sc.dt)
-             for m in metrics}
-    decaying = {a.agent + 1 for a in attacks if a.kind == "decaying"}
+    miet: dict[int, float] = {}
+    bound: dict[int, float] = {}
+    if designs is not None:
+        miet = {m.id: designs[m.id - 1].miet(m.sigma) for m in metrics if m.sigma}
+        bound = {m.id: designs[m.id - 1].trigger.psi * (designs[m.id - 1].gains.t_d or dt or 0.0)
+                 for m in metrics}
     rows = []
     for m in metrics:
         d = m.as_dict()
         d["miet_bound_s"] = miet.get(m.id)
         rows.append(d)
     return {
+        "agents": rows,
+        "output_spread": spread,
+        "event_rate_per_agent_hz": rates,
+        "claims": claims_mod.evaluate(metrics, spread, rates, miet, bound, set(decaying),
+                                      spread_without_defense, defense),
+    }
+
+
+def decaying_agents(attacks: list[AttackSpec]) -> set[int]:
+    """1-based ids of the agents under a decaying (passivity-preserving) attack."""
+    return {a.agent + 1 for a in attacks if a.kind == "decaying"}
+
+
+def build_summary(sc: Scenario, ch: dict[str, Series], mode: str, duration: float,
+                  attacks: list[AttackSpec], defense: bool = True,
+                  spread_without_defense: dict | None = None, **extra: object) -> dict:
+    body = summarise(ch, list(range(1, sc.n + 1)), duration, sc.designs, sc.dt,
+                     decaying_agents(attacks), defense, spread_without_defense)
+    doc = {
         "scenario": sc.name,
         "scenario_path": sc.path,
         "mode": mode,
@@ -36,9 +70,7 @@ def build_summary(sc: Scenario, ch: dict[str, Series], mode: str, duration: floa
         "defense": defense,
         "detector": {"form": sc.cfg.detector.form, "margin": sc.cfg.detector.margin},
         **extra,
-        "agents": rows,
-        "output_spread": spread,
-        "event_rate_per_agent_hz": rates,
-        "claims": claims_mod.evaluate(metrics, spread, rates, miet, bound, decaying,
-                                      spread_without_defense, defense),
+        **body,
     }
+    # The in-memory summary is exactly what summary.json holds (string keys, plain types).
+    return json.loads(json.dumps(doc))

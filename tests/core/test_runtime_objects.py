@@ -1,0 +1,131 @@
+"""Trigger, estimator, detector and switching law, one behaviour each."""
+
+import numpy as np
+
+from hil.core.attacks import AttackSchedule, AttackSpec
+from hil.core.controller import SwitchingLaw
+from hil.core.detector import PassivityDetector
+from hil.core.estimator import AttackEstimator
+from hil.core.model import zoh
+from hil.core.trigger import EventTrigger
+from tests.core.test_model import case_a
+
+
+def trigger(omega: float = 1.0, gamma: float = 99.0) -> EventTrigger:
+    one = np.ones(1)
+    return EventTrigger(gamma * one, 0 * one, omega * one, one, one, one, 1e-3, 0 * one, 1)
+
+
+def test_trigger_fires_first_then_when_the_error_reaches_the_threshold():
+    tr = trigger()  # (gamma + d c2) |e|^2 >= Omega  <=>  |e| >= 0.1 with eta = 0
+    assert tr.step(np.array([[1.0]]))[0]
+    assert not tr.step(np.array([[1.09]]))[0]
+    assert tr.eta[0] > 0  # eta integrates c2 |e|^2 between events
+    assert tr.step(np.array([[1.2]]))[0]
+    assert tr.ybar[0, 0] == 1.2
+
+
+def test_dynamic_variable_delays_events():
+    """d c1 eta enlarges the threshold: the same drift fires later with eta0 > 0."""
+    def first_event(eta0: float) -> int:
+        one = np.ones(1)
+        tr = EventTrigger(99 * one, 0 * one, one, one, one, one, 1e-3, eta0 * one, 1)
+        tr.step(np.zeros((1, 1)))
+        return next(k for k in range(1, 10000) if tr.step(np.array([[k * 1e-3]]))[0])
+    assert first_event(50.0) > first_event(0.0)
+
+
+def _estimate(reading: str, steps: int) -> float:
+    """Closed loop of one case-A agent under a constant attack, defense on from t = 0."""
+    from hil.core.design import GainSpec, design_gains
+
+    m, dt, ua = case_a(2), 1e-3, 3.0
+    g = design_gains(m, GainSpec("paper-search", t_d=dt))
+    Ad, Bd = zoh(m.A, m.B, dt)
+    Ao, Bo = zoh(m.A - g.H @ m.C, np.hstack([m.B, g.H]), dt)
+    est = AttackEstimator([g.G_a * dt], [1])
+    x, xh = np.zeros(3), np.zeros(3)
+    for _ in range(steps):
+        prev = est.uahat[0].copy()
+        u = -prev  # u^d = u^n - uahat_{k-1}, with u^n = 0 (one agent)
+        est.step((m.C @ x - m.C @ xh)[None], np.array([True]))
+        if reading == "applied":  # u in (attack_estimate) read as the applied control
+            est.uahat[0] += prev
+        xh = Ao @ xh + Bo @ np.concatenate([u + prev, m.C @ x])
+        x = Ad @ x + Bd @ (u + ua)
+    return float(est.uahat[0, 0])
+
+
+def test_causal_estimator_recovers_a_constant_attack_and_the_other_reading_diverges():
+    """DESIGN note 2: with u_k = u^n_k - uahat_{k-1} the estimate converges to u^a; reading
+    u in (attack_estimate) as the applied control doubles the previous estimate each step."""
+    assert abs(_estimate("causal", 3000) - 3.0) < 0.05
+    assert abs(_estimate("applied", 60)) > 1e6
+
+
+def test_detector_arms_only_after_the_balance_held_and_then_flags_violations():
+    det = PassivityDetector(1, 1e-3, "instantaneous", 1, np.array([0.5]), np.array([1.0]), 5)
+    z = np.zeros((1, 1))
+    x = np.ones((1, 1))
+
+    def tick(dS: float):
+        return det.step(z, z, x, np.array([[dS]]), z)
+
+    for _ in range(10):
+        assert not tick(5.0).armed[0]  # start-up transient: balance violated, not armed
+    for k in range(5):
+        assert tick(0.0).armed[0] == (k == 4)
+    t = tick(5.0)
+    assert t.violation[0] and t.flag[0]
+    assert not tick(0.2).violation[0]  # within the margin
+
+
+def test_windowed_statistic_is_supply_integral_minus_storage_rise():
+    W, dt = 4, 0.1
+    det = PassivityDetector(1, dt, "windowed", W, np.array([0.0]), np.array([10.0]), 1)
+    rng = np.random.default_rng(0)
+    xs = rng.normal(size=20)
+    us = rng.normal(size=20)
+    stats = []
+    for x, u in zip(xs, us, strict=True):
+        t = det.step(np.array([[u]]), np.array([[1.0]]), np.array([[x]]), np.zeros((1, 1)),
+                     np.zeros((1, 1)))
+        stats.append(t.statistic[0])
+    k = 10
+    want = dt * us[k - W + 1:k + 1].sum() - 0.5 * (xs[k] ** 2 - xs[k - W] ** 2)
+    assert np.isclose(stats[k], want)
+
+
+def test_hysteresis_releases_only_when_quiet_and_estimate_small():
+    law = SwitchingLaw(1, "hysteresis", 3, 1.0)
+    on, off, big, small = np.array([True]), np.array([False]), np.array([5.0]), np.array([0.1])
+    assert law.update(on, on, big)[0][0] and law.mode[0] == 1
+    for _ in range(5):
+        law.update(off, off, big)
+    assert law.mode[0] == 1  # estimate still large
+    law.update(off, off, small)
+    assert law.mode[0] == 0
+    latched = SwitchingLaw(1, "latched", 1, 1e9)
+    latched.update(on, on, small)
+    for _ in range(5):
+        latched.update(off, off, small)
+    assert latched.mode[0] == 1
+    no_def = SwitchingLaw(1, "latched", 1, 1.0, defense_enabled=False)
+    no_def.update(on, on, small)
+    assert no_def.alarm[0] and no_def.mode[0] == 0
+
+
+def test_attack_schedule_windows_and_condition_triggers():
+    sine = AttackSpec(agent=0, kind="sine", amplitude=2.0, omega=3.0, start=1.0, stop=2.0)
+    cond = AttackSpec(agent=1, kind="step", amplitude=4.0, when="output_above", level=5.0,
+                      duration=0.5)
+    s = AttackSchedule([sine, cond], 2, 1)
+    assert np.all(s.inject(0.5, np.zeros((2, 1))) == 0)
+    assert s.inject(1.5, np.zeros((2, 1)))[0, 0] == 2.0 * np.sin(4.5)
+    assert s.inject(2.0, np.zeros((2, 1)))[0, 0] == 0
+    assert s.inject(3.0, np.array([[0.0], [6.0]]))[1, 0] == 4.0
+    assert s.inject(3.6, np.zeros((2, 1)))[1, 0] == 0
+    r = AttackSpec(agent=0, kind="random", amplitude=1.0, hold=0.1, seed=7)
+    assert r.signal(0.05, 0.0) == r.signal(0.09, 0.0) != r.signal(0.15, 0.0)
+    d = AttackSpec(agent=0, kind="decaying", amplitude=1.0, rate=2.0, omega=1.0)
+    assert abs(d.signal(5.0, 0.0)) <= np.exp(-10.0)

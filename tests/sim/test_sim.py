@@ -1,0 +1,78 @@
+"""The simulator is deterministic, and its recording holds exactly what it produced."""
+
+import hashlib
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from hil.recording import read_recording
+from hil.scenario import load_scenario
+from hil.sim.engine import Simulation
+from hil.sim.record import to_series, write_mcap
+from tests.conftest import scenario_path
+
+
+def _sim_cli(out, *extra):
+    r = subprocess.run([sys.executable, "-m", "hil.cli.main", "sim",
+                        str(scenario_path("paper_case_a")), "-o", str(out), "--duration", "3",
+                        "--no-twin", *extra], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return r
+
+
+def test_same_inputs_same_bytes(tmp_path):
+    _sim_cli(tmp_path / "a")
+    r = _sim_cli(tmp_path / "b")
+    digest = [hashlib.sha256((tmp_path / d / "run.mcap").read_bytes()).hexdigest() for d in "ab"]
+    assert digest[0] == digest[1]
+    s = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert s["mode"] == "sim" and s["seed"] == 1 and s["duration_s"] == 3.0
+    assert {"id", "attacked", "attack_onset_s", "detected_at_s", "detection_delay_s",
+            "false_alarms", "events", "min_inter_event_s", "miet_bound_s",
+            "max_estimation_error"} <= set(s["agents"][0])
+    assert "agent" in r.stdout and "claims" in r.stdout
+    _sim_cli(tmp_path / "c", "--seed", "2")
+    assert (tmp_path / "c" / "run.mcap").read_bytes() != (tmp_path / "a" / "run.mcap").read_bytes()
+
+
+def test_recording_holds_what_was_simulated(tmp_path):
+    sc = load_scenario(scenario_path("paper_case_a"))
+    tr = Simulation(sc).run(1.0)
+    path = tmp_path / "run.mcap"
+    n = write_mcap(str(path), tr, sc, {"mode": "sim"})
+    rec = read_recording(path)
+    assert not rec.truncated and rec.messages == n and rec.undecodable == 0
+    assert rec.attachments["scenario.toml"].decode() == sc.text
+    assert rec.metadata["run"]["mode"] == "sim"
+    mem = to_series(tr, sc)
+    assert set(mem) == set(rec.series)
+    for topic, s in mem.items():
+        r = rec.series[topic]
+        assert np.array_equal(r.values, s.values), topic
+        assert np.array_equal(r.seq, s.seq) and np.array_equal(r.publish_time, s.publish_time)
+    assert len(rec.series["agent/1/y"]) == 1000
+    assert len(rec.series["agent/1/meas"]) == int(tr.event[:, 0].sum())
+
+
+def test_vectorised_bank_equals_one_agent_at_a_time():
+    """The simulator (all agents at once) and a node (N = 1) compute the same numbers."""
+    from hil.core.controller import consensus_input
+    from hil.scenario import assemble
+
+    sc = load_scenario(scenario_path("paper_case_a"))
+    tr = Simulation(sc).run(0.3)
+    i = 2
+    plant = assemble.plants(sc, [i])
+    trig = assemble.triggers(sc, [i])
+    bank = assemble.controllers(sc, [i])
+    m = sc.models[i].m
+    for k in range(len(tr.t)):
+        assert np.allclose(plant.x[0, :m], tr.x[k, i, :m], rtol=1e-9, atol=1e-9)
+        y = plant.output()
+        trig.step(y)
+        un = consensus_input(sc.cfg.control.K, sc.graph.laplacian[i:i + 1], tr.yhat[k])
+        step = bank.step(trig.ybar, un)
+        assert np.allclose(step.u[0], tr.u[k, i], rtol=1e-9, atol=1e-9)
+        plant.step(step.u + tr.ua[k, i])
