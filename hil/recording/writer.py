@@ -51,6 +51,13 @@ class RecordingWriter:
                             sequence & 0xFFFFFFFF)
         self.count += 1
 
+    def write_raw(self, channel_id: int, payload: bytes, log_time_ns: int,
+                  publish_time_ns: int, sequence: int) -> None:
+        """write() for a channel id already obtained from channel() (the hot path)."""
+        self._w.add_message(channel_id, log_time_ns, payload, publish_time_ns,
+                            sequence & 0xFFFFFFFF)
+        self.count += 1
+
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self._w.add_metadata(name, data)
 

@@ -2,22 +2,20 @@
 
 Messages carry virtual time: t_send = log_time = k dt in ns (no network in the reference).
 Measurements are flagged UNSIGNED with an all-zero tag: the simulator holds no keys.
+Payloads are the codec's bytes (hil.net.codec), built per channel with numpy.
 """
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
-from hil.net.codec import FLAG_UNSIGNED, STATUS_FIELDS, TAG_SIZE, Kind, encode
+from hil.net.codec import FLAG_UNSIGNED, MAGIC, STATUS_FIELDS, VERSION, Kind
 from hil.recording.reader import Series
 from hil.recording.writer import RecordingWriter
 from hil.scenario.load import Scenario
 from hil.sim.engine import Trace
 
 Array = np.ndarray
-ZERO_TAG = bytes(TAG_SIZE)
 
 
 def status_values(tr: Trace, i: int) -> Array:
@@ -66,26 +64,44 @@ def to_series(tr: Trace, sc: Scenario) -> dict[str, Series]:
     return out
 
 
+def payloads(topic: str, kind: Kind, ticks: Array, t: Array, vals: Array) -> list[bytes]:
+    """Codec payloads of one channel, built in one vectorised pass (same bytes as encode)."""
+    vals = np.asarray(vals, dtype="<f8").reshape(len(ticks), -1)
+    n = vals.shape[1]
+    fields = [("magic", "S2"), ("ver", "u1"), ("kind", "u1"), ("agent", "<u2"),
+              ("flags", "<u2"), ("seq", "<u8"), ("t_send", "<i8"), ("t_sim", "<f8"),
+              ("n", "<u2"), ("v", "<f8", (n,))]
+    if kind is Kind.MEAS:
+        fields.append(("tag", "S32"))
+    arr = np.zeros(len(ticks), dtype=np.dtype(fields))
+    arr["magic"], arr["ver"], arr["kind"] = MAGIC, VERSION, int(kind)
+    arr["agent"] = int(topic.split("/")[1])
+    arr["flags"] = FLAG_UNSIGNED if kind is Kind.MEAS else 0
+    arr["seq"] = np.arange(len(ticks))
+    arr["t_send"] = np.round(t[ticks] * 1e9).astype(np.int64)
+    arr["t_sim"] = t[ticks]
+    arr["n"] = n
+    arr["v"] = vals
+    buf, size = arr.tobytes(), arr.dtype.itemsize
+    return [buf[k * size:(k + 1) * size] for k in range(len(ticks))]
+
+
 def write_mcap(path: str, tr: Trace, sc: Scenario, run_meta: dict[str, str]) -> int:
-    """Write the run to MCAP in tick order; returns the number of messages."""
+    """Write the run to MCAP in tick order (data-flow order within a tick)."""
     chans = channels(tr, sc)
     with RecordingWriter(path) as w:
         w.metadata("scenario", {"name": sc.name, "path": sc.path, "toml": sc.text})
         w.metadata("run", {k: str(v) for k, v in run_meta.items()})
         w.attachment("scenario.toml", "application/toml", sc.text.encode())
-        cursors = [0] * len(chans)
-        seqs = [0] * len(chans)
-        for k in range(len(tr.t)):
-            t = float(tr.t[k])
-            ns = int(round(t * 1e9))
-            for c, (topic, kind, ticks, vals) in enumerate(chans):
-                j = cursors[c]
-                if j < len(ticks) and ticks[j] == k:
-                    flags, tag = (FLAG_UNSIGNED, ZERO_TAG) if kind is Kind.MEAS else (0, b"")
-                    agent = int(topic.split("/")[1])
-                    payload = encode(kind, agent, seqs[c], ns, t, vals[j], flags, tag)
-                    w.write(topic, kind, payload, ns, ns, seqs[c])
-                    cursors[c] += 1
-                    seqs[c] += 1
-        w.metadata("summary-channels", {"channels": json.dumps([c[0] for c in chans])})
+        ids = [w.channel(topic, kind) for topic, kind, _, _ in chans]
+        data = [payloads(topic, kind, ticks, tr.t, vals) for topic, kind, ticks, vals in chans]
+        tick = np.concatenate([c[2] for c in chans])
+        chan = np.concatenate([np.full(len(c[2]), k) for k, c in enumerate(chans)])
+        seq = np.concatenate([np.arange(len(c[2])) for c in chans])
+        order = np.lexsort((chan, tick))
+        ns = np.round(tr.t * 1e9).astype(np.int64)
+        for k in order.tolist():
+            c, j = int(chan[k]), int(seq[k])
+            t_ns = int(ns[tick[k]])
+            w.write_raw(ids[c], data[c][j], t_ns, t_ns, j)
         return w.count
