@@ -1,0 +1,118 @@
+"""Scenarios of any size, generated in memory, for the scaling and capacity benchmarks.
+
+Agents are passive by construction, so every generated scenario satisfies the paper's
+assumptions and the run exercises the normal code path (not a diverging one):
+
+* homogeneous: a mass-spring-damper with velocity output, G(s) = s / (s^2 + s + 1), which is
+  positive real;
+* heterogeneous: 2 or 3 states, A = (S - S^T) - (R R^T + I/2) (so A + A^T < 0) and C = B^T,
+  passive with storage x^T x / 2 (the recipe of scenarios/generate.py ``large``). Mixed state
+  sizes make the simulator pad, as real heterogeneous scenarios do.
+
+The graph is a directed ring (strongly connected) plus n/2 random chords. Observers use
+``method = "place"`` so that the design is milliseconds an agent, and agents are drawn from a
+pool of ``TYPES`` models so that 10,000 agents need 16 designs, not 10,000: the design of
+an agent depends only on its model and its observer and trigger settings, which agents of
+one type share. Everything is seeded: the same call gives the same scenario.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from hil.core.design import AgentDesign, GainSpec, TriggerSpec, design_agent, design_gains
+from hil.core.model import AgentModel
+from hil.scenario.cache import cached_gains
+from hil.scenario.load import Scenario, build
+from hil.scenario.schema import ScenarioCfg
+
+TYPES = 16
+POLES = (-5.0, -6.0, -7.0)
+
+
+def _homogeneous_type() -> dict[str, object]:
+    return {"A": [[0.0, 1.0], [-1.0, -1.0]], "B": [[0.0], [1.0]], "C": [[0.0, 1.0]]}
+
+
+def _hetero_types(rng: np.random.Generator) -> list[dict[str, object]]:
+    """TYPES passive models whose trigger constant Omega is positive at the default constants.
+
+    A draw with Omega <= 0 would make its gateway fire on every tick (a valid but degenerate
+    run); rejecting it keeps the generated load representative of a sound scenario.
+    """
+    out: list[dict[str, object]] = []
+    dt = 1e-3
+    while len(out) < TYPES:
+        m = 2 + len(out) % 2
+        S, R = rng.normal(size=(m, m)), rng.normal(size=(m, m))
+        A = (S - S.T) - (R @ R.T + 0.5 * np.eye(m))
+        b = rng.normal(size=(m, 1))
+        model = AgentModel(A, b, b.T)
+        gains = design_gains(model, GainSpec(method="place", t_d=dt, poles=POLES[:m]))
+        if design_agent(model, gains, TriggerSpec(), dt).Omega > 0:
+            out.append({"A": A.tolist(), "B": b.tolist(), "C": b.T.tolist()})
+    return out
+
+
+def ring_chords(n: int, chords: int, rng: np.random.Generator) -> list[list[int]]:
+    """1-based edges [j, i] (i listens to j): the ring j -> j + 1 and random chords."""
+    edges = {(j, j % n + 1) for j in range(1, n + 1)}
+    target = n + min(chords, n * (n - 1) - n)
+    while len(edges) < target:
+        j, i = (int(v) for v in rng.integers(1, n + 1, size=2))
+        if i != j:
+            edges.add((j, i))
+    return [list(e) for e in sorted(edges)]
+
+
+def generated(n: int, hetero: bool = True, duration_s: float = 1.0, tick_hz: float = 1000.0,
+              seed: int = 0, attack: bool = True) -> Scenario:
+    """A validated scenario of n agents (see the module docstring), built without a file.
+
+    ``attack`` adds a sine attack on agent 1 over the middle third of the run, so the
+    detector, the estimator and the switching law all do real work.
+    """
+    if n < 2:
+        raise ValueError(f"a generated scenario needs at least 2 agents, got {n}")
+    types = _hetero_types(np.random.default_rng([seed, 7])) if hetero else [_homogeneous_type()]
+    rng = np.random.default_rng([seed, n])
+    agents = []
+    for i in range(n):
+        t = types[i % len(types)]
+        m = len(t["A"])  # type: ignore[arg-type]
+        agents.append({**t, "observer": {"method": "place", "t_d": 1e-3,
+                                         "poles": list(POLES[:m])}})
+    raw: dict[str, object] = {
+        "name": f"generated_{'hetero' if hetero else 'homo'}_{n}",
+        "description": "in-memory benchmark scenario (hil.bench.scenarios)",
+        "seed": seed, "duration_s": duration_s, "tick_hz": tick_hz,
+        "graph": {"edges": ring_chords(n, n // 2, rng)},
+        "agents": agents,
+        "control": {"K": 1.0, "policy": "hysteresis", "release_s": 0.5, "release_level": 5.0},
+        "detector": {"form": "windowed", "window_s": 0.05, "margin": 1.0, "arm_tol": 0.5,
+                     "arm_hold_s": 0.2},
+        "attacks": ([{"agent": 1, "kind": "sine", "amplitude": 15.0, "omega": 6.0,
+                      "start_s": duration_s / 3, "stop_s": 2 * duration_s / 3}]
+                    if attack else []),
+    }
+    cfg = ScenarioCfg.model_validate(raw)
+    # The scenario text would be TOML for a file; JSON of the same table is what exists here.
+    sc = build(cfg, f"<generated {n} agents>", json.dumps(raw))
+    _share_designs(sc, len(types))
+    return sc
+
+
+def _share_designs(sc: Scenario, n_types: int) -> None:
+    """Design each agent type once and give every agent its type's design.
+
+    Sets the value of the ``Scenario.designs`` cached property, computed exactly as that
+    property would (same functions, same specs), once per type instead of once per agent.
+    """
+    pool: list[AgentDesign] = []
+    for i in range(min(n_types, sc.n)):
+        m = sc.models[i]
+        pool.append(design_agent(m, cached_gains(m, sc.gain_spec(i)), sc.trigger_spec(i),
+                                 sc.dt))
+    sc.__dict__["designs"] = [pool[i % len(pool)] for i in range(sc.n)]
