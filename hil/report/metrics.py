@@ -7,14 +7,17 @@ built in memory by the simulator. The same function therefore summarises ``hil s
 * attack windows: the segments where the recorded true injection is non-zero, joined across
   gaps shorter than ``join_gap_s`` (a sine crosses zero);
 * a detection is a rising edge of the controller's alarm (status field ``detected``); it is
-  true when it falls inside an attack window of that agent, false otherwise;
+  true when it falls inside an attack window of that agent, false otherwise; a window without
+  a true detection is a missed detection;
+* the mode timeline is the list of defense-mode intervals (status field ``mode``); the return
+  to normal is the end of the defense interval entered at (or after) the true detection;
 * output spread: max over output channels of (max_i y_i - min_i y_i), sampled on the plant
   ticks, before the first onset, between first onset and last end, and after.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -41,11 +44,16 @@ class AgentMetrics:
     min_inter_event_s: float | None
     sigma: float | None
     max_estimation_error: float | None
+    defense_intervals: list[tuple[float, float | None]] = field(default_factory=list)
+    returned_to_normal_s: float | None = None
+    missed_windows: list[tuple[float, float]] = field(default_factory=list)
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)
         d["windows"] = [list(w) for w in self.windows]
         d["alarms"] = [list(a) for a in self.alarms]
+        d["defense_intervals"] = [list(a) for a in self.defense_intervals]
+        d["missed_windows"] = [list(w) for w in self.missed_windows]
         return d
 
 
@@ -92,9 +100,11 @@ def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25) -> Ag
     windows = attack_windows(ch.get(f"truth/{i}/ua"), join_gap_s)
     status = ch.get(f"agent/{i}/status")
     alarms: list[tuple[float, float | None]] = []
+    defense: list[tuple[float, float | None]] = []
     armed_at = None
     if status is not None and len(status):
         alarms = _edges(status.t_sim, status.values[:, F["detected"]] > 0.5)
+        defense = _edges(status.t_sim, status.values[:, F["mode"]] > 0.5)
         armed = np.flatnonzero(status.values[:, F["armed"]] > 0.5)
         armed_at = float(status.t_sim[armed[0]]) if armed.size else None
     onset = windows[0][0] if windows else None
@@ -118,7 +128,18 @@ def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25) -> Ag
             _inside(detected_at, windows) or (onset, 0))[0],
         false_alarms=len(false_times), false_alarm_times_s=false_times, alarms=alarms,
         armed_at_s=armed_at, events=n_events, min_inter_event_s=min_iet, sigma=sigma,
-        max_estimation_error=_estimation_error(ch.get(f"truth/{i}/ua"), status))
+        max_estimation_error=_estimation_error(ch.get(f"truth/{i}/ua"), status),
+        defense_intervals=defense, returned_to_normal_s=_return_to_normal(detected_at, defense),
+        missed_windows=[w for w in windows if not any(_inside(a, [w]) for a, _ in alarms)])
+
+
+def _return_to_normal(detected_at: float | None,
+                      defense: list[tuple[float, float | None]]) -> float | None:
+    """End of the defense interval the true detection opened (None: never left, or none)."""
+    if detected_at is None:
+        return None
+    ends = [end for _start, end in defense if end is None or end > detected_at]
+    return ends[0] if ends else None
 
 
 def _estimation_error(ua: Series | None, status: Series | None) -> float | None:
@@ -138,16 +159,24 @@ def _estimation_error(ua: Series | None, status: Series | None) -> float | None:
     return float(np.max(np.linalg.norm(true[mask] - uahat[mask], axis=1)))
 
 
-def output_spread(ch: dict[str, Series], agents: list[int],
-                  phases: dict[str, tuple[float, float]]) -> dict[str, dict | None]:
-    """Spread of the outputs per phase: max, mean and value at the phase's end."""
+def spread_series(ch: dict[str, Series], agents: list[int]) -> tuple[Array, Array] | None:
+    """(t, spread(t)) on agent 1's plant ticks; None when an agent has no output at all."""
     ys = [ch.get(f"agent/{i}/y") for i in agents]
-    if any(y is None or len(y) == 0 for y in ys):
-        return {k: None for k in phases}
+    if not ys or any(y is None or len(y) == 0 for y in ys):
+        return None
     t = ys[0].t_sim
     Y = np.stack([np.stack([np.interp(t, y.t_sim, y.values[:, c])
                             for c in range(y.values.shape[1])], axis=1) for y in ys])
-    spread = np.max(Y.max(axis=0) - Y.min(axis=0), axis=1)
+    return t, np.max(Y.max(axis=0) - Y.min(axis=0), axis=1)
+
+
+def output_spread(ch: dict[str, Series], agents: list[int],
+                  phases: dict[str, tuple[float, float]]) -> dict[str, dict | None]:
+    """Spread of the outputs per phase: max, mean and value at the phase's end."""
+    ts = spread_series(ch, agents)
+    if ts is None:
+        return {k: None for k in phases}
+    t, spread = ts
     out: dict[str, dict | None] = {}
     for name, (a, b) in phases.items():
         m = (t >= a) & (t < b)

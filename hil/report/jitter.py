@@ -1,0 +1,283 @@
+"""Per-process tick jitter and deadline misses: from ``node/<name>/health`` and plant ticks.
+
+Two sources, each used when present:
+
+* **health messages** (networked runs): JSON objects on ``node/<name>/health``. The fields
+  read are listed once, in HEALTH_FIELDS; every one may be missing. Nested objects are
+  flattened with ``_`` (``{"tick_lateness": {"p99_us": 40}}`` reads as
+  ``tick_lateness_p99_us``). Durations carry their unit as a suffix (``_ns``, ``_us``,
+  ``_ms``, ``_s``; no suffix means seconds). Counters are cumulative since the node
+  started; a counter that goes down marks a restart, and the totals add up the segments.
+  Lateness percentiles are per health window: the report gives the median of the windows'
+  p50, the largest window p99 (an upper bound of the run's p99) and the largest max.
+* **plant tick lateness** (networked runs whose ``run`` metadata carries ``t0``): every
+  ``agent/<i>/y`` sample is published by its plant on its tick, so
+  ``publish_time - (t0 + t_sim)`` is the lateness of that tick's publication against the
+  absolute deadline, a full distribution rather than window summaries.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import re
+from dataclasses import dataclass
+from datetime import datetime
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+
+from hil.recording.reader import Series
+from hil.report.latency import distribution
+
+Array = np.ndarray
+
+HEALTH_TOPIC = re.compile(r"^node/(?P<name>[^/]+)/health$")
+
+
+@dataclass(frozen=True)
+class HealthField:
+    """One quantity read from a health message: its report name and the JSON stems tried."""
+
+    name: str
+    stems: tuple[str, ...]
+    kind: str  # "duration" (converted to ms), "counter" (cumulative) or "text"
+    #: A counter that may come as an object of parts (rejections by reason): add them up.
+    parts: bool = False
+
+
+#: Every health field the report reads (the contract with the node authors).
+HEALTH_FIELDS = (
+    HealthField("kind", ("kind", "role"), "text"),
+    HealthField("ticks", ("ticks", "tick_count"), "counter"),
+    HealthField("lateness_p50_ms", ("tick_lateness_p50", "lateness_p50"), "duration"),
+    HealthField("lateness_p99_ms", ("tick_lateness_p99", "lateness_p99"), "duration"),
+    HealthField("lateness_max_ms", ("tick_lateness_max", "lateness_max"), "duration"),
+    HealthField("deadline_misses", ("deadline_misses", "missed_deadlines"), "counter"),
+    HealthField("messages_in", ("messages_in", "msgs_in"), "counter"),
+    HealthField("messages_out", ("messages_out", "msgs_out"), "counter"),
+    HealthField("rejections", ("rejections", "rejected"), "counter", parts=True),
+)
+_UNIT_MS = (("_ns", 1e-6), ("_us", 1e-3), ("_ms", 1.0), ("_s", 1e3), ("", 1e3))
+
+
+@dataclass
+class HealthRecord:
+    """One health message: the node it came from, when it was received, its fields."""
+
+    node: str
+    log_time: int
+    fields: dict[str, float | str | None]
+
+
+def flatten(doc: object, prefix: str = "") -> dict[str, object]:
+    """Nested JSON objects as one level of ``a_b_c`` keys (lists are left out)."""
+    out: dict[str, object] = {}
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            key = f"{prefix}_{k}" if prefix else str(k)
+            if isinstance(v, dict):
+                out.update(flatten(v, key))
+            elif not isinstance(v, list):
+                out[key] = v
+    return out
+
+
+def _number(v: object) -> float | None:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return None
+    return float(v) if math.isfinite(v) else None
+
+
+def _read_field(flat: dict[str, object], f: HealthField) -> float | str | None:
+    for stem in f.stems:
+        if f.kind == "text":
+            if isinstance(flat.get(stem), str):
+                return flat[stem]  # type: ignore[return-value]
+        elif f.kind == "duration":
+            for suffix, scale in _UNIT_MS:
+                x = _number(flat.get(stem + suffix))
+                if x is not None:
+                    return x * scale
+        else:
+            x = _number(flat.get(stem, flat.get(stem + "_total")))
+            if x is not None:
+                return x
+            parts = [x for k, v in flat.items()
+                     if f.parts and k.startswith(stem + "_") and (x := _number(v)) is not None]
+            if parts:
+                return sum(parts)
+    return None
+
+
+def parse_health(node: str, log_time: int, payload: bytes) -> HealthRecord | None:
+    """A health message's fields, or None when the payload is not a JSON object."""
+    try:
+        doc = json.loads(payload)
+    except (ValueError, UnicodeDecodeError):
+        return None
+    if not isinstance(doc, dict):
+        return None
+    flat = flatten(doc)
+    return HealthRecord(node, log_time, {f.name: _read_field(flat, f) for f in HEALTH_FIELDS})
+
+
+def read_health(path: str, truncated: bool) -> tuple[list[HealthRecord], int]:
+    """Every health message of a recording and the number of unparsable ones.
+
+    hil.recording decodes codec payloads only (it counts JSON as undecodable), so the
+    health channels are read here, with the indexed reader when the file is whole.
+    """
+    with open(path, "rb") as fh:
+        data = fh.read()
+    raw: list[tuple[str, int, bytes]] = []
+    if not truncated:
+        try:
+            raw = _read_indexed(data)
+        except (McapError, ValueError, EOFError, AssertionError, KeyError, IndexError):
+            truncated = True
+    if truncated:
+        raw = _read_stream(data)
+    out = [parse_health(node, t, payload) for node, t, payload in raw]
+    good = [r for r in out if r is not None]
+    return good, len(out) - len(good)
+
+
+def _read_indexed(data: bytes) -> list[tuple[str, int, bytes]]:
+    reader = make_reader(io.BytesIO(data))
+    summary = reader.get_summary()
+    if summary is None:
+        raise McapError("no summary section")
+    topics = [c.topic for c in summary.channels.values() if HEALTH_TOPIC.match(c.topic)]
+    if not topics:
+        return []
+    return [(HEALTH_TOPIC.match(c.topic)["name"], m.log_time, bytes(m.data))  # type: ignore[index]
+            for _s, c, m in reader.iter_messages(topics=topics, log_time_order=True)]
+
+
+def _read_stream(data: bytes) -> list[tuple[str, int, bytes]]:
+    from mcap.records import Channel, Message
+
+    nodes: dict[int, str] = {}
+    out: list[tuple[str, int, bytes]] = []
+    try:
+        for rec in StreamReader(io.BytesIO(data)).records:
+            if isinstance(rec, Channel):
+                m = HEALTH_TOPIC.match(rec.topic)
+                if m:
+                    nodes[rec.id] = m["name"]
+            elif isinstance(rec, Message) and rec.channel_id in nodes:
+                out.append((nodes[rec.channel_id], rec.log_time, bytes(rec.data)))
+    except (McapError, EOFError, ValueError, AssertionError, IndexError, KeyError, RuntimeError):
+        pass  # a truncated tail: keep what was complete
+    out.sort(key=lambda r: r[1])
+    return out
+
+
+def counter_total(values: list[float]) -> float | None:
+    """Total of a cumulative counter across restarts (a drop starts a new segment)."""
+    if not values:
+        return None
+    total, last = 0.0, None
+    for v in values:
+        if last is not None and v < last:
+            total += last
+        last = v
+    return total + (last or 0.0)
+
+
+def node_kind(name: str, declared: object) -> str:
+    """The process kind: the declared one, else the name without its agent number."""
+    if isinstance(declared, str) and declared:
+        return declared
+    return re.sub(r"[-_]?\d+$", "", name) or name
+
+
+def node_summary(name: str, records: list[HealthRecord], origin_ns: int) -> dict:
+    """One node's health over the run: lateness per window, totals of its counters."""
+    def col(field: str) -> list[float]:
+        return [v for r in records if isinstance(v := r.fields.get(field), float)]
+
+    p50, p99, mx = col("lateness_p50_ms"), col("lateness_p99_ms"), col("lateness_max_ms")
+    ticks, misses = counter_total(col("ticks")), counter_total(col("deadline_misses"))
+    return {
+        "node": name,
+        "kind": node_kind(name, records[0].fields.get("kind") if records else None),
+        "health_messages": len(records),
+        "lateness_p50_ms": float(np.median(p50)) if p50 else None,
+        "lateness_p99_ms": max(p99) if p99 else None,
+        "lateness_max_ms": max(mx) if mx else None,
+        "ticks": ticks,
+        "deadline_misses": misses,
+        "deadline_miss_ratio": misses / ticks if misses is not None and ticks else None,
+        "messages_in": counter_total(col("messages_in")),
+        "messages_out": counter_total(col("messages_out")),
+        "rejections": counter_total(col("rejections")),
+        "series": {
+            "t_s": [(r.log_time - origin_ns) / 1e9 for r in records],
+            **{f: [r.fields.get(f) if isinstance(r.fields.get(f), float) else None
+                   for r in records]
+               for f in ("lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms")},
+        },
+    }
+
+
+def parse_t0_ns(run_meta: dict[str, str]) -> int | None:
+    """The run's wall-clock origin from ``run`` metadata: ns, seconds or an ISO time."""
+    raw = run_meta.get("t0_ns") or run_meta.get("t0")
+    if not raw:
+        return None
+    try:
+        x = float(raw)
+    except ValueError:
+        try:
+            return int(datetime.fromisoformat(raw).timestamp() * 1e9)
+        except ValueError:
+            return None
+    if not math.isfinite(x):
+        return None
+    return int(x) if "t0_ns" in run_meta or x > 1e14 else int(round(x * 1e9))
+
+
+def plant_tick_lateness(ch: dict[str, Series], agents: list[int], t0_ns: int | None,
+                        tick_s: float) -> dict | None:
+    """Lateness of every plant tick's publication against t0 + t_sim, pooled and per plant."""
+    if t0_ns is None:
+        return None
+    per: dict[str, dict] = {}
+    pooled: list[Array] = []
+    for i in agents:
+        y = ch.get(f"agent/{i}/y")
+        if y is None or len(y) == 0:
+            continue
+        late = (y.publish_time - t0_ns - np.round(y.t_sim * 1e9)).astype(float) / 1e6
+        pooled.append(late)
+        per[str(i)] = {**distribution(late), "late_over_one_tick": int(np.sum(
+            late > tick_s * 1e3))}
+        per[str(i)].pop("histogram", None)
+    if not pooled:
+        return None
+    allv = np.concatenate(pooled)
+    return {**distribution(allv), "late_over_one_tick": int(np.sum(allv > tick_s * 1e3)),
+            "per_plant": per}
+
+
+def jitter_report(health: list[HealthRecord], unparsable: int, ch: dict[str, Series],
+                  agents: list[int], t0_ns: int | None, origin_ns: int, tick_s: float) -> dict:
+    """Every node's health summary (sorted by kind, then name) and the plant tick lateness."""
+    by_node: dict[str, list[HealthRecord]] = {}
+    for r in health:
+        by_node.setdefault(r.node, []).append(r)
+    nodes = [node_summary(n, rs, origin_ns) for n, rs in by_node.items()]
+    nodes.sort(key=lambda d: (d["kind"], _natural(d["node"])))
+    return {"fields_read": [f.name for f in HEALTH_FIELDS], "health_messages": len(health),
+            "unparsable_health_messages": unparsable, "nodes": nodes,
+            "plant_tick_lateness": plant_tick_lateness(ch, agents, t0_ns, tick_s)}
+
+
+def _natural(name: str) -> tuple:
+    """plant_2 before plant_10."""
+    return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", name))

@@ -1,0 +1,156 @@
+"""The report's tables as plain rows of strings: one definition for HTML and terminal."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from hil.report.analysis import Analysis
+from hil.report.document import compact, num
+from hil.report.latency import QUANTILES
+
+
+@dataclass
+class TableData:
+    title: str
+    headers: list[str]
+    rows: list[list[str]]
+    note: str | None = None
+    #: Row index -> CSS-like status ("ok", "bad") for the verdict of a claim row.
+    status: dict[int, str] = field(default_factory=dict)
+
+
+def _s(v: object) -> str:
+    return num(v, "{:.3f}")
+
+
+def _ms(v: object) -> str:
+    return num(v, "{:.1f}", 1e3)
+
+
+def _times(ts: list[float], most: int = 5) -> str:
+    if not ts:
+        return "-"
+    return ", ".join(f"{t:.3f}" for t in ts[:most]) + (" ..." if len(ts) > most else "")
+
+
+def _back_to_normal(r: dict) -> str:
+    if not r["defense_intervals"]:
+        return "-"
+    return "not by the end" if r["returned_to_normal_s"] is None else _s(r["returned_to_normal_s"])
+
+
+def detection(a: Analysis) -> TableData:
+    """Per agent: onset, detection and delay, false alarms, return to normal, misses."""
+    rows = []
+    for r in a.summary["agents"]:
+        rows.append([
+            str(r["id"]), num(r["attacked"]), _s(r["attack_onset_s"]), _s(r["detected_at_s"]),
+            _ms(r["detection_delay_s"]), str(r["false_alarms"]), _times(r["false_alarm_times_s"]),
+            _back_to_normal(r),
+            str(len(r["missed_windows"])) if r["attacked"] else "-",
+            str(r["events"]), _ms(r["min_inter_event_s"]),
+            num(r.get("miet_bound_s"), "{:.3f}", 1e3), num(r["max_estimation_error"], "{:.2f}")])
+    return TableData(
+        "Detection per agent",
+        ["agent", "attacked", "onset [s]", "detected at [s]", "delay [ms]", "false alarms",
+         "false alarm at [s]", "back to normal [s]", "missed windows", "events",
+         "min IET [ms]", "MIET bound [ms]", "max |ua - uahat|"], rows,
+        "Onset: first non-zero true injection (truth/<i>/ua). Detected: first alarm inside an "
+        "attack window; delay from that window's start. Back to normal: the end of the defense "
+        "mode the detection opened ('-': defense mode never entered).")
+
+
+def claims(a: Analysis) -> TableData:
+    rows, status = [], {}
+    for k, c in enumerate(a.summary["claims"]):
+        rows.append([c["id"], c["text"], "holds" if c["holds"] else (
+            "n/a" if c["holds"] is None else "does not hold"), compact(c["measured"])])
+        status[k] = "ok" if c["holds"] else ("na" if c["holds"] is None else "bad")
+    return TableData("The paper's claims on this run", ["claim", "statement", "verdict",
+                                                        "measured"], rows, status=status)
+
+
+def _quantile_cells(d: dict, unit: str = "ms", fmt: str = "{:.3f}",
+                    scale: float = 1.0) -> list[str]:
+    keys = [*(f"p{q}_{unit}" for q in QUANTILES), f"max_{unit}"]
+    return [num(d.get(k), fmt, scale) for k in keys]
+
+
+def latency(a: Analysis) -> TableData:
+    rows = []
+    for r in a.latency["links"]:
+        rows.append([r["link"], r["key"], str(r["count"]), str(r.get("lost", 0)),
+                     num(r.get("loss_ratio"), "{:.2%}"), str(r.get("duplicates", 0)),
+                     str(r.get("reordered", 0)), *_quantile_cells(r)])
+    note = ("Simulated run: log_time = publish_time = the virtual tick time, so every "
+            "latency is zero by construction (no network in the reference)."
+            if a.latency["zero_by_construction"] else
+            "Latency = recorder receive time - sender send time; loss = sequence gaps "
+            "between the first and last message received from each sender.")
+    return TableData("Latency and loss per link (all agents)",
+                     ["link", "key", "received", "lost", "loss", "duplicates", "reordered",
+                      "p50 [ms]", "p90 [ms]", "p99 [ms]", "max [ms]"], rows, note)
+
+
+def end_to_end(a: Analysis) -> TableData:
+    e = a.latency["end_to_end"]
+    t, w = e["ticks"], e["wall"]
+    res = e["resolution_ms"]
+    rows = [["plant ticks", str(e["events"]), str(e["unmatched_events"]),
+             *_quantile_cells(t, "ticks", "{:.0f}")],
+            ["the same in ms", "", "", *_quantile_cells(t, "ticks", "{:.3f}", res)],
+            ["wall clock [ms]", "", "", *_quantile_cells(w)]]
+    return TableData(
+        "End to end: event tick to the tick that applied the response",
+        ["measure", "events", "unmatched", "p50", "p90", "p99", "max"], rows,
+        f"Resolution one plant tick ({res:g} ms): t_sim(applying tick) - t_sim(event tick). "
+        "The chain meas -> u -> uc -> plant tick is followed on recorder receive times; "
+        "'wall clock' is the time between the two ticks' publications. Unmatched: events "
+        "whose response the recording does not hold (end of run, lost messages).")
+
+
+def stages(a: Analysis) -> TableData:
+    rows = [[name, num(v, "{:.3f}")] for name, v in
+            a.latency["end_to_end"]["stages_p50_ms"].items()]
+    return TableData("Where the end-to-end time goes (median per stage)",
+                     ["stage", "p50 [ms]"], rows)
+
+
+def jitter(a: Analysis) -> TableData:
+    rows = [[n["node"], n["kind"], str(n["health_messages"]), num(n["lateness_p50_ms"], "{:.3f}"),
+             num(n["lateness_p99_ms"], "{:.3f}"), num(n["lateness_max_ms"], "{:.3f}"),
+             num(n["ticks"], "{:.0f}"), num(n["deadline_misses"], "{:.0f}"),
+             num(n["deadline_miss_ratio"], "{:.3%}"), num(n["messages_in"], "{:.0f}"),
+             num(n["messages_out"], "{:.0f}"), num(n["rejections"], "{:.0f}")]
+            for n in a.jitter["nodes"]]
+    return TableData("Tick lateness and deadline misses per process (health messages)",
+                     ["node", "kind", "health msgs", "lateness p50 [ms]", "p99 [ms]",
+                      "max [ms]", "ticks", "deadline misses", "miss ratio", "msgs in",
+                      "msgs out", "rejections"], rows,
+                     "p50: median of the health windows' p50; p99, max: worst window. "
+                     "Counters are totals over the run (restarts added up).")
+
+
+def plant_lateness(a: Analysis) -> TableData | None:
+    p = a.jitter["plant_tick_lateness"]
+    if not p:
+        return None
+    rows = [[f"plant {i}", str(d["count"]), *_quantile_cells(d), str(d["late_over_one_tick"])]
+            for i, d in p["per_plant"].items()]
+    rows.append(["all", str(p["count"]), *_quantile_cells(p), str(p["late_over_one_tick"])])
+    return TableData("Plant tick lateness (every tick, from agent/<i>/y)",
+                     ["plant", "ticks", "p50 [ms]", "p90 [ms]", "p99 [ms]", "max [ms]",
+                      "> 1 tick late"], rows,
+                     "publish_time - (t0 + t_sim): how late each tick's output left the "
+                     "plant against its absolute deadline.")
+
+
+def comparison(cmp: dict) -> list[TableData]:
+    out = []
+    for sec in cmp["sections"]:
+        rows = [[r["metric"], num(r["this"]), num(r["other"]),
+                 r["delta"] if isinstance(r["delta"], str) else num(r["delta"], "{:+.4g}")]
+                for r in sec["rows"]]
+        out.append(TableData(sec["title"], ["metric", "this run", "other run",
+                                            "delta (this - other)"], rows))
+    return out
