@@ -22,7 +22,8 @@ def _m(M) -> str:
                            for row in np.atleast_2d(M)) + "]"
 
 
-def common(observer: str, detector_form: str = "instantaneous", margin: float = 0.5) -> str:
+def common(observer: str, detector_form: str = "instantaneous", margin: float = 0.5,
+           window: float = 0.05, epsilon: float = 1.0) -> str:
     return f"""
 [control]
 K = 1.0
@@ -40,14 +41,15 @@ c = 0.25
 c1 = 1.0
 c2 = 1.0
 d = 1.0
-epsilon = 1.0
+epsilon = {epsilon}
 psi = 100.0                # Lipschitz bound of uahat in (lipsch); Phi = psi t_d ||B||
 
 [detector]
 form = "{detector_form}"   # or "windowed" (dissipation over window_s)
-window_s = 0.05
+window_s = {window}
 margin = {margin}
-arm_tol = 0.5              # arm once ||ybar - yhat|| <= arm_tol and the inequality held ...
+arm_tol = 0.5              # arm once ||ybar - yhat|| <= arm_tol + |e| at event and the
+                           # inequality held ...
 arm_hold_s = 1.0           # ... for this long (Assumption assum_obs)
 confirm_s = 0.0
 
@@ -143,14 +145,15 @@ def large(n: int = 24, seed: int = 20) -> str:
     return (f'''name = "large_hetero_{n}"
 description = """{n} heterogeneous passive agents (A + A^T < 0, B = C^T, 2 to 4 states) on a
 random strongly connected digraph (a directed ring plus {n} random chords); sine attacks on
-agents {attacked} over [2, 5] s."""
+agents {attacked} over [6, 9] s, once the slower consensus has let the detectors arm."""
 seed = 3
-duration_s = 8.0
+duration_s = 12.0
 tick_hz = 1000.0
 
 [graph]                    # edges [j, i]: agent i listens to agent j
 edges = {edge_text}
-''' + common(SEARCH) + agents_toml(models) + paper_attacks(attacked))
+''' + common(SEARCH, epsilon=5.0) + agents_toml(models)
+            + paper_attacks(attacked, 6.0, 9.0))
 
 
 def main() -> None:
@@ -163,10 +166,12 @@ def main() -> None:
           + common(PLACE) + agents_toml(oscillators(1.0)) + paper_attacks())
     write("paper_case_b_damped", header("paper_case_b_damped", "Case B corrected: A22 = -1 "
           "(damped oscillators, passive), probably what the paper meant.")
-          + common(PLACE) + agents_toml(oscillators(-1.0)) + paper_attacks())
+          + common(PLACE, "windowed", 2.0, 0.2) + agents_toml(oscillators(-1.0))
+          + paper_attacks())
     write("paper_case_c", header("paper_case_c", "Section Sim, case C: lossless harmonic "
           "oscillators A = [[0, 1], [-1, 0]] (imaginary poles).")
-          + common(PLACE) + agents_toml(oscillators(0.0)) + paper_attacks())
+          + common(PLACE, "windowed", 5.0, 0.2) + agents_toml(oscillators(0.0))
+          + paper_attacks())
     write("paper_undetectable", header("paper_undetectable", "Conclusion, Fig. Attackud: the "
           "agents of case A; agent 2 under a decaying attack a exp(-rate t) sin(w t) over "
           "[0, 10] s, which keeps passivity and is expected to stay undetected.")

@@ -9,7 +9,8 @@ violates u^T yhat >= d/dt S(xhat) with S = (1/2) xhat^T xhat. Readings the paper
   a finite difference);
 * the test needs a margin: with a stale ybar the balance is never exactly met;
 * arming rule (Assumption assum_obs: the observer has converged before an attack): an
-  agent's detector arms once, for arm_hold ticks in a row, ||ybar - yhat|| <= arm_tol and
+  agent's detector arms once, for arm_hold ticks in a row, ||ybar - yhat|| <= arm_tol (the
+  scenario's arm_tol plus the agent's event threshold, see hil.scenario.assemble) and
   the inequality itself held (statistic >= -margin). Before that, the observer start-up
   transient violates the inequality (DESIGN note 3): a small innovation alone is not enough,
   the fast observer of case A matches y long before its storage balance settles. An attack

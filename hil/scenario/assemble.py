@@ -52,8 +52,11 @@ def controllers(sc: Scenario, agents: Sequence[int], defense: bool = True) -> Co
     estimator = AttackEstimator([d.gains.G_a * k * sc.dt for d, k in zip(ds, periods,
                                                                          strict=True)], periods)
     det = cfg.detector
+    # The innovation cannot settle below the held-sample error, which reaches the event
+    # threshold between events: arm_tol counts on top of each agent's threshold.
+    arm_tol = det.arm_tol + np.array([d.e_threshold for d in ds])
     detector = PassivityDetector(
-        len(agents), sc.dt, det.form, _ticks(det.window_s, sc.dt), det.margin, det.arm_tol,
+        len(agents), sc.dt, det.form, _ticks(det.window_s, sc.dt), det.margin, arm_tol,
         _ticks(det.arm_hold_s, sc.dt), 1 + round(det.confirm_s / sc.dt))
     law = SwitchingLaw(len(agents), cfg.control.policy, _ticks(cfg.control.release_s, sc.dt),
                        cfg.control.release_level, defense and cfg.control.defense)
