@@ -9,6 +9,8 @@ designs (MIET bound, estimate-error bound), and says so in one note.
 from __future__ import annotations
 
 import math
+import struct
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -84,11 +86,39 @@ def load(path: str | Path) -> Recording:
     if head != MCAP_MAGIC:
         raise RecordingError(f"{p}: not an MCAP file (no MCAP magic at its start)")
     try:
-        rec = read_recording(p)
+        return read_recording(p)
     except UserError:
         raise
-    except Exception as exc:  # the reader's own errors on a damaged file
+    except Exception as exc:
+        return _read_complete_prefix(p, exc)
+
+
+def complete_prefix(data: bytes) -> int:
+    """Length of the leading run of whole MCAP records (opcode u8, length u64, body)."""
+    pos = len(MCAP_MAGIC)
+    while pos + 9 <= len(data):
+        (length,) = struct.unpack_from("<Q", data, pos + 1)
+        if pos + 9 + length > len(data):
+            break
+        pos += 9 + length
+    return pos
+
+
+def _read_complete_prefix(p: str, exc: Exception) -> Recording:
+    """Read the whole records of a file cut inside one (the reader fails on a partial
+    record header: it raises struct.error, not the EOF it handles)."""
+    data = Path(p).read_bytes()
+    end = complete_prefix(data)
+    if end <= len(MCAP_MAGIC):
         raise RecordingError(f"{p}: not a readable recording ({exc})") from None
+    with tempfile.TemporaryDirectory() as tmp:
+        cut = Path(tmp) / "prefix.mcap"
+        cut.write_bytes(data[:end])
+        try:
+            rec = read_recording(cut)
+        except Exception as again:
+            raise RecordingError(f"{p}: not a readable recording ({again})") from None
+    rec.path, rec.truncated = p, True
     return rec
 
 

@@ -64,7 +64,7 @@ def evaluate(agents: list[AgentMetrics], spread: dict, rates: dict, miet: dict[i
         out.append(_claim("event_density", "events are denser during the attack than after it",
                           rates["during_attack"] > rates["after_attack"], rates))
     est = {a.id: {"max_error": a.max_estimation_error, "bound_psi_td": bound_estimate.get(a.id)}
-           for a in attacked if a.max_estimation_error is not None}
+           for a in attacked if a.max_estimation_error is not None and a.id in bound_estimate}
     if est:
         out.append(_claim("estimate_bound", "||u^a - uahat|| <= psi t_d in defense mode "
                           "(Remark attack_estimate_error_bound)",

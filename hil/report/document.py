@@ -60,12 +60,14 @@ def num(v: object, fmt: str = "{:.4g}", scale: float = 1.0) -> str:
 
 
 def compact(obj: object, depth: int = 0) -> str:
-    """A claim's measured values on one line: ``1: 0.547, 2: 0.308`` or ``final: 0.1``."""
+    """A claim's measured values on one line: ``delay_s: 1=0.547, 2=0.308; ...``."""
     if isinstance(obj, dict):
         if not obj:
             return "none"
-        return ", ".join(f"{k}: {compact(v, depth + 1)}" for k, v in obj.items()) if depth < 1 \
-            else "(" + ", ".join(f"{k} {compact(v, depth + 1)}" for k, v in obj.items()) + ")"
+        if depth == 0:
+            return "; ".join(f"{k}: {compact(v, 1)}" for k, v in obj.items())
+        inner = ", ".join(f"{k}={compact(v, depth + 1)}" for k, v in obj.items())
+        return inner if depth == 1 else f"({inner})"
     if isinstance(obj, list | tuple):
         items = [compact(v, depth + 1) for v in obj[:6]]
         more = f", ... ({len(obj)})" if len(obj) > 6 else ""

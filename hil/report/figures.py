@@ -17,9 +17,12 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
 from hil.net.codec import STATUS_FIELDS
 from hil.report.analysis import Analysis
+from hil.report.jitter import parse_t0_ns, plant_lateness_samples
+from hil.report.latency import LINKS, end_to_end_samples, latency_ms
 from hil.report.metrics import F, spread_series
 
 Array = np.ndarray
@@ -170,7 +173,7 @@ def fig_passivity(a: Analysis) -> Figure | None:
     bot.fill_between(t, 0, 1, where=violated, transform=bot.get_xaxis_transform(),
                      color=ALARM_COLOR, alpha=0.15, lw=0,
                      label=r"inequality violated ($u^T\hat y < \dot S$)")
-    bot.set_ylabel("power")
+    bot.set_ylabel(r"$\dot S$, $u^T\hat y$")
     bot.set_xlabel("time $t$ [s]")
     for panel in (top, bot):
         _shade(panel, row["windows"], "attack" if panel is top else None)
@@ -315,31 +318,75 @@ def _bars(ax, intervals: list, y: float, height: float, end: float, **kw: object
         ax.broken_barh(spans, (y - height / 2, height), **kw)
 
 
+def _log_range(values: list[Array]) -> tuple[float, float] | None:
+    """A log axis range holding every positive value, at least one decade wide."""
+    pos = [v[v > 0] for v in values]
+    pos = [p for p in pos if p.size]
+    if not pos:
+        return None
+    lo, hi = min(p.min() for p in pos) / 1.5, max(p.max() for p in pos) * 1.5
+    if hi / lo < 10:
+        mid = np.sqrt(lo * hi)
+        lo, hi = mid / np.sqrt(10), mid * np.sqrt(10)
+    return lo, hi
+
+
+def _plain_log_axis(axis) -> None:
+    """Log ticks at 1, 2, 5 x 10^k labelled as plain numbers (0.2, 1, 50)."""
+    axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    axis.set_major_formatter(FuncFormatter(lambda x, _pos: f"{x:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def _log_hist(panel, values_ms: Array, color: str,
+              span: tuple[float, float] | None = None) -> None:
+    """Histogram on a log time axis: robust to outliers decades above the bulk; p50 and
+    p99 marked; values <= 0 (clock skew) cannot be placed and are counted in the corner."""
+    v = np.asarray(values_ms, dtype=float)
+    pos = v[v > 0]
+    span = span or _log_range([v])
+    if span is not None and pos.size:
+        panel.hist(pos, bins=np.geomspace(*span, 60), color=color, alpha=0.75)
+        for q, ls, lab in ((50, "-", "p50"), (99, "--", "p99")):
+            panel.axvline(np.percentile(v, q, method="inverted_cdf"), color="k", ls=ls, lw=0.8,
+                          label=lab)
+        panel.set_xscale("log")
+        panel.set_xlim(*span)
+        _plain_log_axis(panel.xaxis)
+        panel.set_yscale("log")
+        panel.set_ylim(bottom=0.7)
+    if pos.size < v.size:
+        panel.text(0.02, 0.95, f"{v.size - pos.size} at <= 0 ms", transform=panel.transAxes,
+                   va="top", fontsize=7)
+
+
+def _link_latencies(a: Analysis, key: str) -> Array:
+    parts = [latency_ms(s) for i in a.agents if (s := a.ch.get(f"agent/{i}/{key}")) is not None]
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
 def fig_latency(a: Analysis) -> Figure | None:
     """Histograms of every link's latency and of the end-to-end delay (networked runs)."""
-    lat = a.latency
-    if lat["zero_by_construction"]:
+    if a.latency["zero_by_construction"]:
         return None
-    panels = [(r["link"], r) for r in lat["links"] if r["count"]]
-    e2e = lat["end_to_end"]
-    if e2e["wall"]["count"]:
-        panels.append(("end to end (event tick to applying tick)", e2e["wall"]))
+    panels = [(link.name, _link_latencies(a, link.key)) for link in LINKS]
+    panels = [(t, v) for t, v in panels if v.size]
+    span = _log_range([v for _t, v in panels])
+    e2e = end_to_end_samples(a.ch, a.agents)
+    if e2e.size:
+        panels.append(("end to end, wall clock", e2e))
     if not panels:
         return None
     cols = 3
     rows = -(-len(panels) // cols)
-    fig, ax = _figure(1.9 * rows, rows, cols)
+    fig, ax = _figure(1.9 * rows + 0.3, rows, cols)
     for k, panel in enumerate(ax.flat):
         if k >= len(panels):
             panel.set_visible(False)
             continue
-        title, d = panels[k]
-        h = d["histogram"]
-        edges = np.asarray(h["edges_ms"])
-        panel.stairs(h["counts"], edges, fill=True, color="#1f77b4", alpha=0.7)
-        for q, ls in (("p50_ms", "-"), ("p99_ms", "--")):
-            panel.axvline(d[q], color="k", ls=ls, lw=0.8, label=q.split("_")[0])
-        panel.set_yscale("log")
+        title, v = panels[k]
+        is_e2e = k == len(panels) - 1 and e2e.size > 0
+        _log_hist(panel, v, "#9467bd" if is_e2e else "#1f77b4", None if is_e2e else span)
         panel.set_title(title, fontsize=8)
         panel.set_xlabel("latency [ms]")
         if k % cols == 0:
@@ -351,10 +398,10 @@ def fig_latency(a: Analysis) -> Figure | None:
 def fig_jitter(a: Analysis) -> Figure | None:
     """Tick lateness: per node from health (p50, p99, max) and per plant tick from y."""
     nodes = [n for n in a.jitter["nodes"] if n["lateness_max_ms"] is not None]
-    plant = a.jitter["plant_tick_lateness"]
-    if not nodes and not plant:
+    plant = plant_lateness_samples(a.ch, a.agents, parse_t0_ns(a.run))
+    if not nodes and plant is None:
         return None
-    fig, ax = _figure(2.6, 1, 2 if nodes and plant else 1)
+    fig, ax = _figure(2.6, 1, 2 if nodes and plant is not None else 1)
     panels = iter(ax[0])
     if nodes:
         panel = next(panels)
@@ -363,18 +410,17 @@ def fig_jitter(a: Analysis) -> Figure | None:
                                 (0.0, "lateness_p99_ms", "#ff7f0e"),
                                 (0.27, "lateness_max_ms", "#d62728")):
             panel.bar(x + off, [n[key] or 0.0 for n in nodes], 0.27, color=color,
-                      label=key.split("_")[1])
-        panel.set_xticks(x, [n["node"] for n in nodes], rotation=60, ha="right", fontsize=6.5)
+                      label=f"node {key.split('_')[1]}")
+        panel.set_xticks(x, [n["node"] for n in nodes], rotation=30, ha="right", fontsize=6.5)
         panel.set_yscale("log")
+        _plain_log_axis(panel.yaxis)
         panel.set_ylabel("tick lateness [ms]")
         panel.set_title("(a) per process, health messages", loc="left")
-    if plant:
+    if plant is not None:
         panel = next(panels)
-        h = plant["histogram"]
-        panel.stairs(h["counts"], np.asarray(h["edges_ms"]), fill=True, color="#9467bd",
-                     alpha=0.7)
-        panel.axvline(a.tick_s * 1e3, color="k", ls=":", lw=0.9, label="one tick")
-        panel.set_yscale("log")
+        tick_ms = a.tick_s * 1e3
+        _log_hist(panel, plant, "#9467bd", _log_range([plant, np.array([tick_ms])]))
+        panel.axvline(tick_ms, color="k", ls=":", lw=0.9, label="one tick")
         panel.set_xlabel("publication lateness of plant ticks [ms]")
         panel.set_ylabel("ticks")
         panel.set_title("(b) every plant tick", loc="left")

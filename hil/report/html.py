@@ -39,10 +39,10 @@ table { border-collapse:collapse; width:100%; font-size:12.5px; margin:6px 0; }
 th, td { border-bottom:1px solid var(--line); padding:4px 7px; text-align:right;
          vertical-align:top; }
 th { background:var(--band); font-weight:600; border-bottom:2px solid var(--ink); }
-td:first-child, th:first-child, td.text { text-align:left; }
+td:first-child, th:first-child, .text { text-align:left; }
 tr:nth-child(even) td { background:#fbfcfd; }
 td.ok { color:var(--ok); font-weight:600; } td.bad { color:var(--bad); font-weight:600; }
-td.na { color:var(--na); }
+td.na { color:var(--na); } td.ok, td.bad, td.na { white-space:nowrap; }
 p.tnote, figcaption { color:var(--mute); font-size:12.5px; margin:4px 0 0; }
 figure { margin:18px 0 26px; } figure img { width:100%; height:auto; display:block;
          border:1px solid var(--line); }
@@ -59,12 +59,13 @@ SECTIONS = (("detection", "Detection"), ("claims", "Claims"), ("figures", "Figur
 
 #: Text columns (left-aligned) of the tables that have long prose cells.
 _TEXT_COLS = {"statement", "measured", "key", "metric", "node", "kind", "stage", "measure",
-              "false alarm at [s]"}
+              "false alarm at [s]", "read as", "JSON keys tried", "meaning"}
 
 
 def table_html(t: TableData) -> str:
-    head = "".join(f"<th>{escape(h)}</th>" for h in t.headers)
     text = [h in _TEXT_COLS for h in t.headers]
+    head = "".join(f'<th{" class=text" if x else ""}>{escape(h)}</th>'
+                   for h, x in zip(t.headers, text, strict=True))
     body = []
     for k, r in enumerate(t.rows):
         cells = []
@@ -137,8 +138,9 @@ def _latency_body(a: Analysis, figs: dict[str, str]) -> str:
         parts.append(f'<p class="note">No latency histogram: all {n:,} link messages have '
                      "log_time = publish_time (a simulated run on a virtual clock: zero by "
                      "construction, not a measurement).</p>")
-    parts += [table_html(tables.end_to_end(a)), table_html(tables.stages(a)),
-              figs.get("latency", "")]
+    parts.append(table_html(tables.end_to_end(a)))
+    if not a.latency["zero_by_construction"]:
+        parts += [table_html(tables.stages(a)), figs.get("latency", "")]
     return "".join(parts)
 
 
@@ -147,11 +149,11 @@ def _jitter_body(a: Analysis, figs: dict[str, str]) -> str:
     if not a.jitter["nodes"] and plant is None:
         return ('<p class="note">No jitter data: the recording holds no node/&lt;name&gt;/health '
                 "messages and no run t0 (a simulated run has neither: its clock is virtual)."
-                "</p>")
+                "</p>" + table_html(tables.health_fields()))
     parts = [table_html(tables.jitter(a))] if a.jitter["nodes"] else []
     if plant is not None:
         parts.append(table_html(plant))
-    parts.append(figs.get("jitter", ""))
+    parts += [figs.get("jitter", ""), table_html(tables.health_fields())]
     return "".join(parts)
 
 

@@ -22,6 +22,7 @@ import io
 import json
 import math
 import re
+import struct
 from dataclasses import dataclass
 from datetime import datetime
 
@@ -171,7 +172,8 @@ def _read_stream(data: bytes) -> list[tuple[str, int, bytes]]:
                     nodes[rec.id] = m["name"]
             elif isinstance(rec, Message) and rec.channel_id in nodes:
                 out.append((nodes[rec.channel_id], rec.log_time, bytes(rec.data)))
-    except (McapError, EOFError, ValueError, AssertionError, IndexError, KeyError, RuntimeError):
+    except (McapError, EOFError, ValueError, AssertionError, IndexError, KeyError, RuntimeError,
+            struct.error):
         pass  # a truncated tail: keep what was complete
     out.sort(key=lambda r: r[1])
     return out
@@ -242,40 +244,61 @@ def parse_t0_ns(run_meta: dict[str, str]) -> int | None:
     return int(x) if "t0_ns" in run_meta or x > 1e14 else int(round(x * 1e9))
 
 
+def _plant_lateness(ch: dict[str, Series], agents: list[int],
+                    t0_ns: int) -> dict[int, Array]:
+    """Per plant, ms between each y publication and its tick's deadline t0 + t_sim."""
+    out = {}
+    for i in agents:
+        y = ch.get(f"agent/{i}/y")
+        if y is not None and len(y):
+            out[i] = (y.publish_time - t0_ns - np.round(y.t_sim * 1e9)).astype(float) / 1e6
+    return out
+
+
+def plant_lateness_samples(ch: dict[str, Series], agents: list[int],
+                           t0_ns: int | None) -> Array | None:
+    """Every plant tick's publication lateness in ms (None without t0 or outputs)."""
+    per = _plant_lateness(ch, agents, t0_ns) if t0_ns is not None else {}
+    return np.concatenate(list(per.values())) if per else None
+
+
 def plant_tick_lateness(ch: dict[str, Series], agents: list[int], t0_ns: int | None,
                         tick_s: float) -> dict | None:
     """Lateness of every plant tick's publication against t0 + t_sim, pooled and per plant."""
     if t0_ns is None:
         return None
+    samples = _plant_lateness(ch, agents, t0_ns)
+    if not samples:
+        return None
     per: dict[str, dict] = {}
-    pooled: list[Array] = []
-    for i in agents:
-        y = ch.get(f"agent/{i}/y")
-        if y is None or len(y) == 0:
-            continue
-        late = (y.publish_time - t0_ns - np.round(y.t_sim * 1e9)).astype(float) / 1e6
-        pooled.append(late)
+    for i, late in samples.items():
         per[str(i)] = {**distribution(late), "late_over_one_tick": int(np.sum(
             late > tick_s * 1e3))}
         per[str(i)].pop("histogram", None)
-    if not pooled:
-        return None
-    allv = np.concatenate(pooled)
+    allv = np.concatenate(list(samples.values()))
     return {**distribution(allv), "late_over_one_tick": int(np.sum(allv > tick_s * 1e3)),
             "per_plant": per}
 
 
 def jitter_report(health: list[HealthRecord], unparsable: int, ch: dict[str, Series],
                   agents: list[int], t0_ns: int | None, origin_ns: int, tick_s: float) -> dict:
-    """Every node's health summary (sorted by kind, then name) and the plant tick lateness."""
+    """Every node's health summary (in data-flow order) and the plant tick lateness."""
     by_node: dict[str, list[HealthRecord]] = {}
     for r in health:
         by_node.setdefault(r.node, []).append(r)
     nodes = [node_summary(n, rs, origin_ns) for n, rs in by_node.items()]
-    nodes.sort(key=lambda d: (d["kind"], _natural(d["node"])))
+    nodes.sort(key=lambda d: (_flow_rank(d["kind"]), d["kind"], _natural(d["node"])))
     return {"fields_read": [f.name for f in HEALTH_FIELDS], "health_messages": len(health),
             "unparsable_health_messages": unparsable, "nodes": nodes,
             "plant_tick_lateness": plant_tick_lateness(ch, agents, t0_ns, tick_s)}
+
+
+#: Process kinds in the order of the data flow (others follow, by name).
+KIND_ORDER = ("plant", "gateway", "controller", "attacker", "recorder", "router")
+
+
+def _flow_rank(kind: str) -> int:
+    return KIND_ORDER.index(kind) if kind in KIND_ORDER else len(KIND_ORDER)
 
 
 def _natural(name: str) -> tuple:

@@ -234,6 +234,17 @@ def end_to_end(ch: dict[str, Series], agents: list[int], tick_s: float) -> dict:
     }
 
 
+def end_to_end_samples(ch: dict[str, Series], agents: list[int]) -> Array:
+    """Wall-clock ms between each event's plant tick and its applying tick (all agents)."""
+    out = []
+    for i in agents:
+        c = _chain(ch, i)
+        if c is not None:
+            y = c.senders["y_event"]
+            out.append((y.publish[c.idx["y_apply"]] - y.publish[c.idx["y_event"]]) / 1e6)
+    return np.concatenate(out) if out else np.zeros(0)
+
+
 def _max(v: Array) -> float | None:
     return float(np.max(v)) if len(v) else None
 

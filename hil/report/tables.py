@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from hil.report.analysis import Analysis
 from hil.report.document import compact, num
+from hil.report.jitter import HEALTH_FIELDS
 from hil.report.latency import QUANTILES
 
 
@@ -44,7 +45,8 @@ def detection(a: Analysis) -> TableData:
     rows = []
     for r in a.summary["agents"]:
         rows.append([
-            str(r["id"]), num(r["attacked"]), _s(r["attack_onset_s"]), _s(r["detected_at_s"]),
+            str(r["id"]), num(r["attacked"]), _s(r["armed_at_s"]), _s(r["attack_onset_s"]),
+            _s(r["detected_at_s"]),
             _ms(r["detection_delay_s"]), str(r["false_alarms"]), _times(r["false_alarm_times_s"]),
             _back_to_normal(r),
             str(len(r["missed_windows"])) if r["attacked"] else "-",
@@ -52,9 +54,11 @@ def detection(a: Analysis) -> TableData:
             num(r.get("miet_bound_s"), "{:.3f}", 1e3), num(r["max_estimation_error"], "{:.2f}")])
     return TableData(
         "Detection per agent",
-        ["agent", "attacked", "onset [s]", "detected at [s]", "delay [ms]", "false alarms",
+        ["agent", "attacked", "armed at [s]", "onset [s]", "detected at [s]", "delay [ms]",
+         "false alarms",
          "false alarm at [s]", "back to normal [s]", "missed windows", "events",
          "min IET [ms]", "MIET bound [ms]", "max |ua - uahat|"], rows,
+        "Armed: the detector starts checking (observer converged, Assumption assum_obs). "
         "Onset: first non-zero true injection (truth/<i>/ua). Detected: first alarm inside an "
         "attack window; delay from that window's start. Back to normal: the end of the defense "
         "mode the detection opened ('-': defense mode never entered).")
@@ -82,11 +86,9 @@ def latency(a: Analysis) -> TableData:
         rows.append([r["link"], r["key"], str(r["count"]), str(r.get("lost", 0)),
                      num(r.get("loss_ratio"), "{:.2%}"), str(r.get("duplicates", 0)),
                      str(r.get("reordered", 0)), *_quantile_cells(r)])
-    note = ("Simulated run: log_time = publish_time = the virtual tick time, so every "
-            "latency is zero by construction (no network in the reference)."
-            if a.latency["zero_by_construction"] else
-            "Latency = recorder receive time - sender send time; loss = sequence gaps "
-            "between the first and last message received from each sender.")
+    note = ("Latency = recorder receive time - sender send time (percentiles: nearest "
+            "rank); loss = sequence gaps between the first and last message received from "
+            "each sender.")
     return TableData("Latency and loss per link (all agents)",
                      ["link", "key", "received", "lost", "loss", "duplicates", "reordered",
                       "p50 [ms]", "p90 [ms]", "p99 [ms]", "max [ms]"], rows, note)
@@ -129,6 +131,17 @@ def jitter(a: Analysis) -> TableData:
                       "msgs out", "rejections"], rows,
                      "p50: median of the health windows' p50; p99, max: worst window. "
                      "Counters are totals over the run (restarts added up).")
+
+
+def health_fields() -> TableData:
+    """The health JSON contract, printed where a reader of the jitter table needs it."""
+    meaning = {"duration": "ms (from a _ns/_us/_ms/_s suffix; none: s)",
+               "counter": "cumulative count (restarts added up)", "text": "string"}
+    rows = [[f.name, ", ".join(f.stems), meaning[f.kind] + (
+        "; an object of parts is summed" if f.parts else "")] for f in HEALTH_FIELDS]
+    return TableData("Health fields read from node/<name>/health (JSON; any may be missing)",
+                     ["field", "JSON keys tried", "read as"], rows,
+                     "Nested objects are flattened with '_' before the look-up.")
 
 
 def plant_lateness(a: Analysis) -> TableData | None:

@@ -1,0 +1,146 @@
+"""``hil report``: its files, a self-contained page, truncated and foreign inputs, --against."""
+
+from __future__ import annotations
+
+import json
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from hil.cli.main import main
+from hil.cli.report import default_out_dir, report
+from tests.report import synth
+from tests.report.conftest import Synthetic
+
+#: Attributes through which a page can pull in something from outside itself.
+URL_ATTRS = {"src", "href", "srcset", "action", "data", "poster", "xlink:href", "formaction",
+             "background", "cite", "manifest"}
+FOREIGN_TAGS = {"script", "link", "iframe", "object", "embed", "base", "audio", "video",
+                "source", "track"}
+
+
+class _Refs(HTMLParser):
+    def __init__(self) -> None:
+        super().__init__()
+        self.urls: list[str] = []
+        self.tags: set[str] = set()
+        self.styles: list[str] = []
+        self._in_style = False
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        self.tags.add(tag)
+        self._in_style = tag == "style"
+        self.urls += [v or "" for k, v in attrs if k in URL_ATTRS]
+        self.styles += [v or "" for k, v in attrs if k == "style"]
+
+    def handle_data(self, data: str) -> None:
+        if self._in_style:
+            self.styles.append(data)
+
+
+def run_report(*args: str) -> str:
+    res = CliRunner().invoke(report, list(args))
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    return res.output
+
+
+def test_files_of_a_report(synthetic_report: Path) -> None:
+    doc = json.loads((synthetic_report / "report.json").read_text())
+    assert set(doc["figures"]) >= {"outputs", "passivity", "attack_estimate", "events",
+                                   "inter_event", "modes", "latency", "jitter"}
+    for name in doc["figures"].values():
+        assert (synthetic_report / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert doc["summary"]["scenario"] == "synthetic_pair"
+    assert doc["latency"]["end_to_end"]["ticks"]["p50_ticks"] == 2
+
+
+def test_page_references_nothing_outside_itself(synthetic_report: Path) -> None:
+    page = (synthetic_report / "report.html").read_text()
+    refs = _Refs()
+    refs.feed(page)
+    assert refs.urls, "the page has its figures inline"
+    outside = [u for u in refs.urls if not (u.startswith("data:image/png;base64,")
+                                            or u.startswith("#"))]
+    assert outside == []
+    assert not refs.tags & FOREIGN_TAGS
+    css = " ".join(refs.styles).lower()
+    assert "url(" not in css and "@import" not in css
+    assert sum(u.startswith("data:") for u in refs.urls) == len(
+        json.loads((synthetic_report / "report.json").read_text())["figures"])
+
+
+def test_json_to_stdout(synthetic: Synthetic, tmp_path: Path) -> None:
+    out = run_report(str(synthetic.path), "-o", str(tmp_path), "--json")
+    doc = json.loads(out)
+    assert doc["recording"]["messages"] == synthetic.expected.messages
+    assert (tmp_path / "report.html").exists()
+
+
+def test_default_directory_is_next_to_the_recording(tmp_path: Path) -> None:
+    assert default_out_dir(str(tmp_path / "run.mcap")) == tmp_path / "run_report"
+
+
+def test_truncated_recording_still_reports(tmp_path: Path) -> None:
+    whole = tmp_path / "whole.mcap"
+    synth.write(whole, chunk_size=16 << 10)
+    cut = tmp_path / "cut.mcap"
+    data = whole.read_bytes()
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    output = run_report(str(cut), "-o", str(tmp_path / "rep"))
+    doc = json.loads((tmp_path / "rep" / "report.json").read_text())
+    r = doc["recording"]
+    assert r["truncated"] is True
+    assert 0 < r["messages"] < synth.TICKS * 12
+    assert 0.2 < r["recovered_fraction"] < 1.0
+    assert any("truncated" in n for n in doc["notes"])
+    assert "truncated" in output
+    assert "truncated" in (tmp_path / "rep" / "report.html").read_text()
+    assert "outputs" in doc["figures"]
+
+
+def test_unparsable_scenario_gives_a_report_without_designs(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    synth.write(path, scenario_text="name = [broken")
+    run_report(str(path), "-o", str(tmp_path / "rep"))
+    doc = json.loads((tmp_path / "rep" / "report.json").read_text())
+    assert len(doc["notes"]) == 1 and "scenario" in doc["notes"][0]
+    assert all(a["miet_bound_s"] is None for a in doc["summary"]["agents"])
+    assert doc["summary"]["agents"][0]["detected_at_s"] == pytest.approx(0.47)
+
+
+def test_against_pairs_defense_with_no_defense(synthetic: Synthetic, tmp_path: Path) -> None:
+    other = tmp_path / "nodef.mcap"
+    synth.write(other, defense=False)
+    output = run_report(str(synthetic.path), "-o", str(tmp_path / "rep"), "--against",
+                        str(other))
+    doc = json.loads((tmp_path / "rep" / "report.json").read_text())
+    cmp = doc["comparison"]
+    assert [s["title"] for s in cmp["sections"]] == ["Detection", "Output spread", "Events",
+                                                     "Latency", "Claims"]
+    rows = {r["metric"]: r for s in cmp["sections"] for r in s["rows"]}
+    assert rows["agent 1 detection delay [ms]"]["this"] == pytest.approx(70)
+    assert rows["agent 1 detection delay [ms]"]["delta"] == pytest.approx(0)
+    assert rows["gateway -> controller p50 [ms]"]["delta"] == pytest.approx(0)
+    assert "defense_helps" in {c["id"] for c in doc["summary"]["claims"]}
+    assert "compare_spread" in doc["figures"]
+    assert "delta (this - other)" in output
+
+
+@pytest.mark.parametrize("content", [b"", b"hello, not a recording\n", b"\x89MCAP0\r\n"])
+def test_foreign_files_are_one_line_errors(tmp_path: Path, capsys, content: bytes) -> None:
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(content)
+    with pytest.raises(SystemExit) as exc:
+        main(["report", str(bad), "-o", str(tmp_path / "rep")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("hil: error: ") and str(bad) in err and "\n" not in err
+
+
+def test_missing_file_is_a_one_line_error(tmp_path: Path, capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["report", str(tmp_path / "absent.mcap")])
+    assert exc.value.code == 2
+    assert "cannot be read" in capsys.readouterr().err
