@@ -118,15 +118,28 @@ def no_gc() -> Iterator[None]:
             gc.enable()
 
 
-def interleaved(cases: dict[str, Callable[[int], None]], batch: int, rounds: int,
-                budget_s: float) -> dict[str, float]:
-    """Median seconds per call of each case, batches of the cases alternating.
+def loop_timer(op: Callable[[], object]) -> Callable[[int], float]:
+    """A case for ``interleaved``: call ``op`` n times, return the elapsed seconds."""
 
-    Each case is ``f(n)``: do the operation n times. Alternating short batches (A B A B ...)
-    exposes ours and the baseline to the same machine load, which is what makes the ratio
-    meaningful on a shared machine; the median drops batches hit by a burst of other work.
-    Stops after ``rounds`` rounds or ``budget_s`` seconds, whichever comes first (at least
-    one round).
+    def run(n: int) -> float:
+        t0 = time.perf_counter()
+        for _ in range(n):
+            op()
+        return time.perf_counter() - t0
+
+    return run
+
+
+def interleaved(cases: dict[str, Callable[[int], float]], batch: int, rounds: int,
+                budget_s: float) -> dict[str, float]:
+    """Median seconds per operation of each case, batches of the cases alternating.
+
+    Each case is ``f(n) -> seconds``: do the operation n times and return the time its
+    timed part took (so a case can prepare inputs, e.g. signed payloads, untimed).
+    Alternating short batches (A B A B ...) exposes ours and the baseline to the same
+    machine load, which is what makes the ratio meaningful on a shared machine; the median
+    drops batches hit by a burst of other work. Stops after ``rounds`` rounds or once
+    ``budget_s`` seconds have passed (at least three rounds).
     """
     samples: dict[str, list[float]] = {k: [] for k in cases}
     end = time.perf_counter() + budget_s
@@ -135,9 +148,7 @@ def interleaved(cases: dict[str, Callable[[int], None]], batch: int, rounds: int
             f(max(1, batch // 10))
         for r in range(rounds):
             for k, f in cases.items():
-                t0 = time.perf_counter()
-                f(batch)
-                samples[k].append((time.perf_counter() - t0) / batch)
+                samples[k].append(f(batch) / batch)
             if r >= 2 and time.perf_counter() > end:
                 break
     return {k: statistics.median(v) for k, v in samples.items()}
@@ -149,6 +160,60 @@ def percentile(sorted_values: list[float], q: float) -> float:
         return float("nan")
     k = min(len(sorted_values) - 1, max(0, round(q * (len(sorted_values) - 1))))
     return sorted_values[k]
+
+
+_SET_NAMES = ("openblas_set_num_threads", "scipy_openblas_set_num_threads64_",
+              "scipy_openblas_set_num_threads_64_", "openblas_set_num_threads64_")
+
+
+def _openblas_setters() -> list[tuple[Callable[[int], None], Callable[[], int]]]:
+    """(set, get) thread-count functions of every OpenBLAS loaded in this process.
+
+    numpy and scipy wheels each bundle their own OpenBLAS; both are found through
+    /proc/self/maps (Linux). Elsewhere, or with another BLAS, the list is empty.
+    """
+    import ctypes
+
+    try:
+        with open("/proc/self/maps", encoding="utf-8") as f:
+            paths = {ln.split()[-1] for ln in f if "openblas" in ln.lower() and ".so" in ln}
+    except OSError:
+        return []
+    out = []
+    for path in sorted(paths):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in _SET_NAMES:
+            setter = getattr(lib, name, None)
+            getter = getattr(lib, name.replace("set_", "get_"), None)
+            if setter is not None and getter is not None:
+                setter.argtypes, getter.restype = [ctypes.c_int], ctypes.c_int
+                out.append((setter, getter))
+                break
+    return out
+
+
+@contextmanager
+def blas_threads(n: int) -> Iterator[int | None]:
+    """Limit OpenBLAS to n threads inside the block; yields the previous count (or None).
+
+    Why: on a loaded two-core machine, OpenBLAS's second thread competes with every other
+    process, and one 1000 x 1000 matrix-vector product (the simulator's consensus law)
+    swings from 0.15 ms on one thread to 0.3-8 ms on two. OpenBLAS splits a gemv or gemm
+    between threads by output rows and columns, never inside a dot product, so the thread
+    count does not change any result bit (checked on the simulator's traces).
+    """
+    libs = _openblas_setters()
+    before = [get() for _, get in libs]
+    for setter, _ in libs:
+        setter(n)
+    try:
+        yield before[0] if before else None
+    finally:
+        for (setter, _), k in zip(libs, before, strict=True):
+            setter(k)
 
 
 def cpu_model() -> str:
@@ -163,6 +228,31 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def _version(dist: str) -> str | None:
+    """Installed version of a distribution, or None (numba decides the simulator's speed)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _commit() -> str:
+    """The checked-out commit, with "+dirty" when the tree has changes (what was measured)."""
+    import subprocess
+
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    try:
+        head = subprocess.run(["git", "-C", root, "rev-parse", "--short", "HEAD"],
+                              capture_output=True, text=True, timeout=5).stdout.strip()
+        dirty = subprocess.run(["git", "-C", root, "status", "--porcelain", "-uno"],
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return (head or "unknown") + ("+dirty" if dirty else "")
+
+
 def machine() -> dict[str, object]:
     """What a reader needs to judge the absolute figures: cores, CPU, Python, date."""
     import numpy as np  # local: keep ``hil --help`` fast
@@ -173,6 +263,8 @@ def machine() -> dict[str, object]:
         load = float("nan")
     return {
         "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "commit": _commit(),
         "nproc": os.cpu_count(), "cpu": cpu_model(), "python": platform.python_version(),
-        "numpy": np.__version__, "platform": platform.platform(), "loadavg_1min": load,
+        "numpy": np.__version__, "numba": _version("numba"), "platform": platform.platform(),
+        "loadavg_1min": load,
     }

@@ -12,11 +12,14 @@ Baselines, each measured in the same process right next to ours:
   at a time and stepped in a Python loop over agents (the naive implementation, and what N
   network nodes execute between them). Its trajectory is checked against ours (max |dx|).
 
-Timings are the best of a few repeats (noise on a shared machine only ever adds time).
+Timings are the best of a few repeats (noise on a shared machine only ever adds time). The
+suite runs with OpenBLAS on one thread, which changes no result bit and removes the largest
+source of noise at large N (hil.bench.common.blas_threads); one row shows the default.
 """
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -26,7 +29,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from scipy.integrate import solve_ivp
 
-from hil.bench.common import Row, Target, no_gc
+from hil.bench.common import Row, Target, blas_threads, no_gc
 from hil.bench.loops import PerAgentLoop
 from hil.bench.scenarios import generated
 from hil.scenario import assemble, load_scenario
@@ -40,6 +43,8 @@ X_RT_TARGET = Target("ours", ">=", 100.0, "issue 2/7: paper cases >= 100x real t
 N1000_TARGET = Target("ours", ">=", 1.0, "issue 2/7: N = 1000 >= 1x real time at 1 kHz")
 FLAT_TARGET = Target("ratio", "<=", 2.0, "issue 2: cost per agent-step roughly flat in N")
 IVP_RTOL, IVP_ATOL = 1e-6, 1e-9
+#: What OpenBLAS picks by itself (one thread per core).
+DEFAULT_THREADS = os.cpu_count() or 1
 
 
 def scenario_dir() -> Path:
@@ -170,6 +175,8 @@ def scaling_rows(quick: bool) -> list[Row]:
                 rows.append(Row(SUITE, f"N={n} {kind} at 1 kHz", "x RT", xrt, xrt_b,
                                 "per-agent Python loop", "higher", N1000_TARGET,
                                 f"{ours * 1e3:.3g} ms per tick"))
+            if n == min(1000, sizes[-1]) and hetero:
+                rows.append(_threads_row(sim, sc, ours, budget))
             if n == sizes[-1] and hetero:
                 rows.append(_consensus_row(sc))
     big, small = sizes[-1], sizes[-2]
@@ -178,6 +185,15 @@ def scaling_rows(quick: bool) -> list[Row]:
                     f"ours at N={small}", "lower", FLAT_TARGET,
                     "ratio > 1: the cost per agent grows with N"))
     return rows
+
+
+def _threads_row(sim: Simulation, sc: Scenario, one_thread: float, budget: float) -> Row:
+    """The same run with OpenBLAS at its default thread count (the suite runs on one)."""
+    with blas_threads(DEFAULT_THREADS):
+        default, _ = _cost_per_tick(lambda k: sim.run(k * sc.dt, trace=False), budget, 2000)
+    return Row(SUITE, f"N={sc.n} hetero, BLAS default threads", "µs/agent-step",
+               default / sc.n * 1e6, one_thread / sc.n * 1e6, "OpenBLAS on 1 thread", "lower",
+               None, f"{DEFAULT_THREADS} threads; same bits either way")
 
 
 def _consensus_row(sc: Scenario) -> Row:
@@ -201,7 +217,10 @@ def _consensus_row(sc: Scenario) -> Row:
 
 
 def run(quick: bool) -> list[Row]:
+    """Every row of the suite, with OpenBLAS on one thread (see common.blas_threads)."""
     rows: list[Row] = []
-    for name in CASES:
-        rows += paper_case_rows(name, quick)
-    return rows + scaling_rows(quick)
+    with blas_threads(1):
+        for name in CASES:
+            rows += paper_case_rows(name, quick)
+        rows += scaling_rows(quick)
+    return rows
