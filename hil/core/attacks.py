@@ -74,6 +74,24 @@ class AttackSpec:
             return float(rng.uniform(-a, a))
         return a * np.exp(-self.rate * (t - onset)) * np.sin(self.omega * t + self.phase)
 
+    def signals(self, t: Array, onset: float) -> Array:
+        """signal() at every time of ``t`` at once (the same values, vectorised)."""
+        t = np.asarray(t, dtype=float)
+        a = self.amplitude
+        if self.kind == "sine":
+            return a * np.sin(self.omega * t + self.phase) + self.offset
+        if self.kind == "step":
+            return np.full(t.shape, a)
+        if self.kind == "ramp":
+            v = self.slope * (t - onset)
+            return np.clip(v, -abs(a), abs(a)) if a > 0 else v
+        if self.kind == "random":
+            slots = np.maximum(np.floor((t - onset) / self.hold).astype(np.int64), 0)
+            vals = {int(s): float(np.random.default_rng([self.seed, self.agent, int(s)]).uniform(
+                -a, a)) for s in np.unique(slots)}
+            return np.array([vals[int(s)] for s in slots])
+        return a * np.exp(-self.rate * (t - onset)) * np.sin(self.omega * t + self.phase)
+
     def vector(self, t: float, onset: float, p: int) -> Array:
         """The injection on the agent's p actuator channels (all, unless ``channels``)."""
         out = np.zeros(p)
@@ -101,6 +119,28 @@ class AttackSchedule:
             return None
         end = a.stop if a.when == "time" else on + a.duration
         return on, end
+
+    @property
+    def time_only(self) -> bool:
+        """Whether every attack is scheduled on time alone (no measured condition)."""
+        return all(a.when == "time" for a in self.attacks)
+
+    def inject_many(self, t: Array) -> Array:
+        """u^a at every time of ``t``, shape (len(t), n, p); only for time-only schedules."""
+        if not self.time_only:
+            raise ValueError("condition-triggered attacks need the outputs tick by tick")
+        t = np.asarray(t, dtype=float)
+        ua = np.zeros((len(t), self.n, self.p))
+        for a in self.attacks:
+            on, end = a.start, a.stop
+            mask = (t >= on) & (t < end)
+            if not mask.any():
+                continue
+            vals = np.zeros(len(t))
+            vals[mask] = a.signals(t[mask], on)
+            idx = list(a.channels) if a.channels else list(range(self.p))
+            ua[:, a.agent, idx] += vals[:, None]
+        return ua
 
     def inject(self, t: float, y: Array | None = None) -> Array:
         """u^a of every agent at time t, shape (n, p). ``y`` (n, p) feeds condition triggers."""

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.core.batch import dot
+from hil.core.jit import jit
 
 Array = np.ndarray
 
@@ -49,6 +49,72 @@ class DetectorTerms:
     armed: Array
 
 
+@jit
+def detector_step(u_obs, yhat, xhat, xdot, innovation, params, state, out):
+    """One tick of the passivity test for every agent (see the module docstring).
+
+    params = (form, W, dt, margin, arm_tol, arm_hold, confirm), form 0 instantaneous and 1
+    windowed; state = (armed, calm, streak, supply_cum, storage, filled, k, cum) is updated
+    in place; out = (S, dS, supply, statistic, violation, flag).
+    """
+    form, W, dt, margin, arm_tol, arm_hold, confirm = params
+    armed, calm, streak, supply_cum, storage, filled, kk, cum = state
+    S, dS, supply, stat, violation, flag = out
+    n, m = xhat.shape
+    p = yhat.shape[1]
+    slot = kk[0] % (W + 1)
+    if form == 1:
+        kk[0] += 1
+    old = kk[0] % (W + 1)
+    for k in range(n):
+        s = 0.0
+        ds = 0.0
+        for j in range(m):
+            s += xhat[k, j] * xhat[k, j]
+            ds += xhat[k, j] * xdot[k, j]
+        s *= 0.5
+        w = 0.0
+        e = 0.0
+        for j in range(p):
+            w += u_obs[k, j] * yhat[k, j]
+            e += innovation[k, j] * innovation[k, j]
+        S[k], dS[k], supply[k] = s, ds, w
+        full = True
+        if form == 0:
+            st = w - ds
+        else:
+            # Supplied energy over ticks k-W+1..k minus the rise of stored energy S_k - S_{k-W}.
+            cum[k] += w * dt
+            supply_cum[slot, k] = cum[k]
+            storage[slot, k] = s
+            if filled[k] < W + 1:
+                filled[k] += 1
+            st = (cum[k] - supply_cum[old, k]) - (s - storage[old, k])
+            full = filled[k] > W
+        stat[k] = st
+        holds = st >= -margin[k]
+        if full and holds and np.sqrt(e) <= arm_tol[k]:
+            calm[k] += 1
+        else:
+            calm[k] = 0
+        if calm[k] >= arm_hold:
+            armed[k] = True
+        v = armed[k] and not holds
+        violation[k] = v
+        streak[k] = streak[k] + 1 if v else 0
+        flag[k] = streak[k] >= confirm
+
+
+@jit
+def detector_disarm(state, mask):
+    armed, calm, streak = state[0], state[1], state[2]
+    for k in range(armed.shape[0]):
+        if mask[k]:
+            armed[k] = False
+            calm[k] = 0
+            streak[k] = 0
+
+
 class PassivityDetector:
     """N detectors sharing a form; margins and arming constants are arrays of shape (N,)."""
 
@@ -56,57 +122,34 @@ class PassivityDetector:
                  arm_tol: Array, arm_hold_ticks: int, confirm_ticks: int = 1) -> None:
         if form not in FORMS:
             raise ValueError(f"unknown detector form {form!r}; use one of {FORMS}")
-        self.dt = dt
+        self.n = n
         self.form = form
-        self.W = max(1, int(window_ticks))
-        self.margin = np.broadcast_to(np.asarray(margin, dtype=float), (n,)).copy()
-        self.arm_tol = np.broadcast_to(np.asarray(arm_tol, dtype=float), (n,)).copy()
-        self.arm_hold = max(1, int(arm_hold_ticks))
-        self.confirm = max(1, int(confirm_ticks))
-        self.armed = np.zeros(n, dtype=bool)
-        self.calm = np.zeros(n, dtype=np.int64)
-        self.streak = np.zeros(n, dtype=np.int64)
-        # Ring buffers for the windowed form: supply integral and storage, W + 1 samples.
-        self._supply_cum = np.zeros((self.W + 1, n))
-        self._storage = np.zeros((self.W + 1, n))
-        self._filled = np.zeros(n, dtype=np.int64)
-        self._k = 0
-        self._cum = np.zeros(n)
+        W = max(1, int(window_ticks))
+        vec = lambda v: np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy()  # noqa: E731
+        self.params = (FORMS.index(form), W, float(dt), vec(margin), vec(arm_tol),
+                       max(1, int(arm_hold_ticks)), max(1, int(confirm_ticks)))
+        self.state = (np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.int64),
+                      np.zeros(n, dtype=np.int64), np.zeros((W + 1, n)), np.zeros((W + 1, n)),
+                      np.zeros(n, dtype=np.int64), np.zeros(1, dtype=np.int64), np.zeros(n))
+
+    @property
+    def armed(self) -> Array:
+        return self.state[0]
 
     def disarm(self, mask: Array) -> None:
-        """Forget the arming and the window of the agents in ``mask`` (e.g. after a restart)."""
-        self.armed[mask] = False
-        self.calm[mask] = 0
-        self.streak[mask] = 0
+        """Forget the arming of the agents in ``mask`` (e.g. after returning to normal)."""
+        detector_disarm(self.state, np.asarray(mask, dtype=np.bool_))
+
+    def new_out(self) -> tuple:
+        n = self.n
+        return (np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+                np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_))
 
     def step(self, u_obs: Array, yhat: Array, xhat: Array, xhat_dot: Array,
              innovation: Array) -> DetectorTerms:
         """Evaluate the passivity inequality for one tick."""
-        S = 0.5 * dot(xhat, xhat)
-        dS = dot(xhat, xhat_dot)
-        supply = dot(u_obs, yhat)
-        if self.form == "instantaneous":
-            stat, full = supply - dS, np.ones_like(self.armed)
-        else:
-            stat, full = self._window(S, supply)
-        holds = stat >= -self.margin
-        calm = full & holds & (np.linalg.norm(innovation, axis=1) <= self.arm_tol)
-        self.calm = np.where(calm, self.calm + 1, 0)
-        self.armed |= self.calm >= self.arm_hold
-        violation = self.armed & ~holds
-        self.streak = np.where(violation, self.streak + 1, 0)
-        flag = self.streak >= self.confirm
-        return DetectorTerms(S, dS, supply, stat, violation, flag, self.armed.copy())
-
-    def _window(self, S: Array, supply: Array) -> tuple[Array, Array]:
-        """Dissipation over the last W ticks, and which agents have a full window."""
-        self._cum = self._cum + supply * self.dt
-        slot = self._k % (self.W + 1)
-        self._supply_cum[slot] = self._cum
-        self._storage[slot] = S
-        self._k += 1
-        old = self._k % (self.W + 1)
-        self._filled = np.minimum(self._filled + 1, self.W + 1)
-        # Supplied energy over ticks k-W+1..k minus the rise of stored energy S_k - S_{k-W}.
-        stat = (self._cum - self._supply_cum[old]) - (S - self._storage[old])
-        return stat, self._filled > self.W
+        out = self.new_out()
+        c = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
+        detector_step(c(u_obs), c(yhat), c(xhat), c(xhat_dot), c(innovation), self.params,
+                      self.state, out)
+        return DetectorTerms(*out, self.armed.copy())

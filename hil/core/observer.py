@@ -12,10 +12,29 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hil.core.batch import matvec, pad_stack
+from hil.core.batch import pad_stack
+from hil.core.jit import jit, mv, mv_add
 from hil.core.model import AgentModel, zoh
 
 Array = np.ndarray
+
+
+@jit
+def observer_derivative(A, B, H, xhat, u_obs, innovation, out):
+    """Right side of (observer): A xhat + B u_obs + H (ybar - yhat), for every agent."""
+    mv(A, xhat, out)
+    mv_add(B, u_obs, out)
+    mv_add(H, innovation, out)
+
+
+@jit
+def observer_step(Ad, Bu, By, xhat, u_obs, ybar):
+    """xhat <- Ad xhat + Bu u_obs + By ybar, in place (exact ZOH of (observer))."""
+    tmp = np.empty_like(xhat)
+    mv(Ad, xhat, tmp)
+    mv_add(Bu, u_obs, tmp)
+    mv_add(By, ybar, tmp)
+    xhat[:, :] = tmp
 
 
 class Observer:
@@ -35,14 +54,25 @@ class Observer:
         self.H = pad_stack(list(H), self.M, P)
         self.xhat = np.zeros((len(models), self.M))
 
+    def params(self) -> tuple:
+        return (self.A, self.B, self.H, self.C, self.Ad, self.Bu, self.By)
+
     def output(self) -> Array:
         """yhat = C xhat."""
-        return matvec(self.C, self.xhat)
+        y = np.empty((self.xhat.shape[0], self.P))
+        mv(self.C, self.xhat, y)
+        return y
 
     def derivative(self, u_obs: Array, innovation: Array) -> Array:
         """Right side of (observer) at the current state, with u_obs = u + uahat."""
-        return matvec(self.A, self.xhat) + matvec(self.B, u_obs) + matvec(self.H, innovation)
+        out = np.empty_like(self.xhat)
+        observer_derivative(self.A, self.B, self.H, self.xhat, _c(u_obs), _c(innovation), out)
+        return out
 
     def step(self, u_obs: Array, ybar: Array) -> None:
         """Advance one tick holding u_obs = u + uahat and ybar."""
-        self.xhat = matvec(self.Ad, self.xhat) + matvec(self.Bu, u_obs) + matvec(self.By, ybar)
+        observer_step(self.Ad, self.Bu, self.By, self.xhat, _c(u_obs), _c(ybar))
+
+
+def _c(a: Array) -> Array:
+    return np.ascontiguousarray(a, dtype=float)

@@ -6,10 +6,29 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hil.core.batch import matvec, pad_stack, pad_vectors
+from hil.core.batch import pad_stack, pad_vectors
+from hil.core.jit import jit, mv
 from hil.core.model import AgentModel, zoh
 
 Array = np.ndarray
+
+
+@jit
+def plant_step(Ad, Bd, x, uc):
+    """x <- Ad x + Bd u^c for every agent, in place (u^c held over the tick: exact ZOH)."""
+    n, M = x.shape
+    P = uc.shape[1]
+    tmp = np.empty(M)
+    for k in range(n):
+        for i in range(M):
+            s = 0.0
+            for j in range(M):
+                s += Ad[k, i, j] * x[k, j]
+            for j in range(P):
+                s += Bd[k, i, j] * uc[k, j]
+            tmp[i] = s
+        for i in range(M):
+            x[k, i] = tmp[i]
 
 
 class PlantBank:
@@ -26,8 +45,10 @@ class PlantBank:
 
     def output(self) -> Array:
         """y = C x, shape (N, p)."""
-        return matvec(self.C, self.x)
+        y = np.empty((self.x.shape[0], self.P))
+        mv(self.C, self.x, y)
+        return y
 
     def step(self, uc: Array) -> None:
         """Advance one tick with the compromised input u^c = u + u^a of (attack_ip)."""
-        self.x = matvec(self.Ad, self.x) + matvec(self.Bd, uc)
+        plant_step(self.Ad, self.Bd, self.x, np.ascontiguousarray(uc, dtype=float))

@@ -12,7 +12,28 @@ from __future__ import annotations
 
 import numpy as np
 
+from hil.core.jit import jit
+
 Array = np.ndarray
+
+
+@jit
+def trigger_step(y, ybar, eta, primed, lhs_gain, omega, dc1, decay, inflow, fired):
+    """One tick of (event_cond) and (aux) for every agent, in place; ``fired`` is set."""
+    n, p = y.shape
+    for k in range(n):
+        e2 = 0.0
+        for j in range(p):
+            d = ybar[k, j] - y[k, j]
+            e2 += d * d
+        f = (lhs_gain[k] * e2 >= dc1[k] * eta[k] + omega[k]) or not primed[k]
+        fired[k] = f
+        if f:
+            for j in range(p):
+                ybar[k, j] = y[k, j]
+            primed[k] = True
+            e2 = 0.0
+        eta[k] = decay[k] * eta[k] + inflow[k] * e2
 
 
 class EventTrigger:
@@ -20,25 +41,26 @@ class EventTrigger:
 
     def __init__(self, gamma: Array, beta_phi2: Array, epsilon: Array, c1: Array, c2: Array,
                  d: Array, dt: float, eta0: Array, p: int) -> None:
-        self.lhs_gain = np.asarray(gamma) + np.asarray(d) * np.asarray(c2)
-        self.omega = np.asarray(epsilon) - np.asarray(beta_phi2)
-        self.dc1 = np.asarray(d) * np.asarray(c1)
+        f = lambda v: np.ascontiguousarray(v, dtype=float)  # noqa: E731
+        self.lhs_gain = f(np.asarray(gamma) + np.asarray(d) * np.asarray(c2))
+        self.omega = f(np.asarray(epsilon) - np.asarray(beta_phi2))
+        self.dc1 = f(np.asarray(d) * np.asarray(c1))
         c1 = np.asarray(c1, dtype=float)
-        self.decay = np.exp(-c1 * dt)
-        self.inflow = np.asarray(c2) * (1.0 - self.decay) / c1
+        self.decay = f(np.exp(-c1 * dt))
+        self.inflow = f(np.asarray(c2) * (1.0 - self.decay) / c1)
         self.eta = np.array(eta0, dtype=float)
         self.ybar = np.zeros((len(self.omega), p))
-        self.primed = np.zeros(len(self.omega), dtype=bool)
+        self.primed = np.zeros(len(self.omega), dtype=np.bool_)
+
+    def params(self) -> tuple:
+        return (self.lhs_gain, self.omega, self.dc1, self.decay, self.inflow)
 
     def step(self, y: Array) -> Array:
         """Feed the outputs of one tick; returns the boolean mask of agents that fire.
 
         The first sample of every agent always fires (there is no ybar yet).
         """
-        e2 = np.sum((self.ybar - y) ** 2, axis=1)
-        fire = (self.lhs_gain * e2 >= self.dc1 * self.eta + self.omega) | ~self.primed
-        self.ybar[fire] = y[fire]
-        self.primed |= fire
-        e2 = np.where(fire, 0.0, e2)
-        self.eta = self.decay * self.eta + self.inflow * e2
-        return fire
+        fired = np.empty(len(self.omega), dtype=np.bool_)
+        trigger_step(np.ascontiguousarray(y, dtype=float), self.ybar, self.eta, self.primed,
+                     *self.params(), fired)
+        return fired

@@ -1,9 +1,13 @@
-"""Drive the core objects of every agent on a virtual clock, one tick at a time.
+"""Drive the core objects of every agent on a virtual clock.
 
 One tick k (t = k dt) mirrors the networked data flow of DESIGN.md:
 plant output y_k -> gateway trigger (event: ybar <- y_k) -> controller (observer, detector,
 estimator, switching law, u_k) -> attacker (u^c_k = u_k + u^a(t_k)) -> plant step with u^c_k.
 Neighbours' yhat are those of the same tick (no network delay in the reference).
+
+Two paths run the same compiled core kernels: a compiled loop over chunks of ticks (fast;
+every schedule that depends on time alone), and a Python loop over ticks through the core
+classes (condition-triggered attacks, which need the outputs tick by tick).
 """
 
 from __future__ import annotations
@@ -12,11 +16,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hil.core.controller import consensus_input
+from hil.core.controller import Consensus, consensus_apply, controller_step
+from hil.core.jit import jit, mv
+from hil.core.plant import plant_step
+from hil.core.trigger import trigger_step
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
 
 Array = np.ndarray
+CHUNK = 2000
+
+FLOATS = ("y", "x", "yhat", "u", "uc", "ua", "uahat", "S", "dS", "supply", "statistic")
+BOOLS = ("event", "alarm", "detected", "armed", "violation")
 
 
 @dataclass
@@ -44,6 +55,59 @@ class Trace:
     meta: dict = field(default_factory=dict)
 
 
+@jit
+def run_ticks(k0, ua, plant, trig, trig_state, cons, ctrl, ctrl_out, buf, record):
+    """Ticks k0 .. k0 + len(ua) - 1 of the closed loop (see the module docstring).
+
+    buf holds the trace arrays (written at row k - k0 when ``record``), in the order
+    (y, x, yhat, u, uc, ua, uahat, S, dS, supply, statistic, event, alarm, detected,
+    armed, violation, mode).
+    """
+    Ad, Bd, C, x = plant
+    ybar, eta, primed = trig_state
+    K, indptr, indices, data = cons
+    (obs, xhat, est, est_state, det_params, det_state, law_params, law_state,
+     defense_enabled) = ctrl
+    u, yhat, uahat_used, mode, S, dS, supply, stat, viol, flag, raised, released, armed = ctrl_out
+    n, P = ybar.shape
+    y = np.empty((n, P))
+    fired = np.empty(n, dtype=np.bool_)
+    yhat_all = np.empty((n, P))
+    un = np.empty((n, P))
+    uc = np.empty((n, P))
+    A, B, H, Co = obs[0], obs[1], obs[2], obs[3]
+    for r in range(ua.shape[0]):
+        mv(C, x, y)
+        trigger_step(y, ybar, eta, primed, trig[0], trig[1], trig[2], trig[3], trig[4], fired)
+        mv(Co, xhat, yhat_all)
+        consensus_apply(K, indptr, indices, data, yhat_all, un)
+        if record:
+            buf[1][r, :, :] = x
+        controller_step(ybar, un, obs, xhat, est, est_state, det_params, det_state,
+                        law_params, law_state, defense_enabled, ctrl_out)
+        for i in range(n):
+            for j in range(P):
+                uc[i, j] = u[i, j] + ua[r, i, j]
+        if record:
+            buf[0][r, :, :] = y
+            buf[2][r, :, :] = yhat
+            buf[3][r, :, :] = u
+            buf[4][r, :, :] = uc
+            buf[5][r, :, :] = ua[r]
+            buf[6][r, :, :] = uahat_used
+            buf[7][r, :] = S
+            buf[8][r, :] = dS
+            buf[9][r, :] = supply
+            buf[10][r, :] = stat
+            buf[11][r, :] = fired
+            buf[12][r, :] = law_state[0]
+            buf[13][r, :] = flag
+            buf[14][r, :] = armed
+            buf[15][r, :] = viol
+            buf[16][r, :] = mode
+        plant_step(Ad, Bd, x, uc)
+
+
 class Simulation:
     """A run of a scenario with all its agents; ``trace=False`` keeps no history (benches)."""
 
@@ -54,44 +118,67 @@ class Simulation:
         self.triggers = assemble.triggers(sc, everyone)
         self.bank = assemble.controllers(sc, everyone, defense)
         self.schedule = assemble.schedule(sc, None if attacks else [])
-        self.L = sc.graph.laplacian
-        self.K = sc.cfg.control.K
+        self.consensus = Consensus(sc.cfg.control.K, sc.graph.laplacian)
+        self.stepwise = False  # force the Python loop (tests compare the two paths)
 
     def run(self, duration: float | None = None, trace: bool = True) -> Trace | None:
         sc = self.sc
         T = sc.ticks(duration)
         n, p, M = sc.n, sc.p, self.plants.M
-        buf = _alloc(T, n, p, M) if trace else None
+        buf = _alloc(T if trace else 0, n, p, M)
+        if self.schedule.time_only and not self.stepwise:
+            self._compiled(T, buf, trace)
+        else:
+            self._stepwise(T, buf, trace)
+        if not trace:
+            return None
+        return Trace(t=np.arange(T) * sc.dt, **buf, meta={"dt": sc.dt, "ticks": T})
+
+    def _compiled(self, T: int, buf: dict[str, Array], trace: bool) -> None:
+        pl, tr = self.plants, self.triggers
+        plant = (pl.Ad, pl.Bd, pl.C, pl.x)
+        ctrl = self.bank.kernel_args()
+        out = self.bank.new_out()
+        for k0 in range(0, T, CHUNK):
+            k1 = min(T, k0 + CHUNK)
+            ua = self.schedule.inject_many(np.arange(k0, k1) * self.sc.dt)
+            rows = _rows(buf, k0, k1) if trace else _rows(buf, 0, 0)
+            run_ticks(k0, ua, plant, tr.params(), (tr.ybar, tr.eta, tr.primed),
+                      self.consensus.args(), ctrl, out, rows, trace)
+
+    def _stepwise(self, T: int, buf: dict[str, Array], trace: bool) -> None:
+        sc = self.sc
         for k in range(T):
             t = k * sc.dt
+            x = self.plants.x.copy()
             y = self.plants.output()
             fired = self.triggers.step(y)
-            un = consensus_input(self.K, self.L, self.bank.observer.output())
+            un = self.consensus.apply(self.bank.observer.output())
             step = self.bank.step(self.triggers.ybar, un)
             ua = self.schedule.inject(t, y)
             uc = step.u + ua
-            if buf is not None:
-                _store(buf, k, t, y, self.plants.x, step, uc, ua, fired)
+            if trace:
+                _store(buf, k, y, x, step, uc, ua, fired)
             self.plants.step(uc)
-        if buf is None:
-            return None
-        return Trace(**buf, meta={"dt": sc.dt, "ticks": T})
 
 
 def _alloc(T: int, n: int, p: int, M: int) -> dict[str, Array]:
-    f = {"t": (T,), "y": (T, n, p), "x": (T, n, M), "yhat": (T, n, p), "u": (T, n, p),
-         "uc": (T, n, p), "ua": (T, n, p), "uahat": (T, n, p), "S": (T, n), "dS": (T, n),
-         "supply": (T, n), "statistic": (T, n)}
-    b = {k: np.zeros(s) for k, s in f.items()}
-    for k in ("event", "alarm", "detected", "armed", "violation"):
-        b[k] = np.zeros((T, n), dtype=bool)
-    b["mode"] = np.zeros((T, n), dtype=np.int8)
+    shapes = {"y": (T, n, p), "x": (T, n, M), "yhat": (T, n, p), "u": (T, n, p),
+              "uc": (T, n, p), "ua": (T, n, p), "uahat": (T, n, p), "S": (T, n),
+              "dS": (T, n), "supply": (T, n), "statistic": (T, n)}
+    b: dict[str, Array] = {k: np.zeros(s) for k, s in shapes.items()}
+    for k in BOOLS:
+        b[k] = np.zeros((T, n), dtype=np.bool_)
+    b["mode"] = np.zeros((T, n), dtype=np.int64)
     return b
 
 
-def _store(b: dict[str, Array], k: int, t: float, y: Array, x: Array, step, uc: Array,
-           ua: Array, fired: Array) -> None:
-    b["t"][k] = t
+def _rows(b: dict[str, Array], k0: int, k1: int) -> tuple:
+    return tuple(b[k][k0:k1] for k in (*FLOATS, *BOOLS, "mode"))
+
+
+def _store(b: dict[str, Array], k: int, y: Array, x: Array, step, uc: Array, ua: Array,
+           fired: Array) -> None:
     b["y"][k], b["x"][k], b["yhat"][k], b["u"][k] = y, x, step.yhat, step.u
     b["uc"][k], b["ua"][k], b["uahat"][k], b["event"][k] = uc, ua, step.uahat, fired
     b["mode"][k], b["alarm"][k] = step.mode, step.alarm

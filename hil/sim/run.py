@@ -24,6 +24,7 @@ def simulate(sc: Scenario, mcap_path: str | Path | None, duration: float | None 
              attacks: bool = True, defense: bool = True, twin: bool = True) -> SimResult:
     """Run the scenario; with ``twin`` also a no-defense copy to measure what defense buys."""
     sc.designs  # noqa: B018 - design (and its cache) before the clock starts
+    Simulation(sc).run(sc.dt, trace=True)  # load the compiled kernels before the clock starts
     t0 = time.perf_counter()
     trace = Simulation(sc, attacks=attacks, defense=defense).run(duration)
     sim_s = time.perf_counter() - t0

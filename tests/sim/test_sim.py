@@ -69,10 +69,20 @@ def test_vectorised_bank_equals_one_agent_at_a_time():
     bank = assemble.controllers(sc, [i])
     m = sc.models[i].m
     for k in range(len(tr.t)):
-        assert np.allclose(plant.x[0, :m], tr.x[k, i, :m], rtol=1e-9, atol=1e-9)
+        assert np.array_equal(plant.x[0, :m], tr.x[k, i, :m])
         y = plant.output()
         trig.step(y)
         un = consensus_input(sc.cfg.control.K, sc.graph.laplacian[i:i + 1], tr.yhat[k])
         step = bank.step(trig.ybar, un)
-        assert np.allclose(step.u[0], tr.u[k, i], rtol=1e-9, atol=1e-9)
+        assert step.u[0, 0] == tr.u[k, i, 0]  # bit for bit: the same kernels
         plant.step(step.u + tr.ua[k, i])
+
+
+def test_compiled_loop_equals_the_stepwise_loop():
+    sc = load_scenario(scenario_path("paper_case_a"))
+    fast = Simulation(sc, attacks=False).run(0.5)
+    slow_sim = Simulation(sc, attacks=False)
+    slow_sim.stepwise = True
+    slow = slow_sim.run(0.5)
+    for name in ("y", "x", "u", "uahat", "statistic", "event", "alarm", "armed"):
+        assert np.array_equal(getattr(fast, name), getattr(slow, name)), name
