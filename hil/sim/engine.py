@@ -68,14 +68,14 @@ def run_ticks(k0, ua, plant, trig, trig_state, cons, ctrl, ctrl_out, buf, record
     K, indptr, indices, data = cons
     (obs, xhat, est, est_state, det_params, det_state, law_params, law_state,
      defense_enabled) = ctrl
-    u, yhat, uahat_used, mode, S, dS, supply, stat, viol, flag, raised, released, armed = ctrl_out
+    u, yhat, uahat_used, mode, S, dS, supply, stat, viol, flag, _r, _rel, armed = ctrl_out
     n, P = ybar.shape
     y = np.empty((n, P))
     fired = np.empty(n, dtype=np.bool_)
     yhat_all = np.empty((n, P))
     un = np.empty((n, P))
     uc = np.empty((n, P))
-    A, B, H, Co = obs[0], obs[1], obs[2], obs[3]
+    Co = obs[3]
     for r in range(ua.shape[0]):
         mv(C, x, y)
         trigger_step(y, ybar, eta, primed, trig[0], trig[1], trig[2], trig[3], trig[4], fired)
