@@ -12,8 +12,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.optimize as sopt
-import scipy.signal as ssig
 
 from hil.core.model import AgentModel, observable, spectral_abscissa, spectral_radius, zoh
 
@@ -124,6 +122,8 @@ def design_gains(model: AgentModel, spec: GainSpec) -> Gains:
 
 def place_observer(A: Array, C: Array, poles: tuple[float, ...] | list[float]) -> Array:
     """H with eig(A - HC) = poles (pole placement on the dual pair)."""
+    import scipy.signal as ssig  # imported here: 0.5 s that most runs (cached designs) skip
+
     poles = np.asarray(poles, dtype=float)
     if poles.size != A.shape[0]:
         raise ValueError(f"need {A.shape[0]} observer poles, got {poles.size}")
@@ -151,6 +151,8 @@ def _paper_search(model: AgentModel, spec: GainSpec) -> Gains:
     runs the observer without the estimator, so it must converge on its own).
     Deterministic: Nelder-Mead from ``starts`` points drawn with ``seed``.
     """
+    import scipy.optimize as sopt
+
     m, p = model.m, model.p
     Bp = np.linalg.pinv(model.B)
     t_d = spec.t_d
@@ -167,7 +169,7 @@ def _paper_search(model: AgentModel, spec: GainSpec) -> Gains:
 
     rng = np.random.default_rng(spec.seed)
     scale = 10.0 * max(1.0, float(np.linalg.norm(model.A)))
-    best: sopt.OptimizeResult | None = None
+    best = None
     for _ in range(spec.starts):
         x0 = rng.normal(size=m * p) * scale
         r = sopt.minimize(objective, x0, method="Nelder-Mead",
