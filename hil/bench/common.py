@@ -41,7 +41,7 @@ class Target:
 
     def label(self, unit: str) -> str:
         what = unit if self.on == "ours" else "x baseline"
-        return f"{self.op} {self.value:g} {what}".replace(">=", "≥").replace("<=", "≤")
+        return f"{self.op} {fmt(self.value)} {what}".replace(">=", "≥").replace("<=", "≤")
 
 
 @dataclass

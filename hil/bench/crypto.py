@@ -12,13 +12,14 @@ is what our checks and our Python layers cost on top of the bare operations.
 from __future__ import annotations
 
 import hmac
+import statistics
 import struct
 import time
 from collections.abc import Callable
 
 import numpy as np
 
-from hil.bench.common import Row, Target, interleaved, loop_timer
+from hil.bench.common import Row, Target, interleaved, loop_timer, no_gc
 from hil.net.auth import DOMAIN, Signer, Verifier
 from hil.net.codec import HEADER, MAGIC, STATUS_FIELDS, TAG_SIZE, VERSION, Kind, decode, encode
 
@@ -132,6 +133,32 @@ def _codec_cases(kind: Kind, n_values: int) -> dict[str, Callable[[int], float]]
     return {"ours": loop_timer(ours), "std": loop_timer(std)}
 
 
+def paced_sign_verify(count: int, period_s: float = 1e-3) -> tuple[float, float]:
+    """Median seconds of one sign + verify, ours and the baseline, one message per period.
+
+    A node handles one message per tick and sleeps in between; by the next tick the CPU
+    caches hold other processes' data, and the same Python code runs several times slower
+    than in a hot loop. This is the cost a 1 kHz node actually pays. Ours and the baseline
+    alternate message by message.
+    """
+    ybar = np.zeros(1)
+    signer = Signer(KEY, RUN_ID, 1)
+    verifier = Verifier(KEY, RUN_ID, 1, freshness_s=3600.0)
+    ours: list[float] = []
+    std: list[float] = []
+    with no_gc():
+        for s in range(count):
+            time.sleep(period_s)
+            t0 = time.perf_counter()
+            verifier.check(signer.sign(s, time.time_ns(), 0.0, ybar))
+            ours.append(time.perf_counter() - t0)
+            time.sleep(period_s)
+            t0 = time.perf_counter()
+            _std_verify(_std_sign(s, 0, [0.0]))
+            std.append(time.perf_counter() - t0)
+    return statistics.median(ours), statistics.median(std)
+
+
 def run(quick: bool) -> list[Row]:
     batch, rounds, budget = (2000, 5, 2.0) if quick else (20000, 15, 12.0)
     rows: list[Row] = []
@@ -149,6 +176,10 @@ def run(quick: bool) -> list[Row]:
             Row(SUITE, f"sign + verify, {what}", "µs/msg", us["ours_both"], us["std_both"],
                 base, "lower", TOTAL_TARGET, "one message through both ends"),
         ]
+    ours, std = paced_sign_verify(200 if quick else 2000)
+    rows.append(Row(SUITE, "sign + verify, MEAS p=1, one message per 1 ms", "µs/msg",
+                    ours * 1e6, std * 1e6, base, "lower", TOTAL_TARGET,
+                    "median; caches cold as in a 1 kHz node (sleep between messages)"))
     for kind, n in ((Kind.MEAS, 1), (Kind.STATUS, len(STATUS_FIELDS) + 1)):
         r = interleaved(_codec_cases(kind, n), batch, rounds, budget / 2)
         rows.append(Row(SUITE, f"codec encode + decode, {kind.name} ({n} values)", "µs/msg",
