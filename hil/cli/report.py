@@ -19,12 +19,14 @@ from hil.cli.tables import detection_table
 from hil.report import tables
 from hil.report.analysis import Analysis, analyse
 from hil.report.compare import compare
-from hil.report.document import document
+from hil.report.document import document, num
 from hil.report.figures import Rendered, render
 from hil.report.html import page
 from hil.report.tables import TableData
 
 _STATUS_STYLE = {"ok": "green", "bad": "bold red", "na": "yellow"}
+_TEXT_COLUMNS = {"claim", "statement", "measured", "link", "key", "metric", "node", "stage",
+                 "phase"}
 
 
 def default_out_dir(recording: str) -> Path:
@@ -36,10 +38,9 @@ def default_out_dir(recording: str) -> Path:
 def rich_table(t: TableData) -> Table:
     out = Table(title=escape(t.title), header_style="bold",
                 caption=escape(t.note) if t.note else None, caption_justify="left")
-    for h in t.headers:
-        out.add_column(escape(h), justify="left" if h in ("claim", "statement", "measured", "link",
-                                                   "key", "metric", "node", "stage")
-                       else "right", overflow="fold")
+    for h in t.flat_headers():
+        out.add_column(escape(h), justify="left" if h in _TEXT_COLUMNS else "right",
+                       overflow="fold")
     for k, r in enumerate(t.rows):
         style = _STATUS_STYLE.get(t.status.get(k, ""), "")
         out.add_row(*(escape(c) for c in r), style=style or None)
@@ -67,8 +68,14 @@ def print_summary(con: Console, a: Analysis, cmp: dict | None) -> None:
         con.print(f"[yellow]note:[/] {n}")
     con.print(detection_table(a.summary))
     con.print(rich_table(tables.claims(a)))
-    con.print(rich_table(tables.latency(a)))
-    con.print(rich_table(tables.end_to_end(a)))
+    if a.latency["zero_by_construction"]:
+        n = sum(r["count"] for r in a.latency["links"])
+        e2e = a.latency["end_to_end"]["ticks"].get("max_ticks")
+        con.print(f"latency: zero by construction (simulated run: all {n:,} link messages have "
+                  f"log_time = publish_time); end to end at most {num(e2e)} ticks")
+    else:
+        con.print(rich_table(tables.latency(a)))
+        con.print(rich_table(tables.end_to_end(a)))
     if a.jitter["nodes"]:
         con.print(rich_table(tables.jitter(a)))
     plant = tables.plant_lateness(a)
@@ -79,7 +86,7 @@ def print_summary(con: Console, a: Analysis, cmp: dict | None) -> None:
         for n in cmp["notes"]:
             con.print(f"[yellow]note:[/] {n}")
         for t in tables.comparison(cmp):
-            con.print(rich_table(t))
+            con.print(rich_table(t) if t.rows else f"{t.title}: {t.note}")
 
 
 @click.command()

@@ -39,6 +39,8 @@ table { border-collapse:collapse; width:100%; font-size:12.5px; margin:6px 0; }
 th, td { border-bottom:1px solid var(--line); padding:4px 7px; text-align:right;
          vertical-align:top; }
 th { background:var(--band); font-weight:600; border-bottom:2px solid var(--ink); }
+th.group { text-align:center; border-bottom:1px solid var(--line); }
+td.sep, th.sep { border-left:1px solid var(--line); }
 td:first-child, th:first-child, .text { text-align:left; }
 tr:nth-child(even) td { background:#fbfcfd; }
 td.ok { color:var(--ok); font-weight:600; } td.bad { color:var(--bad); font-weight:600; }
@@ -59,13 +61,18 @@ SECTIONS = (("detection", "Detection"), ("claims", "Claims"), ("figures", "Figur
 
 #: Text columns (left-aligned) of the tables that have long prose cells.
 _TEXT_COLS = {"statement", "measured", "key", "metric", "node", "kind", "stage", "measure",
-              "false alarm at [s]", "read as", "JSON keys tried", "meaning"}
+              "false alarm at [s]", "read as", "JSON keys tried", "verdict", "link", "phase",
+              "claim"}
 
 
 def table_html(t: TableData) -> str:
     text = [h in _TEXT_COLS for h in t.headers]
     head = "".join(f'<th{" class=text" if x else ""}>{escape(h)}</th>'
                    for h, x in zip(t.headers, text, strict=True))
+    if t.groups:
+        head = "".join(f'<th colspan="{span}" class="group">{escape(g)}</th>'
+                       for g, span in t.groups) + "</tr><tr>" + head
+    seps = t.group_starts() - {0}
     body = []
     for k, r in enumerate(t.rows):
         cells = []
@@ -73,6 +80,8 @@ def table_html(t: TableData) -> str:
             cls = [t.status[k]] if t.headers[c] == "verdict" and k in t.status else []
             if text[c]:
                 cls.append("text")
+            if c in seps:
+                cls.append("sep")
             attr = f' class="{" ".join(cls)}"' if cls else ""
             cells.append(f"<td{attr}>{escape(v)}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
@@ -161,8 +170,8 @@ def _comparison_body(cmp: dict, figs: dict[str, str]) -> str:
     head = (f"<p>This run: <b>{escape(cmp['this'])}</b><br>Other run: "
             f"<b>{escape(cmp['other'])}</b><br>Delta = this - other.</p>")
     notes = "".join(f'<p class="note">{escape(n)}</p>' for n in cmp["notes"])
-    return head + notes + figs.get("compare_spread", "") + "".join(
-        table_html(t) for t in tables.comparison(cmp))
+    return head + notes + "".join(table_html(t) for t in tables.comparison(cmp)) + figs.get(
+        "compare_spread", "")
 
 
 def page(a: Analysis, figures: list[Rendered], cmp: dict | None = None) -> str:

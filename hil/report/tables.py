@@ -18,6 +18,25 @@ class TableData:
     note: str | None = None
     #: Row index -> CSS-like status ("ok", "bad") for the verdict of a claim row.
     status: dict[int, str] = field(default_factory=dict)
+    #: A header row above ``headers``: (label, number of columns it spans).
+    groups: list[tuple[str, int]] | None = None
+
+    def group_starts(self) -> set[int]:
+        """Column indices that open a header group."""
+        starts, col = set(), 0
+        for _label, span in self.groups or []:
+            starts.add(col)
+            col += span
+        return starts
+
+    def flat_headers(self) -> list[str]:
+        """Headers with their group label in front (for a one-row header, the terminal)."""
+        if not self.groups:
+            return list(self.headers)
+        labels = [g for g, span in self.groups for _ in range(span)]
+        firsts = self.group_starts()
+        return [f"{g}\n{h}" if g and c in firsts else h
+                for c, (g, h) in enumerate(zip(labels, self.headers, strict=True))]
 
 
 def _s(v: object) -> str:
@@ -159,11 +178,19 @@ def plant_lateness(a: Analysis) -> TableData | None:
 
 
 def comparison(cmp: dict) -> list[TableData]:
+    """One table per comparison section: per metric, this run, the other and the delta."""
     out = []
     for sec in cmp["sections"]:
-        rows = [[r["metric"], num(r["this"]), num(r["other"]),
-                 r["delta"] if isinstance(r["delta"], str) else num(r["delta"], "{:+.4g}")]
-                for r in sec["rows"]]
-        out.append(TableData(sec["title"], ["metric", "this run", "other run",
-                                            "delta (this - other)"], rows))
+        rows = []
+        for r in sec["rows"]:
+            cells = [str(r["key"]).replace("_attack", "").replace("_", " ")]
+            for m in sec["metrics"]:
+                v = r["values"][m]
+                d = v["delta"]
+                cells += [num(v["this"]), num(v["other"]),
+                          d if isinstance(d, str) else num(d, "{:+.4g}")]
+            rows.append(cells)
+        headers = [sec["key"]] + ["this", "other", "delta"] * len(sec["metrics"])
+        out.append(TableData(sec["title"], headers, rows, sec["note"],
+                             groups=[("", 1)] + [(m, 3) for m in sec["metrics"]]))
     return out

@@ -117,15 +117,18 @@ def test_against_pairs_defense_with_no_defense(synthetic: Synthetic, tmp_path: P
                         str(other))
     doc = json.loads((tmp_path / "rep" / "report.json").read_text())
     cmp = doc["comparison"]
-    assert [s["title"] for s in cmp["sections"]] == ["Detection", "Output spread", "Events",
-                                                     "Latency", "Claims"]
-    rows = {r["metric"]: r for s in cmp["sections"] for r in s["rows"]}
-    assert rows["agent 1 detection delay [ms]"]["this"] == pytest.approx(70)
-    assert rows["agent 1 detection delay [ms]"]["delta"] == pytest.approx(0)
-    assert rows["gateway -> controller p50 [ms]"]["delta"] == pytest.approx(0)
+    assert [s["title"] for s in cmp["sections"]] == [
+        "Detection and events per agent", "Output spread and event rate per phase",
+        "Latency per link", "Claims"]
+    rows = {(s["key"], r["key"]): r["values"] for s in cmp["sections"] for r in s["rows"]}
+    delay = rows[("agent", 1)]["detection delay [ms]"]
+    assert delay["this"] == pytest.approx(70) and delay["delta"] == pytest.approx(0)
+    assert rows[("link", "gateway -> controller")]["p50 [ms]"]["delta"] == pytest.approx(0)
+    assert rows[("link", "end to end [ticks]")]["p50 [ms]"]["this"] == 2
+    assert rows[("claim", "no_false_alarms")]["holds"]["delta"] == "same"
     assert "defense_helps" in {c["id"] for c in doc["summary"]["claims"]}
     assert "compare_spread" in doc["figures"]
-    assert "delta (this - other)" in output
+    assert "Detection and events per agent" in output
 
 
 @pytest.mark.parametrize("content", [b"", b"hello, not a recording\n", b"\x89MCAP0\r\n"])
