@@ -59,17 +59,25 @@ def num(v: object, fmt: str = "{:.4g}", scale: float = 1.0) -> str:
     return str(v)
 
 
+#: Items of a measured dict or list shown in a table cell (report.json holds them all).
+MAX_ITEMS = 8
+
+
+def _items(seq: list[str], total: int) -> list[str]:
+    return seq if total <= MAX_ITEMS else [*seq[:MAX_ITEMS], f"... ({total} in all)"]
+
+
 def compact(obj: object, depth: int = 0) -> str:
     """A claim's measured values on one line: ``delay_s: 1=0.547, 2=0.308; ...``."""
     if isinstance(obj, dict):
         if not obj:
             return "none"
+        pairs = list(obj.items())[:MAX_ITEMS]
         if depth == 0:
-            return "; ".join(f"{k}: {compact(v, 1)}" for k, v in obj.items())
-        inner = ", ".join(f"{k}={compact(v, depth + 1)}" for k, v in obj.items())
+            return "; ".join(_items([f"{k}: {compact(v, 1)}" for k, v in pairs], len(obj)))
+        inner = ", ".join(_items([f"{k}={compact(v, depth + 1)}" for k, v in pairs], len(obj)))
         return inner if depth == 1 else f"({inner})"
     if isinstance(obj, list | tuple):
-        items = [compact(v, depth + 1) for v in obj[:6]]
-        more = f", ... ({len(obj)})" if len(obj) > 6 else ""
-        return "[" + ", ".join(items) + more + "]"
+        return "[" + ", ".join(_items([compact(v, depth + 1) for v in obj[:MAX_ITEMS]],
+                                      len(obj))) + "]"
     return num(obj)

@@ -293,8 +293,8 @@ def fig_modes(a: Analysis) -> Figure | None:
         for t in r["false_alarm_times_s"]:
             panel.plot(t, i - 0.36, marker="x", color="#d62728", ms=5, ls="")
         for w in r["missed_windows"]:
-            panel.text(w[1], i, "  missed", va="center", ha="left", fontsize=7,
-                       color=ATTACK["color"])
+            panel.text(w[1], i, " missed", va="center", ha="left", fontsize=7,
+                       color=ATTACK["color"], bbox={"fc": "white", "ec": "none", "pad": 0.5})
     panel.set_yticks([r["id"] for r in rows], [str(r["id"]) for r in rows])
     panel.set_ylim(len(rows) + 0.6, 0.4)
     panel.set_xlim(0, end)
@@ -453,6 +453,11 @@ class FigureSpec:
     draw: Callable[[Analysis], Figure | None]
 
 
+def _colour_note(a: Analysis) -> str:
+    n = len(a.agents)
+    return f" Colour: agent 1 (dark) to {n} (yellow)." if n > 10 else ""
+
+
 def _focus(a: Analysis) -> str:
     i = a.focus_agent()
     return f"agent {i} (the first attacked agent to be detected)" if i else "no attacked agent"
@@ -462,7 +467,7 @@ FIGURES = (
     FigureSpec("outputs", "Outputs of all agents (paper Fig. 3a)",
                lambda a: "Plant outputs y_i as recorded on agent/<i>/y; red bands: attack "
                "active on at least one agent (non-zero true injection). Right: zoom on the "
-               "attack.", fig_outputs),
+               "attack." + _colour_note(a), fig_outputs),
     FigureSpec("passivity", "Passivity terms (paper Fig. 2a)",
                lambda a: f"{_focus(a)}: storage S, dS/dt and the supply u^T yhat (status "
                "fields S, dS, supply); orange: the detector's inequality is violated; dashed: "

@@ -66,6 +66,9 @@ _TEXT_COLS = {"statement", "measured", "key", "metric", "node", "kind", "stage",
 
 
 def table_html(t: TableData) -> str:
+    if not t.rows:
+        note = f'<p class="tnote">{escape(t.note)}</p>' if t.note else "<p>Nothing to show.</p>"
+        return f"<h3>{escape(t.title)}</h3>{note}"
     text = [h in _TEXT_COLS for h in t.headers]
     head = "".join(f'<th{" class=text" if x else ""}>{escape(h)}</th>'
                    for h, x in zip(t.headers, text, strict=True))

@@ -56,7 +56,7 @@ def _times(ts: list[float], most: int = 5) -> str:
 def _back_to_normal(r: dict) -> str:
     if not r["defense_intervals"]:
         return "-"
-    return "not by the end" if r["returned_to_normal_s"] is None else _s(r["returned_to_normal_s"])
+    return "no" if r["returned_to_normal_s"] is None else _s(r["returned_to_normal_s"])
 
 
 def detection(a: Analysis) -> TableData:
@@ -80,7 +80,8 @@ def detection(a: Analysis) -> TableData:
         "Armed: the detector starts checking (observer converged, Assumption assum_obs). "
         "Onset: first non-zero true injection (truth/<i>/ua). Detected: first alarm inside an "
         "attack window; delay from that window's start. Back to normal: the end of the defense "
-        "mode the detection opened ('-': defense mode never entered).")
+        "mode the detection opened ('no': still in defense mode at the end; '-': never "
+        "entered).")
 
 
 def claims(a: Analysis) -> TableData:
@@ -183,7 +184,9 @@ def comparison(cmp: dict) -> list[TableData]:
     for sec in cmp["sections"]:
         rows = []
         for r in sec["rows"]:
-            cells = [str(r["key"]).replace("_attack", "").replace("_", " ")]
+            key = str(r["key"])
+            cells = [key.replace("_attack", "").replace("_", " ") if sec["key"] == "phase"
+                     else key]
             for m in sec["metrics"]:
                 v = r["values"][m]
                 d = v["delta"]
