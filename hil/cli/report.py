@@ -22,11 +22,9 @@ from hil.report.compare import compare
 from hil.report.document import document, num
 from hil.report.figures import Rendered, render
 from hil.report.html import page
-from hil.report.tables import TableData
+from hil.report.tables import TEXT_COLUMNS, TableData
 
 _STATUS_STYLE = {"ok": "green", "bad": "bold red", "na": "yellow"}
-_TEXT_COLUMNS = {"claim", "statement", "measured", "link", "key", "metric", "node", "stage",
-                 "phase"}
 
 
 def default_out_dir(recording: str) -> Path:
@@ -39,7 +37,7 @@ def rich_table(t: TableData) -> Table:
     out = Table(title=escape(t.title), header_style="bold",
                 caption=escape(t.note) if t.note else None, caption_justify="left")
     for h in t.flat_headers():
-        out.add_column(escape(h), justify="left" if h in _TEXT_COLUMNS else "right",
+        out.add_column(escape(h), justify="left" if h in TEXT_COLUMNS else "right",
                        overflow="fold")
     for k, r in enumerate(t.rows):
         style = _STATUS_STYLE.get(t.status.get(k, ""), "")

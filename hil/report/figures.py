@@ -372,7 +372,7 @@ def fig_latency(a: Analysis) -> Figure | None:
     panels = [(link.name, _link_latencies(a, link.key)) for link in LINKS]
     panels = [(t, v) for t, v in panels if v.size]
     span = _log_range([v for _t, v in panels])
-    e2e = end_to_end_samples(a.ch, a.agents)
+    e2e = end_to_end_samples(a.ch, a.agents, a.tick_s).wall_ms
     if e2e.size:
         panels.append(("end to end, wall clock", e2e))
     if not panels:

@@ -15,7 +15,7 @@ from hil.report import tables
 from hil.report.analysis import Analysis
 from hil.report.document import num
 from hil.report.figures import Rendered
-from hil.report.tables import TableData
+from hil.report.tables import TEXT_COLUMNS, TableData
 
 CSS = """
 :root { --ink:#1b1f24; --mute:#5b6470; --line:#d8dde3; --bg:#ffffff; --band:#f5f7f9;
@@ -59,17 +59,11 @@ footer { margin-top:40px; color:var(--mute); font-size:12px; border-top:1px soli
 SECTIONS = (("detection", "Detection"), ("claims", "Claims"), ("figures", "Figures"),
             ("latency", "Latency"), ("jitter", "Jitter"), ("comparison", "Comparison"))
 
-#: Text columns (left-aligned) of the tables that have long prose cells.
-_TEXT_COLS = {"statement", "measured", "key", "metric", "node", "kind", "stage", "measure",
-              "false alarm at [s]", "read as", "JSON keys tried", "verdict", "link", "phase",
-              "claim"}
-
-
 def table_html(t: TableData) -> str:
     if not t.rows:
         note = f'<p class="tnote">{escape(t.note)}</p>' if t.note else "<p>Nothing to show.</p>"
         return f"<h3>{escape(t.title)}</h3>{note}"
-    text = [h in _TEXT_COLS for h in t.headers]
+    text = [h in TEXT_COLUMNS for h in t.headers]
     head = "".join(f'<th{" class=text" if x else ""}>{escape(h)}</th>'
                    for h, x in zip(t.headers, text, strict=True))
     if t.groups:

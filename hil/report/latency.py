@@ -201,8 +201,22 @@ def _chain(ch: dict[str, Series], i: int) -> _Chain | None:
     return _Chain(senders, idx, n, int(n - ok.sum()))
 
 
-def end_to_end(ch: dict[str, Series], agents: list[int], tick_s: float) -> dict:
-    """Event-to-actuation delay in plant ticks and wall-clock ms (see the module docstring)."""
+def _cat(parts: list[Array]) -> Array:
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+@dataclass
+class EndToEnd:
+    """Every matched event's delay, pooled over agents (the data behind the summary)."""
+
+    ticks: Array
+    wall_ms: Array
+    stages_ms: dict[str, Array]
+    per_agent: dict[str, dict]
+
+
+def end_to_end_samples(ch: dict[str, Series], agents: list[int], tick_s: float) -> EndToEnd:
+    """Per event: delay in plant ticks, wall-clock ms between the two ticks, and per stage."""
     ticks: list[Array] = []
     wall: list[Array] = []
     stage_ms: dict[str, list[Array]] = {name: [] for name, _a, _b in STAGES}
@@ -220,29 +234,23 @@ def end_to_end(ch: dict[str, Series], agents: list[int], tick_s: float) -> dict:
             stage_ms[name].append((c.time(b) - c.time(a)) / 1e6)
         per_agent[str(i)] = {"events": c.events, "unmatched": c.unmatched,
                              "p50_ticks": _p50(n_ticks), "max_ticks": _max(n_ticks)}
-    all_ticks = np.concatenate(ticks) if ticks else np.zeros(0)
+    return EndToEnd(_cat(ticks), _cat(wall), {k: _cat(v) for k, v in stage_ms.items()},
+                    per_agent)
+
+
+def end_to_end(ch: dict[str, Series], agents: list[int], tick_s: float) -> dict:
+    """Event-to-actuation delay in plant ticks and wall-clock ms (see the module docstring)."""
+    e = end_to_end_samples(ch, agents, tick_s)
     return {
         "tick_s": tick_s,
         "resolution_ms": tick_s * 1e3,
-        "events": sum(a["events"] for a in per_agent.values()),
-        "unmatched_events": sum(a["unmatched"] for a in per_agent.values()),
-        "ticks": distribution(all_ticks, "ticks"),
-        "wall": distribution(np.concatenate(wall) if wall else np.zeros(0)),
-        "stages_p50_ms": {name: _p50(np.concatenate(v)) if v else None
-                          for name, v in stage_ms.items()},
-        "per_agent": per_agent,
+        "events": sum(a["events"] for a in e.per_agent.values()),
+        "unmatched_events": sum(a["unmatched"] for a in e.per_agent.values()),
+        "ticks": distribution(e.ticks, "ticks"),
+        "wall": distribution(e.wall_ms),
+        "stages_p50_ms": {name: _p50(v) for name, v in e.stages_ms.items()},
+        "per_agent": e.per_agent,
     }
-
-
-def end_to_end_samples(ch: dict[str, Series], agents: list[int]) -> Array:
-    """Wall-clock ms between each event's plant tick and its applying tick (all agents)."""
-    out = []
-    for i in agents:
-        c = _chain(ch, i)
-        if c is not None:
-            y = c.senders["y_event"]
-            out.append((y.publish[c.idx["y_apply"]] - y.publish[c.idx["y_event"]]) / 1e6)
-    return np.concatenate(out) if out else np.zeros(0)
 
 
 def _max(v: Array) -> float | None:

@@ -9,6 +9,11 @@ from hil.report.document import compact, num
 from hil.report.jitter import HEALTH_FIELDS
 from hil.report.latency import QUANTILES
 
+#: Columns of prose or names, left-aligned wherever a table is drawn.
+TEXT_COLUMNS = frozenset({
+    "claim", "statement", "verdict", "measured", "link", "key", "metric", "node", "kind",
+    "stage", "measure", "phase", "false alarm at [s]", "read as", "JSON keys tried"})
+
 
 @dataclass
 class TableData:
