@@ -7,8 +7,8 @@ only its neighbours' yhat, as a controller node receives them. The data flow of 
 the simulator's (hil.sim.engine), so the trajectories agree to rounding: the only
 difference is the order in which the consensus sum adds its terms.
 
-``paced`` runs a step function at absolute deadlines t0 + k dt and measures how late each
-tick starts and how many overrun their period, the way a plant node is paced.
+``paced`` runs a step function at absolute deadlines t0 + k dt, the way a plant node is
+paced, and measures how late each tick starts and how many miss their deadline.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 
 from hil.bench.common import no_gc, percentile
 from hil.core.attacks import AttackSchedule
-from hil.core.controller import consensus_input
+from hil.core.controller import Consensus
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
 
@@ -41,9 +41,8 @@ class PerAgentLoop:
         used = sc.attacks if attacks else []
         self.schedules = [AttackSchedule([replace(a, agent=0) for a in used if a.agent == i],
                                          1, sc.p) for i in range(sc.n)]
-        # Agent i's inputs: itself and the agents it listens to (non-zero entries of row i).
-        self.cols = [np.flatnonzero(L[i]) for i in range(sc.n)]
-        self.rows = [L[i:i + 1, c] for i, c in enumerate(self.cols)]
+        # Agent i's consensus law reads row i of L_s: itself and the agents it listens to.
+        self.consensus = [Consensus(self.K, L[i:i + 1]) for i in range(sc.n)]
 
     def step(self, k: int) -> None:
         """One tick of every agent, in the simulator's order (see hil.sim.engine)."""
@@ -53,7 +52,7 @@ class PerAgentLoop:
             plant, trig, bank = self.plants[i], self.triggers[i], self.banks[i]
             y = plant.output()
             trig.step(y)
-            un = consensus_input(self.K, self.rows[i], yhat[self.cols[i]])
+            un = self.consensus[i].apply(yhat)
             u = bank.step(trig.ybar, un).u
             plant.step(u + self.schedules[i].inject(t, y))
 
@@ -68,8 +67,12 @@ class PerAgentLoop:
 
 @dataclass(frozen=True)
 class PaceStats:
-    """Timing of a paced run, in seconds; a miss is a tick whose work ended after the next
-    tick's deadline (it ate into the following period)."""
+    """Timing of a paced run, in seconds.
+
+    A miss is a tick that started more than a period late (hil.nodes.stats.NodeStats counts
+    deadline misses the same way, so these figures compare with a node's health); an
+    overrun is a tick whose work ended after the next tick's deadline.
+    """
 
     ticks: int
     period: float
@@ -78,38 +81,57 @@ class PaceStats:
     lateness_max: float
     work_p50: float
     misses: int
+    overruns: int
+    pacer: str
 
     @property
     def miss_fraction(self) -> float:
         return self.misses / max(1, self.ticks)
 
 
-def paced(step: Callable[[int], None], tick_hz: float, ticks: int,
-          clock: Callable[[], float] = time.perf_counter) -> PaceStats:
-    """Run ``step(k)`` at t0 + k / tick_hz for k < ticks; sleep, never spin, between ticks.
+def _waiter(period_ns: int, spin_ns: int) -> tuple[Callable[[int], int], str]:
+    """wait(k) -> lateness ns for tick k, and the pacer's name.
 
-    Sleeping (not busy-waiting) is what a node on a shared two-core machine must do, so the
-    sleep's own overshoot is part of the lateness measured here, as it is in a plant node.
-    A late tick runs at once (absolute deadlines: the loop catches up, it does not drift).
+    The plant node's own Pacer (hil.nodes.pacing: timer slack 1 ns, sleep, then a short
+    spin) when it exists, so the figures are a plant's; else a plain sleep until the
+    deadline. Deadlines are absolute: a late tick runs at once, the loop does not drift.
     """
-    dt = 1.0 / tick_hz
+    try:
+        from hil.nodes.pacing import Pacer, set_timer_slack
+    except ImportError:
+        t0 = time.time_ns() + 2 * period_ns
+
+        def wait(k: int) -> int:
+            due = t0 + k * period_ns
+            left = due - time.time_ns()
+            if left > 0:
+                time.sleep(left / 1e9)
+            return max(0, time.time_ns() - due)
+
+        return wait, "time.sleep"
+    set_timer_slack(1)
+    t0 = time.time_ns() + 2 * period_ns  # after the import: its time must not count as late
+    return Pacer(t0, period_ns, spin_ns=spin_ns).wait, f"hil.nodes Pacer, spin {spin_ns // 1000} us"
+
+
+def paced(step: Callable[[int], None], tick_hz: float, ticks: int,
+          spin_us: float = 60.0) -> PaceStats:
+    """Run ``step(k)`` at absolute deadlines t0 + k / tick_hz for k < ticks."""
+    period_ns = round(1e9 / tick_hz)
     late = np.empty(ticks)
     work = np.empty(ticks)
-    misses = 0
-    with no_gc():
-        t0 = clock() + 2 * dt
+    overruns = 0
+    with no_gc():  # its gc.collect() comes first: it can take longer than many periods
+        wait, name = _waiter(period_ns, round(spin_us * 1e3))
         for k in range(ticks):
-            deadline = t0 + k * dt
-            wait = deadline - clock()
-            if wait > 0:
-                time.sleep(wait)
-            start = clock()
+            late_ns = wait(k)
+            start = time.perf_counter_ns()
             step(k)
-            end = clock()
-            late[k] = start - deadline
-            work[k] = end - start
-            if end > deadline + dt:
-                misses += 1
+            took = time.perf_counter_ns() - start
+            late[k], work[k] = late_ns / 1e9, took / 1e9
+            if late_ns + took > period_ns:
+                overruns += 1
     s = sorted(late.tolist())
-    return PaceStats(ticks, dt, percentile(s, 0.5), percentile(s, 0.99), s[-1],
-                     float(np.median(work)), misses)
+    period = period_ns / 1e9
+    return PaceStats(ticks, period, percentile(s, 0.5), percentile(s, 0.99), s[-1],
+                     float(np.median(work)), int(np.sum(late > period)), overruns, name)

@@ -18,6 +18,7 @@ one type share. Everything is seeded: the same call gives the same scenario.
 
 from __future__ import annotations
 
+import functools
 import json
 
 import numpy as np
@@ -36,12 +37,15 @@ def _homogeneous_type() -> dict[str, object]:
     return {"A": [[0.0, 1.0], [-1.0, -1.0]], "B": [[0.0], [1.0]], "C": [[0.0, 1.0]]}
 
 
-def _hetero_types(rng: np.random.Generator) -> list[dict[str, object]]:
+@functools.lru_cache(maxsize=8)
+def _hetero_types(seed: int) -> tuple[dict[str, object], ...]:
     """TYPES passive models whose trigger constant Omega is positive at the default constants.
 
     A draw with Omega <= 0 would make its gateway fire on every tick (a valid but degenerate
-    run); rejecting it keeps the generated load representative of a sound scenario.
+    run); rejecting it keeps the generated load representative of a sound scenario. Cached:
+    the capacity search builds many scenarios, and the draws cost 0.1-0.2 s each time.
     """
+    rng = np.random.default_rng([seed, 7])
     out: list[dict[str, object]] = []
     dt = 1e-3
     while len(out) < TYPES:
@@ -53,7 +57,7 @@ def _hetero_types(rng: np.random.Generator) -> list[dict[str, object]]:
         gains = design_gains(model, GainSpec(method="place", t_d=dt, poles=POLES[:m]))
         if design_agent(model, gains, TriggerSpec(), dt).Omega > 0:
             out.append({"A": A.tolist(), "B": b.tolist(), "C": b.T.tolist()})
-    return out
+    return tuple(out)
 
 
 def ring_chords(n: int, chords: int, rng: np.random.Generator) -> list[list[int]]:
@@ -76,7 +80,7 @@ def generated(n: int, hetero: bool = True, duration_s: float = 1.0, tick_hz: flo
     """
     if n < 2:
         raise ValueError(f"a generated scenario needs at least 2 agents, got {n}")
-    types = _hetero_types(np.random.default_rng([seed, 7])) if hetero else [_homogeneous_type()]
+    types = _hetero_types(seed) if hetero else (_homogeneous_type(),)
     rng = np.random.default_rng([seed, n])
     agents = []
     for i in range(n):

@@ -26,12 +26,12 @@ from pathlib import Path
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.sparse as sp
 from scipy.integrate import solve_ivp
 
 from hil.bench.common import Row, Target, blas_threads, no_gc
 from hil.bench.loops import PerAgentLoop
 from hil.bench.scenarios import generated
+from hil.core.controller import Consensus
 from hil.scenario import assemble, load_scenario
 from hil.scenario.load import Scenario
 from hil.sim.engine import Simulation
@@ -197,23 +197,19 @@ def _threads_row(sim: Simulation, sc: Scenario, one_thread: float, budget: float
 
 
 def _consensus_row(sc: Scenario) -> Row:
-    """What the dense Laplacian product of the consensus law costs at this N, per tick.
-
-    The engine computes u^n = -K L yhat with the dense L_s (O(N^2) per tick); a sparse L
-    (O(edges)) is the obvious fix, measured here so its worth is known. It is not applied in
-    the engine because it changes the order of the floating-point sum, i.e. the bytes of
-    large runs.
-    """
+    """The consensus law u^n = -K L_s yhat at this N, per tick: the engine's sparse kernel
+    (hil.core.controller.Consensus) against the dense numpy product a first version would
+    write (O(N^2) per tick, and L_s alone is N^2 floats)."""
     L = sc.graph.laplacian
-    Ls = sp.csr_array(L)
+    cons = Consensus(sc.cfg.control.K, L)
     yhat = np.random.default_rng(0).normal(size=(sc.n, sc.p))
     reps = 20 if sc.n <= 1000 else 5
-    dense = best_of(3, lambda: [L @ yhat for _ in range(reps)]) / reps
-    sparse = best_of(3, lambda: [Ls @ yhat for _ in range(reps)]) / reps
-    return Row(SUITE, f"consensus L@yhat N={sc.n}", "µs/tick", dense * 1e6, sparse * 1e6,
-               "scipy.sparse CSR product", "lower", None,
-               f"engine uses the dense L_s ({L.nbytes / 2**20:.0f} MiB); "
-               f"{Ls.nnz} non-zeros")
+    K = sc.cfg.control.K
+    ours = best_of(3, lambda: [cons.apply(yhat) for _ in range(reps)]) / reps
+    dense = best_of(3, lambda: [-K * (L @ yhat) for _ in range(reps)]) / reps
+    return Row(SUITE, f"consensus -K L yhat, N={sc.n}", "µs/tick", ours * 1e6, dense * 1e6,
+               "dense numpy L @ yhat", "lower", None,
+               f"{len(cons.data)} non-zeros; dense L is {L.nbytes / 2**20:.0f} MiB")
 
 
 def run(quick: bool) -> list[Row]:

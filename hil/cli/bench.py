@@ -30,7 +30,7 @@ def _table(suite: str, rows: list, seconds: float) -> Table:
     for r in rows:
         meets = {True: "[green]yes[/]", False: "[red]NO[/]", None: "-"}[r.meets]
         tgt = r.target.label(r.unit) if r.target else "-"
-        note = r.baseline_name + (f"; {r.note}" if r.note else "")
+        note = "; ".join(x for x in (r.baseline_name, r.note) if x)
         t.add_row(r.case, f"{r.unit} ({'↑' if r.better == 'higher' else '↓'})", fmt(r.ours),
                   fmt(r.baseline), fmt(r.ratio), tgt, meets, note)
     return t
