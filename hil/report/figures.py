@@ -198,9 +198,10 @@ def fig_attack_estimate(a: Analysis) -> Figure | None:
     panel = ax[0, 0]
     for c in range(p):
         sub = f"{i}" if p == 1 else f"{i},{c + 1}"
-        panel.plot(ua.t_sim, ua.values[:, c], color="#d62728", lw=1.0, label=f"$u^a_{{{sub}}}$")
-        panel.plot(s.t_sim, s.values[:, nf + c], color="#1f77b4", lw=1.0, ls="--",
-                   label=f"$\\hat u^a_{{{sub}}}$")
+        panel.plot(s.t_sim, s.values[:, nf + c], color="#1f77b4", lw=0.7, alpha=0.85,
+                   label=f"$\\hat u^a_{{{sub}}}$ (estimate)")
+        panel.plot(ua.t_sim, ua.values[:, c], color="#d62728", lw=1.5, zorder=3,
+                   label=f"$u^a_{{{sub}}}$ (true)")
     defense = s.values[:, F["mode"]] > 0.5
     panel.fill_between(s.t_sim, 0, 1, where=defense, transform=panel.get_xaxis_transform(),
                        color=DEFENSE_COLOR, alpha=0.08, lw=0, label="defense mode")
