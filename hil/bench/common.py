@@ -79,6 +79,9 @@ class Row:
             **asdict(self.target), "label": self.target.label(self.unit)}
         d["ratio"] = self.ratio
         d["meets"] = self.meets
+        for k in ("ours", "baseline", "ratio"):  # strict JSON has no NaN: "not measured"
+            if isinstance(d[k], float) and d[k] != d[k]:
+                d[k] = None
         return d
 
 

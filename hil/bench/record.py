@@ -9,7 +9,8 @@ chunk size and compression (zstd), flush at the recorder's cadence (once per sec
 index), all inside the timed region: that is the rate a recorder sustains. The baseline has
 its channels registered up front and calls ``add_message`` directly; ours goes through
 ``write`` (topic lookup, channel registered on first use) and ``write_raw`` (channel id).
-If the recorder node exists (hil/nodes/recorder.py) its write path is timed too.
+If the recorder node exists (hil/nodes/recorder.py, being built alongside) its whole
+receive-to-disk path is timed too: its Zenoh callback, its queue and its writer thread.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from collections.abc import Callable
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
-from hil.bench.common import Row, Target, interleaved
+from hil.bench.common import Row, Target, interleaved, no_gc
 from hil.net.codec import FLAG_UNSIGNED, STATUS_FIELDS, TAG_SIZE, Kind, encode
 from hil.recording.writer import MESSAGE_ENCODING, SCHEMA_ENCODING, RecordingWriter, schema_text
 
@@ -111,13 +112,85 @@ def _cases(msgs: list[Message], directory: str) -> dict[str, Callable[[int], flo
             for name, f in (("ours", ours), ("ours_raw", ours_raw), ("raw", raw))}
 
 
-def _recorder_rows(msgs: list[Message], directory: str, rounds: int) -> list[Row]:
-    """The recorder node's write path, if the node exists yet (it is being built)."""
+class _StubSession:
+    """Stands in for the Zenoh session: keeps the handlers the node declares, so the
+    benchmark can call them with samples as Zenoh's receive thread would."""
+
+    def __init__(self) -> None:
+        self.handlers: dict[str, Callable[[object], None]] = {}
+
+    def declare_subscriber(self, key: str, handler: Callable[[object], None]) -> object:
+        self.handlers[key] = handler
+        return self
+
+    def declare_publisher(self, key: str) -> object:
+        return self
+
+    def undeclare(self) -> None:
+        pass
+
+
+class _Sample:
+    """What the recorder's callback reads of a zenoh.Sample: ``key_expr`` and
+    ``payload.to_bytes()`` (the sample is its own payload object)."""
+
+    __slots__ = ("_bytes", "key_expr", "payload")
+
+    def __init__(self, key: str, payload: bytes) -> None:
+        self.key_expr = key
+        self.payload = self
+        self._bytes = payload
+
+    def to_bytes(self) -> bytes:
+        return self._bytes
+
+
+def _recorder_rate(msgs: list[Message], directory: str) -> tuple[float, int]:
+    """Messages/s through the recorder node's own path, and how many it failed to write.
+
+    The node (hil.nodes.recorder.RecorderNode) declares its subscription on a stub session;
+    its callback is then fed every message back to back from this thread while the node's
+    writer thread drains its queue, and the clock stops when ``finish`` returns (queue
+    drained, file closed): the same work as in a run, without the network.
+    """
+    from hil.bench.sim import scenario_dir
+    from hil.nodes.base import NodeArgs
+    from hil.nodes.recorder import RecorderNode
+    from hil.scenario import load_scenario
+
+    sc = load_scenario(scenario_dir() / "paper_case_a.toml")
+    run_id = "bench"
+    node = RecorderNode(NodeArgs("recorder", sc.path, run_id,
+                                 out=os.path.join(directory, "recorder.mcap")), sc)
+    node.session = _StubSession()  # type: ignore[assignment]
+    samples = [_Sample(f"hil/{run_id}/{topic}", payload) for topic, _, payload, _, _ in msgs]
+    with no_gc():
+        t0 = time.perf_counter()
+        node.declare()
+        (handler,) = node.session.handlers.values()  # type: ignore[attr-defined]
+        for sample in samples:
+            handler(sample)
+        node.finish()
+        dt = time.perf_counter() - t0
+    written = int(node.health().get("written", 0))  # type: ignore[call-overload]
+    os.remove(os.path.join(directory, "recorder.mcap"))
+    return len(msgs) / dt, len(msgs) - written
+
+
+def _recorder_rows(msgs: list[Message], directory: str, rounds: int,
+                   raw_rate: float) -> list[Row]:
+    """The recorder node's write path, once the node exists (it was being built)."""
     if importlib.util.find_spec("hil.nodes.recorder") is None:
-        return [Row(SUITE, "recorder node write path", "msg/s", float("nan"), None,
-                    "raw mcap Writer", "higher", RATE_TARGET,
+        return [Row(SUITE, "recorder node (callback + writer thread)", "msg/s", float("nan"),
+                    None, "raw mcap Writer.add_message", "higher", RATE_TARGET,
                     "TODO: hil/nodes/recorder.py does not exist yet; not measured")]
-    return []  # pragma: no cover - filled in once the node's API is known
+    results = sorted((_recorder_rate(msgs, directory) for _ in range(rounds)),
+                     key=lambda r: r[0])
+    rate, lost = results[len(results) // 2]
+    return [Row(SUITE, "recorder node (callback + writer thread)", "msg/s", rate, raw_rate,
+                "raw mcap Writer.add_message", "higher", RATE_TARGET,
+                f"median of {rounds}; callback fed back to back while its writer thread drains; "
+                f"{lost} not written")]
 
 
 def run(quick: bool) -> list[Row]:
@@ -134,5 +207,5 @@ def run(quick: bool) -> list[Row]:
         rows.append(Row(SUITE, "RecordingWriter.write_raw (by channel id)", "msg/s",
                         count / r["ours_raw"], raw_rate, "raw mcap Writer.add_message",
                         "higher", RATE_TARGET, note))
-        rows += _recorder_rows(msgs, d, rounds)
+        rows += _recorder_rows(msgs, d, rounds, raw_rate)
     return rows
