@@ -1,7 +1,16 @@
-"""Read a recording back into per-topic columns; truncated files give what they hold."""
+"""Read a recording back into per-topic columns; truncated files give what they hold.
+
+The whole file is read once. The indexed reader is tried first; a file cut short by a kill
+(no summary, a partial chunk or record at the end) is read record by record up to its last
+complete one. Codec channels are decoded per topic in one vectorised pass when all their
+messages have the same size (the usual case), message by message otherwise; JSON channels
+(``node/<name>/health``) are kept as raw JSON documents.
+"""
 
 from __future__ import annotations
 
+import io
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -11,9 +20,11 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
 from hil.errors import UserError
-from hil.net.codec import CodecError, Kind, decode
+from hil.net.codec import HEADER_SIZE, MAGIC, TAG_SIZE, VERSION, CodecError, Kind, decode
 
 Array = np.ndarray
+READ_ERRORS = (McapError, ValueError, EOFError, AssertionError, KeyError, IndexError,
+               OSError, RuntimeError, struct.error)
 
 
 class RecordingError(ValueError, UserError):
@@ -22,7 +33,7 @@ class RecordingError(ValueError, UserError):
 
 @dataclass
 class Series:
-    """All messages of one topic, in receive order, as columns."""
+    """All messages of one topic, in receive order, as columns (times in int64 ns)."""
 
     kind: Kind
     agent: int
@@ -39,6 +50,14 @@ class Series:
 
 
 @dataclass
+class JsonMessage:
+    log_time: int
+    publish_time: int
+    sequence: int
+    data: bytes
+
+
+@dataclass
 class Recording:
     path: str
     metadata: dict[str, dict[str, str]]
@@ -48,6 +67,7 @@ class Recording:
     messages: int
     undecodable: int
     raw: dict[str, list[bytes]] = field(default_factory=dict)
+    json: dict[str, list[JsonMessage]] = field(default_factory=dict)
 
     def get(self, topic: str) -> Series | None:
         return self.series.get(topic)
@@ -56,12 +76,21 @@ class Recording:
         return sorted({s.agent for s in self.series.values() if s.agent > 0})
 
 
-class _Columns:
-    def __init__(self) -> None:
-        self.rows: list[tuple] = []
-        self.values: list[Array] = []
-        self.tags: list[bytes] = []
-        self.raw: list[bytes] = []
+class _Raw:
+    """Messages of one topic as read, before decoding."""
+
+    def __init__(self, encoding: str) -> None:
+        self.encoding = encoding
+        self.log: list[int] = []
+        self.pub: list[int] = []
+        self.seq: list[int] = []
+        self.data: list[bytes] = []
+
+    def add(self, log_time: int, publish_time: int, sequence: int, data: bytes) -> None:
+        self.log.append(log_time)
+        self.pub.append(publish_time)
+        self.seq.append(sequence)
+        self.data.append(bytes(data))
 
 
 def read_recording(path: str | Path, keep_raw: bool = False) -> Recording:
@@ -71,91 +100,141 @@ def read_recording(path: str | Path, keep_raw: bool = False) -> Recording:
         data = Path(p).read_bytes()
     except OSError as exc:
         raise RecordingError(f"{p}: cannot be read ({exc.strerror})") from None
+    if not data.startswith(b"\x89MCAP"):
+        raise RecordingError(f"{p}: not an MCAP file (no MCAP magic at its start)")
     meta: dict[str, dict[str, str]] = {}
     att: dict[str, bytes] = {}
-    cols: dict[str, _Columns] = {}
-    kinds: dict[str, Kind] = {}
-    state = {"bad": 0, "n": 0}
+    raw: dict[str, _Raw] = {}
     truncated = False
     try:
-        _read_indexed(data, cols, kinds, meta, att, state, keep_raw)
-    except (McapError, ValueError, EOFError, AssertionError, KeyError, IndexError,
-            OSError, RuntimeError):
+        _read_indexed(data, raw, meta, att)
+    except READ_ERRORS:
         truncated = True
-        cols.clear()
-        kinds.clear()
-        state.update(bad=0, n=0)
-        _read_stream(p, data, cols, kinds, meta, att, state, keep_raw)
-    return Recording(p, meta, att, {t: _series(c, kinds[t]) for t, c in cols.items()},
-                     truncated, state["n"], state["bad"],
-                     {t: c.raw for t, c in cols.items()} if keep_raw else {})
+        raw.clear()
+        meta.clear()
+        att.clear()
+        _read_stream(data, raw, meta, att)
+    series: dict[str, Series] = {}
+    js: dict[str, list[JsonMessage]] = {}
+    bad = n = 0
+    for topic, r in raw.items():
+        if r.encoding == "json":
+            js[topic] = [JsonMessage(*row) for row in zip(r.log, r.pub, r.seq, r.data,
+                                                          strict=True)]
+            continue
+        s, nbad = _decode_topic(r)
+        bad += nbad
+        if s is not None:
+            series[topic] = s
+            n += len(s)
+    return Recording(p, meta, att, series, truncated, n, bad,
+                     {t: r.data for t, r in raw.items()} if keep_raw else {}, js)
 
 
-def _add(cols: dict[str, _Columns], kinds: dict[str, Kind], state: dict[str, int], topic: str,
-         msg_data: bytes, log_time: int, publish_time: int, sequence: int,
-         keep_raw: bool) -> None:
-    try:
-        m = decode(msg_data)
-    except CodecError:
-        state["bad"] += 1
-        return
-    c = cols.get(topic)
-    if c is None:
-        c = cols[topic] = _Columns()
-        kinds[topic] = m.kind
-    c.rows.append((m.agent, log_time, publish_time, m.seq, m.t_sim, m.flags))
-    c.values.append(m.values)
-    if m.tag:
-        c.tags.append(m.tag)
-    if keep_raw:
-        c.raw.append(bytes(msg_data))
-    state["n"] += 1
-
-
-def _read_indexed(data: bytes, cols, kinds, meta, att, state, keep_raw) -> None:
-    import io
-
+def _read_indexed(data: bytes, raw: dict[str, _Raw], meta: dict, att: dict) -> None:
     reader = make_reader(io.BytesIO(data))
-    for _schema, channel, message in reader.iter_messages(log_time_order=False):
-        _add(cols, kinds, state, channel.topic, message.data, message.log_time,
-             message.publish_time, message.sequence, keep_raw)
+    if reader.get_summary() is None:
+        raise McapError("no summary section")
+    for _schema, channel, m in reader.iter_messages(log_time_order=False):
+        r = raw.get(channel.topic)
+        if r is None:
+            r = raw[channel.topic] = _Raw(channel.message_encoding)
+        r.add(m.log_time, m.publish_time, m.sequence, m.data)
     for m in reader.iter_metadata():
         meta[m.name] = dict(m.metadata)
     for a in reader.iter_attachments():
         att[a.name] = bytes(a.data)
 
 
-def _read_stream(p: str, data: bytes, cols, kinds, meta, att, state, keep_raw) -> None:
-    import io
-
+def _read_stream(data: bytes, raw: dict[str, _Raw], meta: dict, att: dict) -> None:
     from mcap.records import Attachment, Channel, Message, Metadata
 
-    channels: dict[int, str] = {}
+    channels: dict[int, _Raw] = {}
     try:
         for rec in StreamReader(io.BytesIO(data)).records:
             if isinstance(rec, Channel):
-                channels[rec.id] = rec.topic
+                channels[rec.id] = raw.setdefault(rec.topic, _Raw(rec.message_encoding))
             elif isinstance(rec, Message) and rec.channel_id in channels:
-                _add(cols, kinds, state, channels[rec.channel_id], rec.data, rec.log_time,
-                     rec.publish_time, rec.sequence, keep_raw)
+                channels[rec.channel_id].add(rec.log_time, rec.publish_time, rec.sequence,
+                                             rec.data)
             elif isinstance(rec, Metadata):
                 meta[rec.name] = dict(rec.metadata)
             elif isinstance(rec, Attachment):
                 att[rec.name] = bytes(rec.data)
-    except McapError as exc:
-        if not channels and state["n"] == 0 and "magic" in str(exc).lower():
-            raise RecordingError(f"{p}: not an MCAP file ({exc})") from None
-    except (EOFError, ValueError, AssertionError, IndexError, KeyError, RuntimeError):
-        pass
+    except READ_ERRORS:
+        pass  # the end of what the killed writer got onto disk
 
 
-def _series(c: _Columns, kind: Kind) -> Series:
-    rows = np.array(c.rows, dtype=float) if c.rows else np.zeros((0, 6))
-    width = max((v.size for v in c.values), default=0)
-    vals = np.full((len(c.values), width), np.nan)
-    for k, v in enumerate(c.values):
-        vals[k, : v.size] = v
-    agent = int(rows[0, 0]) if len(rows) else 0
-    return Series(kind, agent, rows[:, 1].astype(np.int64), rows[:, 2].astype(np.int64),
-                  rows[:, 3].astype(np.int64), rows[:, 4], vals, rows[:, 5].astype(np.int64),
-                  c.tags)
+def _dtype(n: int, tagged: bool) -> np.dtype:
+    fields = [("magic", "S2"), ("ver", "u1"), ("kind", "u1"), ("agent", "<u2"),
+              ("flags", "<u2"), ("seq", "<u8"), ("t_send", "<i8"), ("t_sim", "<f8"),
+              ("n", "<u2"), ("v", "<f8", (n,))]
+    if tagged:
+        fields.append(("tag", "S32"))
+    return np.dtype(fields)
+
+
+def _decode_topic(r: _Raw) -> tuple[Series | None, int]:
+    """Decode one topic's payloads; returns the series and the count of undecodable ones."""
+    sizes = {len(d) for d in r.data}
+    if len(sizes) == 1 and r.data and len(r.data[0]) >= HEADER_SIZE:
+        s = _decode_uniform(r)
+        if s is not None:
+            return s
+    return _decode_each(r)
+
+
+def _decode_uniform(r: _Raw) -> tuple[Series, int] | None:
+    """Vectorised decode when every payload has the same size and a consistent header."""
+    first = r.data[0]
+    try:
+        m0 = decode(first)
+    except CodecError:
+        return None
+    tagged = m0.kind is Kind.MEAS
+    dt = _dtype(len(m0.values), tagged)
+    if dt.itemsize != len(first):
+        return None
+    arr = np.frombuffer(b"".join(r.data), dtype=dt)
+    ok = ((arr["magic"] == MAGIC) & (arr["ver"] == VERSION) & (arr["kind"] == int(m0.kind))
+          & (arr["n"] == len(m0.values)) & np.isfinite(arr["t_sim"])
+          & np.all(np.isfinite(arr["v"].reshape(len(arr), -1)), axis=1))
+    idx = np.flatnonzero(ok)
+    tags = [bytes(t) for t in arr["tag"][idx]] if tagged else []
+    s = Series(m0.kind, int(arr["agent"][idx[0]]) if idx.size else m0.agent,
+               np.asarray(r.log, dtype=np.int64)[idx], np.asarray(r.pub, dtype=np.int64)[idx],
+               arr["seq"][idx].astype(np.int64), arr["t_sim"][idx].astype(float),
+               arr["v"][idx].reshape(len(idx), -1).astype(float),
+               arr["flags"][idx].astype(np.int64), tags)
+    return s, int(len(arr) - idx.size)
+
+
+def _decode_each(r: _Raw) -> tuple[Series | None, int]:
+    rows, vals, tags = [], [], []
+    bad = 0
+    for k, d in enumerate(r.data):
+        try:
+            m = decode(d)
+        except CodecError:
+            bad += 1
+            continue
+        rows.append((k, m))
+        vals.append(m.values)
+        if m.tag:
+            tags.append(m.tag)
+    if not rows:
+        return None, bad
+    width = max(v.size for v in vals)
+    V = np.full((len(vals), width), np.nan)
+    for k, v in enumerate(vals):
+        V[k, : v.size] = v
+    ks = np.array([k for k, _ in rows])
+    ms = [m for _, m in rows]
+    return Series(ms[0].kind, ms[0].agent, np.asarray(r.log, dtype=np.int64)[ks],
+                  np.asarray(r.pub, dtype=np.int64)[ks],
+                  np.array([m.seq for m in ms], dtype=np.int64),
+                  np.array([m.t_sim for m in ms]), V,
+                  np.array([m.flags for m in ms], dtype=np.int64), tags), bad
+
+
+__all__ = ["TAG_SIZE", "JsonMessage", "Recording", "RecordingError", "Series", "read_recording"]

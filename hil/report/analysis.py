@@ -9,8 +9,6 @@ designs (MIET bound, estimate-error bound), and says so in one note.
 from __future__ import annotations
 
 import math
-import struct
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,8 +21,6 @@ from hil.report.jitter import HealthRecord, jitter_report, parse_t0_ns, read_hea
 from hil.report.latency import latency_report
 from hil.report.summary import decaying_agents, summarise
 from hil.scenario.load import Scenario, build, parse_text
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 @dataclass
@@ -76,50 +72,8 @@ class Analysis:
 
 
 def load(path: str | Path) -> Recording:
-    """Read a recording; anything that is not a readable MCAP file is a RecordingError."""
-    p = str(path)
-    try:
-        with open(p, "rb") as fh:
-            head = fh.read(len(MCAP_MAGIC))
-    except OSError as exc:
-        raise RecordingError(f"{p}: cannot be read ({exc.strerror})") from None
-    if head != MCAP_MAGIC:
-        raise RecordingError(f"{p}: not an MCAP file (no MCAP magic at its start)")
-    try:
-        return read_recording(p)
-    except UserError:
-        raise
-    except Exception as exc:
-        return _read_complete_prefix(p, exc)
-
-
-def complete_prefix(data: bytes) -> int:
-    """Length of the leading run of whole MCAP records (opcode u8, length u64, body)."""
-    pos = len(MCAP_MAGIC)
-    while pos + 9 <= len(data):
-        (length,) = struct.unpack_from("<Q", data, pos + 1)
-        if pos + 9 + length > len(data):
-            break
-        pos += 9 + length
-    return pos
-
-
-def _read_complete_prefix(p: str, exc: Exception) -> Recording:
-    """Read the whole records of a file cut inside one (the reader fails on a partial
-    record header: it raises struct.error, not the EOF it handles)."""
-    data = Path(p).read_bytes()
-    end = complete_prefix(data)
-    if end <= len(MCAP_MAGIC):
-        raise RecordingError(f"{p}: not a readable recording ({exc})") from None
-    with tempfile.TemporaryDirectory() as tmp:
-        cut = Path(tmp) / "prefix.mcap"
-        cut.write_bytes(data[:end])
-        try:
-            rec = read_recording(cut)
-        except Exception as again:
-            raise RecordingError(f"{p}: not a readable recording ({again})") from None
-    rec.path, rec.truncated = p, True
-    return rec
+    """Read a recording (a truncated one as far as it goes); not MCAP is a RecordingError."""
+    return read_recording(path)
 
 
 def scenario_of(rec: Recording, seed: int | None) -> tuple[Scenario | None, str | None]:
@@ -212,7 +166,7 @@ def _header(sc: Scenario | None, rec: Recording, run: dict[str, str], duration: 
 def analyse(path: str | Path) -> Analysis:
     """Read a recording and compute every section of its report."""
     rec = load(path)
-    health, bad_health = read_health(rec.path, rec.truncated)
+    health, bad_health = read_health(rec)
     if rec.messages == 0 and not health:
         raise RecordingError(f"{rec.path}: holds no complete message"
                              + (" (truncated)" if rec.truncated else ""))

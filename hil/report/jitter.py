@@ -18,20 +18,15 @@ Two sources, each used when present:
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import re
-import struct
 from dataclasses import dataclass
 from datetime import datetime
 
 import numpy as np
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.stream_reader import StreamReader
 
-from hil.recording.reader import Series
+from hil.recording.reader import Recording, Series
 from hil.report.latency import distribution
 
 Array = np.ndarray
@@ -126,57 +121,16 @@ def parse_health(node: str, log_time: int, payload: bytes) -> HealthRecord | Non
     return HealthRecord(node, log_time, {f.name: _read_field(flat, f) for f in HEALTH_FIELDS})
 
 
-def read_health(path: str, truncated: bool) -> tuple[list[HealthRecord], int]:
-    """Every health message of a recording and the number of unparsable ones.
-
-    hil.recording decodes codec payloads only (it counts JSON as undecodable), so the
-    health channels are read here, with the indexed reader when the file is whole.
-    """
-    with open(path, "rb") as fh:
-        data = fh.read()
-    raw: list[tuple[str, int, bytes]] = []
-    if not truncated:
-        try:
-            raw = _read_indexed(data)
-        except (McapError, ValueError, EOFError, AssertionError, KeyError, IndexError):
-            truncated = True
-    if truncated:
-        raw = _read_stream(data)
-    out = [parse_health(node, t, payload) for node, t, payload in raw]
-    good = [r for r in out if r is not None]
+def read_health(rec: Recording) -> tuple[list[HealthRecord], int]:
+    """Every health message of a recording and the number of unparsable ones."""
+    out = []
+    for topic, msgs in rec.json.items():
+        m = HEALTH_TOPIC.match(topic)
+        if m is None:
+            continue
+        out += [parse_health(m["name"], j.log_time, j.data) for j in msgs]
+    good = sorted((r for r in out if r is not None), key=lambda r: r.log_time)
     return good, len(out) - len(good)
-
-
-def _read_indexed(data: bytes) -> list[tuple[str, int, bytes]]:
-    reader = make_reader(io.BytesIO(data))
-    summary = reader.get_summary()
-    if summary is None:
-        raise McapError("no summary section")
-    topics = [c.topic for c in summary.channels.values() if HEALTH_TOPIC.match(c.topic)]
-    if not topics:
-        return []
-    return [(HEALTH_TOPIC.match(c.topic)["name"], m.log_time, bytes(m.data))  # type: ignore[index]
-            for _s, c, m in reader.iter_messages(topics=topics, log_time_order=True)]
-
-
-def _read_stream(data: bytes) -> list[tuple[str, int, bytes]]:
-    from mcap.records import Channel, Message
-
-    nodes: dict[int, str] = {}
-    out: list[tuple[str, int, bytes]] = []
-    try:
-        for rec in StreamReader(io.BytesIO(data)).records:
-            if isinstance(rec, Channel):
-                m = HEALTH_TOPIC.match(rec.topic)
-                if m:
-                    nodes[rec.id] = m["name"]
-            elif isinstance(rec, Message) and rec.channel_id in nodes:
-                out.append((nodes[rec.channel_id], rec.log_time, bytes(rec.data)))
-    except (McapError, EOFError, ValueError, AssertionError, IndexError, KeyError, RuntimeError,
-            struct.error):
-        pass  # a truncated tail: keep what was complete
-    out.sort(key=lambda r: r[1])
-    return out
 
 
 def counter_total(values: list[float]) -> float | None:
