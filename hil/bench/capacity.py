@@ -1,7 +1,10 @@
 """The capacity suite: the largest N that holds real time at 500 Hz and 1 kHz, < 0.1% misses.
 
-What is measured (the networked runtime, ``hil run``, does not exist yet when this was
-written; see the TODO row): one process stepping N agents' core objects at absolute
+Two measurements. The networked one runs ``hil run`` (when it exists) on generated
+scenarios of 1, 2, 3, 4, 6, ... agents for a few seconds each and reads the plants' ticks,
+deadline misses and lateness from the run's summary.json (node health); it stops at the
+first size whose plants miss 0.1% of their ticks (twice: one retry), and is skipped with
+--quick. The in-process one steps N agents' core objects in one process at absolute
 deadlines, paced by the plant node's Pacer (hil.nodes.pacing, when present):
 
 * ``per-agent objects``: hil.bench.loops.PerAgentLoop, N single-agent plants, gateways'
@@ -19,12 +22,21 @@ achieved / estimated is what sleeping between ticks costs (wake-up latency, cold
 
 from __future__ import annotations
 
+import importlib.util
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 
 from hil.bench.common import Row, Target, no_gc
 from hil.bench.loops import PaceStats, PerAgentLoop, paced
-from hil.bench.scenarios import generated
+from hil.bench.scenarios import generated, scenario_table, to_toml
 from hil.sim.engine import Simulation
 
 SUITE = "capacity"
@@ -165,8 +177,112 @@ def run(quick: bool) -> list[Row]:
             rows.append(Row(SUITE, f"{rate:g} Hz, {name}, 1 process", "agents", float(n),
                             float(guess), "unpaced estimate (period / hot cost)", "higher",
                             None, _note(st, fail_n, fail) + at_cap))
-        rows.append(Row(SUITE, f"{rate:g} Hz, networked (hil run)", "agents", float("nan"),
-                        None, "", "higher", Target("ours", ">=", 5.0,
-                                                  "issue 3: case A, 5 agents, 1 kHz"),
-                        "TODO: hil run / hil/runtime does not exist yet; not measured"))
+        per_agent = next(r for r in rows[::-1] if "per-agent" in r.case)
+        rows.append(networked_row(rate, quick, per_agent.ours))
     return rows
+
+
+# ----- the networked runtime: hil run as a subprocess -----------------------------------
+
+LADDER = (1, 2, 3, 4, 6, 8, 12, 16)
+NET_SECONDS = 3.0
+NET_TARGET = Target("ours", ">=", 5.0, "issue 3: case A's 5 agents held at 1 kHz (>= 500 Hz)")
+
+
+@dataclass(frozen=True)
+class NetTrial:
+    """The plants' pacing in one ``hil run``, from its summary.json node health."""
+
+    n: int
+    ticks: int
+    misses: int
+    p99_us: float
+    controller_misses: int
+    controller_ticks: int
+    error: str = ""
+
+    @property
+    def holds(self) -> bool:
+        return not self.error and self.ticks > 0 and self.misses / self.ticks < MISS_LIMIT
+
+
+def hil_run(n: int, tick_hz: float, seconds: float, workdir: Path) -> NetTrial:
+    """One ``hil run`` of a generated scenario; stopped by its process group if it hangs.
+
+    ``hil run`` starts (and stops) its router and 3 N + 2 node processes itself; it runs in
+    a session of its own so that a hung run can be stopped with every process it started.
+    """
+    tag = f"{n}-{tick_hz:g}"
+    path = workdir / f"generated-{tag}.toml"
+    path.write_text(to_toml(scenario_table(n, True, seconds, tick_hz)))
+    out = workdir / f"run-{tag}"
+    proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "run", str(path), "-o",
+                             str(out), "--duration", str(seconds)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        _, err = proc.communicate(timeout=90 + 3 * seconds)
+    except subprocess.TimeoutExpired:
+        _stop_group(proc)
+        return NetTrial(n, 0, 0, float("nan"), 0, 0, "hil run timed out")
+    if proc.returncode != 0:
+        return NetTrial(n, 0, 0, float("nan"), 0, 0,
+                        f"hil run exit {proc.returncode}: {err.strip()[-200:]}")
+    try:
+        nodes = json.loads((out / "summary.json").read_text())["nodes"].values()
+        plants = [v for v in nodes if v.get("kind") == "plant"]
+        ctrls = [v for v in nodes if v.get("kind") == "controller"]
+        return NetTrial(n, sum(p["ticks"] for p in plants),
+                        sum(p["deadline_misses"] for p in plants),
+                        max(float(p["lateness"]["p99_us"] or 0.0) for p in plants),
+                        sum(c["deadline_misses"] for c in ctrls), sum(c["ticks"] for c in ctrls))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        return NetTrial(n, 0, 0, float("nan"), 0, 0, f"summary.json unreadable: {exc!r}")
+
+
+def _stop_group(proc: subprocess.Popen) -> None:
+    """SIGTERM the run's process group (the run and its nodes), SIGKILL after 15 s."""
+    for sig, wait in ((signal.SIGTERM, 15.0), (signal.SIGKILL, 5.0)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(wait)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
+def networked_row(tick_hz: float, quick: bool, in_process: float) -> Row:
+    """Largest N of the ladder whose plants hold in ``hil run`` (a failure is tried twice)."""
+    name = f"{tick_hz:g} Hz, networked (hil run)"
+    if importlib.util.find_spec("hil.cli.run") is None:
+        return Row(SUITE, name, "agents", float("nan"), None, "", "higher", NET_TARGET,
+                   "TODO: hil run does not exist yet; not measured")
+    if quick:
+        return Row(SUITE, name, "agents", float("nan"), None, "", "higher", NET_TARGET,
+                   f"not run with --quick (each size is a {NET_SECONDS:g} s hil run of "
+                   "3 N + 2 processes)")
+    best: NetTrial | None = None
+    failed: NetTrial | None = None
+    with tempfile.TemporaryDirectory(prefix="hil-bench-run-") as d:
+        for n in LADDER:
+            t = hil_run(n, tick_hz, NET_SECONDS, Path(d))
+            if not t.holds and not t.error:
+                t = hil_run(n, tick_hz, NET_SECONDS, Path(d))
+            if not t.holds:
+                failed = t
+                break
+            best = t
+    parts = []
+    if best is not None:
+        parts.append(f"at N: plants {best.misses} misses in {best.ticks} ticks, p99 "
+                     f"lateness {best.p99_us:.0f} us; controllers {best.controller_misses} "
+                     f"misses in {best.controller_ticks}")
+    if failed is not None:
+        parts.append(failed.error or f"N={failed.n}: plants {failed.misses} misses in "
+                     f"{failed.ticks} ticks, p99 lateness {failed.p99_us:.0f} us")
+    parts.append("plants' health from summary.json")
+    return Row(SUITE, name, "agents", float(best.n if best else 0), in_process,
+               "the same agents' core objects in 1 process", "higher", NET_TARGET,
+               "; ".join(parts))

@@ -61,7 +61,11 @@ def _hetero_types(seed: int) -> tuple[dict[str, object], ...]:
 
 
 def ring_chords(n: int, chords: int, rng: np.random.Generator) -> list[list[int]]:
-    """1-based edges [j, i] (i listens to j): the ring j -> j + 1 and random chords."""
+    """1-based edges [j, i] (i listens to j): the ring j -> j + 1 and random chords.
+
+    A single agent has no edge (its graph is trivially strongly connected)."""
+    if n == 1:
+        return []
     edges = {(j, j % n + 1) for j in range(1, n + 1)}
     target = n + min(chords, n * (n - 1) - n)
     while len(edges) < target:
@@ -73,13 +77,25 @@ def ring_chords(n: int, chords: int, rng: np.random.Generator) -> list[list[int]
 
 def generated(n: int, hetero: bool = True, duration_s: float = 1.0, tick_hz: float = 1000.0,
               seed: int = 0, attack: bool = True) -> Scenario:
-    """A validated scenario of n agents (see the module docstring), built without a file.
+    """A validated scenario of n agents (see the module docstring), built without a file."""
+    raw = scenario_table(n, hetero, duration_s, tick_hz, seed, attack)
+    cfg = ScenarioCfg.model_validate(raw)
+    # The scenario text would be TOML for a file; JSON of the same table is what exists here.
+    sc = build(cfg, f"<generated {n} agents>", json.dumps(raw))
+    _share_designs(sc, TYPES if hetero else 1)
+    return sc
+
+
+def scenario_table(n: int, hetero: bool = True, duration_s: float = 1.0,
+                   tick_hz: float = 1000.0, seed: int = 0,
+                   attack: bool = True) -> dict[str, object]:
+    """The scenario file's table (as tomllib would return it) of a generated scenario.
 
     ``attack`` adds a sine attack on agent 1 over the middle third of the run, so the
     detector, the estimator and the switching law all do real work.
     """
-    if n < 2:
-        raise ValueError(f"a generated scenario needs at least 2 agents, got {n}")
+    if n < 1:
+        raise ValueError(f"a generated scenario needs at least 1 agent, got {n}")
     types = _hetero_types(seed) if hetero else (_homogeneous_type(),)
     rng = np.random.default_rng([seed, n])
     agents = []
@@ -101,11 +117,40 @@ def generated(n: int, hetero: bool = True, duration_s: float = 1.0, tick_hz: flo
                       "start_s": duration_s / 3, "stop_s": 2 * duration_s / 3}]
                     if attack else []),
     }
-    cfg = ScenarioCfg.model_validate(raw)
-    # The scenario text would be TOML for a file; JSON of the same table is what exists here.
-    sc = build(cfg, f"<generated {n} agents>", json.dumps(raw))
-    _share_designs(sc, len(types))
-    return sc
+    return raw
+
+
+def _toml_value(v: object) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # a TOML basic string is JSON-compatible for these texts
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"no TOML form for {type(v).__name__}")
+
+
+def _toml_table(d: dict[str, object], name: str, header: str) -> list[str]:
+    """Lines of one table: its scalars, then its sub-tables (arrays of tables last)."""
+    lines = [header] if header else []
+    lines += [f"{k} = {_toml_value(v)}" for k, v in d.items()
+              if not isinstance(v, dict) and not (isinstance(v, list) and v
+                                                  and isinstance(v[0], dict))]
+    for k, v in d.items():
+        path = f"{name}.{k}" if name else k
+        if isinstance(v, dict):
+            lines += ["", *_toml_table(v, path, f"[{path}]")]
+        elif isinstance(v, list) and v and isinstance(v[0], dict):
+            for item in v:
+                lines += ["", *_toml_table(item, path, f"[[{path}]]")]
+    return lines
+
+
+def to_toml(table: dict[str, object]) -> str:
+    """A scenario table as TOML text (the subset scenario files use; no writer in stdlib)."""
+    return "\n".join(_toml_table(table, "", "")) + "\n"
 
 
 def _share_designs(sc: Scenario, n_types: int) -> None:
