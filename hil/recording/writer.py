@@ -29,6 +29,7 @@ class RecordingWriter:
         self._w = Writer(self._stream, chunk_size=chunk_size, compression=compression)
         self._w.start(profile="hil", library="hil")
         self._schemas: dict[Kind, int] = {}
+        self._json_schema: int | None = None
         self._channels: dict[str, int] = {}
         self.count = 0
 
@@ -42,6 +43,17 @@ class RecordingWriter:
                 self._schemas[kind] = sid
             cid = self._w.register_channel(topic, MESSAGE_ENCODING, sid,
                                            {"kind": kind.name})
+            self._channels[topic] = cid
+        return cid
+
+    def json_channel(self, topic: str) -> int:
+        """Channel id of a JSON topic (node health), encoded so that Foxglove decodes it."""
+        cid = self._channels.get(topic)
+        if cid is None:
+            if self._json_schema is None:
+                self._json_schema = self._w.register_schema("hil.health", "jsonschema",
+                                                            b'{"type": "object"}')
+            cid = self._w.register_channel(topic, "json", self._json_schema, {"kind": "health"})
             self._channels[topic] = cid
         return cid
 

@@ -1,0 +1,88 @@
+"""``hil run SCENARIO -o DIR``: the networked emulation, one OS process per node over Zenoh."""
+
+from __future__ import annotations
+
+import json
+import secrets
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from hil.cli.console import console
+from hil.cli.tables import detection_table
+from hil.errors import UserError
+from hil.net.keyexpr import check_run_id
+from hil.nodes.protocol import load_for_run
+
+
+def default_run_id() -> str:
+    return f"r{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(2)}"
+
+
+@click.command()
+@click.argument("scenario", type=click.Path(dir_okay=False))
+@click.option("-o", "--out", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="Directory for run.mcap, summary.json and logs/.")
+@click.option("--duration", type=float, default=None, help="Seconds to run (default: scenario).")
+@click.option("--no-attack", is_flag=True, help="Run without the scenario's attacks "
+              "(attacks can still be started with hil attack).")
+@click.option("--no-defense", is_flag=True, help="Never switch to defense mode.")
+@click.option("--run-id", default=None, help="Run id (default: r<date>-<time>-<random>).")
+@click.option("--listen", default=None, metavar="EP",
+              help="Endpoint of the run's router (default: a free port on 127.0.0.1).")
+@click.option("--connect", multiple=True, metavar="EP",
+              help="Join an existing router instead of starting one.")
+@click.option("--only", default=None, metavar="KINDS",
+              help="Start only these node kinds, e.g. plants,gateways (multi-host runs).")
+@click.option("--keys", default=None, type=click.Path(file_okay=False),
+              help="Key directory (default: keys/ if complete, else per-run keys).")
+@click.option("--lead", type=float, default=1.0, show_default=True,
+              help="Seconds between the start message and t0.")
+@click.option("--tick-hz", type=float, default=None,
+              help="Run at this tick rate instead of the scenario's tick_hz.")
+@click.option("--spin-us", type=float, default=None,
+              help="Plants busy-wait this long before each tick (default 60).")
+def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
+        no_defense: bool, run_id: str | None, listen: str | None, connect: tuple[str, ...],
+        only: str | None, keys: str | None, lead: float, tick_hz: float | None,
+        spin_us: float | None) -> None:
+    """Run SCENARIO as separate processes over Zenoh; write DIR/run.mcap and summary.json."""
+    from hil.runtime.plan import parse_only
+    from hil.runtime.results import link_table, summarise, timing_table
+    from hil.runtime.supervisor import RunConfig, Supervisor
+
+    if duration is not None and duration <= 0:
+        raise click.BadParameter(f"must be positive, got {duration}", param_hint="--duration")
+    if listen and connect:
+        raise click.BadParameter("give --listen (start a router) or --connect (join one)",
+                                 param_hint="--listen/--connect")
+    rid = run_id or default_run_id()
+    try:
+        check_run_id(rid)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    kinds = parse_only(only)
+    sc = load_for_run(scenario, tick_hz)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = RunConfig(sc, out, duration or sc.duration, rid, kinds, attack=not no_attack,
+                    defense=not no_defense, listen=listen, connect=connect, keys=keys,
+                    lead_s=lead, tick_hz=tick_hz, spin_us=spin_us)
+    con = console()
+    con.print(f"[bold]{sc.name}[/]: run {rid}, {sc.n} agents, {cfg.duration:g} s at "
+              f"{sc.cfg.tick_hz:g} Hz, nodes: {', '.join(kinds)}")
+    outcome = Supervisor(cfg, con).run()
+    if outcome.message:
+        click.echo(f"hil run: {outcome.message}", err=True)
+    if outcome.recording is not None and outcome.recording.exists() and outcome.start:
+        summary = summarise(cfg, outcome)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        con.print(detection_table(summary))
+        con.print(timing_table(summary))
+        con.print(link_table(summary))
+        con.print(f"endpoint {outcome.endpoint}; wrote {outcome.recording} "
+                  f"({summary['messages']} messages) and {out / 'summary.json'}")
+    if outcome.exit_code:
+        sys.exit(outcome.exit_code)

@@ -1,0 +1,188 @@
+"""The attacker: the actuator network hop u -> u^c of (attack_ip), a man in the middle.
+
+For every controller output u_i on ``agent/i/u`` it computes, at the current scenario time
+t, the injection u^a_i(t) of the attack book (the scenario's attacks unless --no-attack,
+plus commanded ones), publishes u^c_i = u_i + u^a_i on ``agent/i/uc`` and the true u^a_i on
+``truth/i/ua`` (every ``record.truth_every`` messages; only the recorder reads it). It
+also applies the scenario's ``network`` conditions of this hop, seeded by the scenario's
+seed: each message is lost with probability ``loss`` (its sequence number is used anyway,
+so the recorder sees the loss as a gap) or delayed by ``latency_ms + U(0, jitter_ms)``
+(a delay line thread sends it when due; jitter may reorder, the plant keeps the newest).
+
+Commands arrive on the queryable ``attacker/cmd`` (see hil.nodes.commands); each query gets
+exactly one JSON reply and a bad command an error reply, never a crash.
+
+Forwarding runs in the Zenoh callback (a few microseconds; a thread hand-over would add
+latency to every actuator message); a lock serialises the callbacks of the five u keys, the
+command handler and the delay line.
+"""
+
+from __future__ import annotations
+
+import copy
+import heapq
+import json
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+import zenoh
+from zenoh.handlers import Callback
+
+from hil.net import keyexpr as kx
+from hil.net.codec import CodecError, Kind, Message, decode, encode
+from hil.nodes.base import Node, NodeArgs
+from hil.nodes.commands import AttackBook
+from hil.nodes.protocol import StartInfo
+from hil.scenario.load import Scenario
+
+Array = np.ndarray
+
+
+class DelayLine:
+    """Calls ``send(*item)`` for each pushed item at its due wall-clock time (one thread)."""
+
+    def __init__(self, send: Callable[..., None]) -> None:
+        self._send = send
+        self._heap: list[tuple[int, int, tuple]] = []
+        self._cv = threading.Condition()
+        self._n = 0
+        self._done = False
+        self._thread = threading.Thread(target=self._loop, name="delay-line", daemon=True)
+        self._thread.start()
+
+    def push(self, due_ns: int, item: tuple) -> None:
+        with self._cv:
+            self._n += 1
+            heapq.heappush(self._heap, (due_ns, self._n, item))
+            self._cv.notify()
+
+    def _loop(self) -> None:
+        with self._cv:
+            while not self._done:
+                wait = (self._heap[0][0] - time.time_ns()) / 1e9 if self._heap else 0.1
+                if wait > 0:
+                    self._cv.wait(min(wait, 0.1))
+                    continue
+                self._send(*heapq.heappop(self._heap)[2])
+
+    def close(self) -> None:
+        with self._cv:
+            self._done = True
+            self._cv.notify()
+        self._thread.join(1.0)
+
+
+class AttackerNode(Node):
+    kind = "attacker"
+
+    def __init__(self, args: NodeArgs, sc: Scenario) -> None:
+        super().__init__(args, sc)
+        self.book = AttackBook(sc, list(sc.attacks) if args.attack else [])
+        net = sc.cfg.network
+        self.loss = net.loss
+        self.latency_ns = round(net.latency_ms * 1e6)
+        self.jitter_ns = round(net.jitter_ms * 1e6)
+        self.rng = np.random.default_rng([sc.seed, 3])
+        self.lock = threading.Lock()
+        self.seq = [0] * sc.n
+        self.ua_count = [0] * sc.n
+        self.truth_every = sc.cfg.record.truth_every
+        self.lost = 0
+        self.commands = 0
+        self.t0_ns = 0
+        needs_y = any(e.spec.when != "time" for e in self.book.entries)
+        self.y_last: Array | None = np.zeros((sc.n, sc.p)) if needs_y else None
+        self.delay: DelayLine | None = None
+
+    def declare(self) -> None:
+        n = self.sc.n
+        self.pub_uc = [self.publisher(self.key("uc", i)) for i in range(1, n + 1)]
+        self.pub_ua = [self.publisher(kx.truth_key(self.run_id, i, "ua")) for i in range(1, n + 1)]
+        self.subscribe(kx.agents_pattern(self.run_id, "u"), self._on_u)
+        if self.y_last is not None:  # condition-triggered attacks watch the outputs
+            self.subscribe(kx.agents_pattern(self.run_id, "y"), self._on_y)
+        assert self.session is not None
+        self._decls.append(self.session.declare_queryable(
+            kx.attacker_cmd(self.run_id), Callback(self._on_cmd, indirect=False)))
+        if self.latency_ns or self.jitter_ns:
+            self.delay = DelayLine(self._send_uc)
+
+    def warm_up(self) -> None:
+        copy.deepcopy(self.book).inject(0.0, np.zeros((self.sc.n, self.sc.p)))
+
+    def started(self, start: StartInfo) -> None:
+        self.t0_ns = start.t0_ns
+
+    def _decode(self, sample: zenoh.Sample, kind: Kind) -> Message | None:
+        try:
+            msg = decode(sample.payload.to_bytes())
+        except CodecError:
+            self.stats.reject("malformed")
+            return None
+        if msg.kind is not kind or not 1 <= msg.agent <= self.sc.n \
+                or msg.values.size != self.sc.p:
+            self.stats.reject("malformed")
+            return None
+        return msg
+
+    def _on_y(self, sample: zenoh.Sample) -> None:
+        msg = self._decode(sample, Kind.Y)
+        if msg is not None and self.y_last is not None:
+            self.y_last[msg.agent - 1] = msg.values
+
+    def _on_u(self, sample: zenoh.Sample) -> None:
+        rx = time.time_ns()
+        self.stats.msgs_in += 1
+        msg = self._decode(sample, Kind.U)
+        if msg is None:
+            return
+        self.stats.received("u", msg.t_send_ns, rx)
+        a = msg.agent
+        t = (rx - self.t0_ns) / 1e9
+        with self.lock:
+            ua = self.book.inject(t, self.y_last)[a - 1]
+            seq = self.seq[a - 1]
+            self.seq[a - 1] += 1
+            self._truth(a, rx, t, ua)
+            if self.loss and self.rng.random() < self.loss:
+                self.lost += 1  # seq is spent: the loss shows as a gap in the recording
+                return
+            uc = msg.values + ua
+            if self.delay is None:
+                self._send_uc(a, seq, t, uc)
+                return
+            due = rx + self.latency_ns + (round(self.rng.uniform(0, self.jitter_ns))
+                                          if self.jitter_ns else 0)
+        self.delay.push(due, (a, seq, t, uc))
+
+    def _truth(self, a: int, rx: int, t: float, ua: Array) -> None:
+        k = self.ua_count[a - 1]
+        self.ua_count[a - 1] += 1
+        if k % self.truth_every == 0:
+            self.pub_ua[a - 1].put(encode(Kind.TRUTH_UA, a, k // self.truth_every, rx, t, ua))
+            self.stats.msgs_out += 1
+
+    def _send_uc(self, a: int, seq: int, t: float, uc: Array) -> None:
+        """Publish u^c (t_send is stamped now: after the emulated delay, if any)."""
+        self.pub_uc[a - 1].put(encode(Kind.UC, a, seq, time.time_ns(), t, uc))
+        self.stats.msgs_out += 1
+
+    def _on_cmd(self, query: zenoh.Query) -> None:
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        with self.lock:
+            self.commands += 1
+            reply = self.book.handle(payload, (time.time_ns() - self.t0_ns) / 1e9
+                                     if self.t0_ns else 0.0)
+        query.reply(kx.attacker_cmd(self.run_id), json.dumps(reply).encode())
+
+    def finish(self) -> None:
+        if self.delay is not None:
+            self.delay.close()
+
+    def health(self) -> dict[str, object]:
+        t = (time.time_ns() - self.t0_ns) / 1e9 if self.t0_ns else 0.0
+        with self.lock:
+            attacks = [self.book.describe(e, t) for e in self.book.entries]
+        return {"lost": self.lost, "commands": self.commands, "attacks": attacks}

@@ -1,0 +1,76 @@
+"""Gateway i: the sensor side of the event-triggered observer feedback.
+
+For every plant output y_k on ``agent/i/y`` it steps the agent's EventTrigger ((aux) and
+(event_cond)); on an event it publishes ybar = y_k on ``agent/i/meas``, signed with the
+agent's HMAC key (hil.net.auth.Signer), with its own sequence number (0, 1, ...), its send
+time and the t_sim of the sample that fired. The work is a few microseconds, so it runs in
+the Zenoh callback: a thread hand-over would add latency to the sensor path for nothing.
+A y older than the last one seen (duplicate, reordered) is dropped: the trigger must see
+the plant's samples in order.
+"""
+
+from __future__ import annotations
+
+import copy
+import threading
+import time
+
+import numpy as np
+import zenoh
+
+from hil.net.auth import Signer
+from hil.net.codec import CodecError, Kind, decode
+from hil.nodes.base import Node, NodeArgs
+from hil.scenario import assemble
+from hil.scenario.load import Scenario
+
+
+class GatewayNode(Node):
+    kind = "gateway"
+
+    def __init__(self, args: NodeArgs, sc: Scenario) -> None:
+        super().__init__(args, sc)
+        self.trigger = assemble.triggers(sc, [self.i0])
+        self.signer = Signer(self.load_key(), self.run_id, self.agent)
+        self.seq = 0
+        self.y_seq = -1
+        self.events = 0
+        self.lock = threading.Lock()
+
+    def declare(self) -> None:
+        self.pub_meas = self.publisher(self.key("meas"))
+        self.subscribe(self.key("y"), self._on_y)
+
+    def warm_up(self) -> None:
+        trigger = copy.deepcopy(self.trigger)
+        trigger.step(np.zeros((1, self.sc.p)))
+        self.signer.sign(0, 0, 0.0, trigger.ybar[0])
+
+    def _on_y(self, sample: zenoh.Sample) -> None:
+        rx = time.time_ns()
+        st = self.stats
+        st.msgs_in += 1
+        try:
+            msg = decode(sample.payload.to_bytes())
+        except CodecError:
+            st.reject("malformed")
+            return
+        if msg.kind is not Kind.Y or msg.agent != self.agent or msg.values.size != self.sc.p:
+            st.reject("malformed")
+            return
+        st.received("y", msg.t_send_ns, rx)
+        with self.lock:
+            if msg.seq <= self.y_seq:
+                st.reject("replay")
+                return
+            self.y_seq = msg.seq
+            if not self.trigger.step(msg.values[None, :])[0]:
+                return
+            payload = self.signer.sign(self.seq, time.time_ns(), msg.t_sim, self.trigger.ybar[0])
+            self.seq += 1
+            self.events += 1
+            self.pub_meas.put(payload)  # under the lock: sent in sequence order
+        st.msgs_out += 1
+
+    def health(self) -> dict[str, object]:
+        return {"events": self.events, "eta": float(self.trigger.eta[0])}

@@ -1,0 +1,127 @@
+"""What nodes and the supervisor agree on: node names, the start message, health documents.
+
+Start message (JSON on ``hil/<run>/control/start``), sent by the supervisor once every node
+is live and repeated until t0 so that a late subscription still gets it::
+
+    {"run_id": "r1", "t0_ns": 1765591200123456789, "duration_s": 10.0, "tick_hz": 1000.0,
+     "scenario": "paper_case_a", "digest": "<sha256 of the scenario file, 16 hex>",
+     "attack": true, "defense": true, "nodes": ["plant-1", ...]}
+
+``t0_ns`` is a wall-clock time (ns since the epoch) slightly in the future; every node's
+scenario time is ``(now_ns - t0_ns) / 1e9`` and every scenario time (attack windows, the
+duration) counts from it. A node refuses a start whose digest or tick rate differs from its
+own scenario file (hosts with different copies of the scenario would silently disagree).
+
+Health (JSON on ``hil/<run>/node/<name>/health``, about once a second and once more with
+``"final": true`` when the node stops): ``node``, ``kind``, ``agent``, ``t`` (scenario s),
+``ticks``, ``lateness`` (``n``, ``p50_us``, ``p99_us``, ``max_us``), ``deadline_misses``,
+``msgs_in``, ``msgs_out``, ``rejected`` (reason -> count), ``rx_latency`` (input key ->
+the same percentile summary, send to receive), plus per-kind fields.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+from dataclasses import asdict, dataclass, field
+
+from hil.scenario.errors import ScenarioError
+from hil.scenario.load import Scenario, build, load_scenario, parse_text
+
+#: Process kinds in start order (the recorder first, so that it sees every message).
+KINDS = ("recorder", "plant", "gateway", "controller", "attacker")
+PER_AGENT = ("plant", "gateway", "controller")
+
+
+def node_name(kind: str, agent: int | None = None) -> str:
+    """``plant-3`` for per-agent kinds, ``attacker`` / ``recorder`` otherwise."""
+    if kind in PER_AGENT:
+        if agent is None:
+            raise ValueError(f"a {kind} node needs --agent")
+        return f"{kind}-{agent}"
+    return kind
+
+
+def scenario_digest(text: str) -> str:
+    """A short fingerprint of a scenario file's text."""
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class StartInfo:
+    """The facts every node of a run starts from."""
+
+    run_id: str
+    t0_ns: int
+    duration_s: float
+    tick_hz: float
+    scenario: str
+    digest: str
+    attack: bool = True
+    defense: bool = True
+    nodes: list[str] = field(default_factory=list)
+
+    @property
+    def end_ns(self) -> int:
+        """Wall-clock ns at which the run's duration is over."""
+        return self.t0_ns + round(self.duration_s * 1e9)
+
+    def to_json(self) -> bytes:
+        return json.dumps(asdict(self)).encode()
+
+    @classmethod
+    def from_json(cls, payload: bytes) -> StartInfo:
+        """Parse a start message; a malformed one is a ValueError saying what is wrong."""
+        try:
+            d = json.loads(payload)
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ValueError(f"start message is not JSON ({exc})") from None
+        if not isinstance(d, dict):
+            raise ValueError("start message is not a JSON object")
+        try:
+            info = cls(run_id=str(d["run_id"]), t0_ns=int(d["t0_ns"]),
+                       duration_s=float(d["duration_s"]), tick_hz=float(d["tick_hz"]),
+                       scenario=str(d["scenario"]), digest=str(d["digest"]),
+                       attack=bool(d.get("attack", True)), defense=bool(d.get("defense", True)),
+                       nodes=[str(n) for n in d.get("nodes", [])])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"start message field missing or invalid ({exc})") from None
+        if not (math.isfinite(info.duration_s) and info.duration_s > 0):
+            raise ValueError(f"start message duration {info.duration_s} is not positive")
+        return info
+
+
+_TICK_LINE = re.compile(r"^tick_hz\s*=.*$", re.M)
+_FIRST_TABLE = re.compile(r"^\s*\[", re.M)
+
+
+def with_tick_hz(text: str, tick_hz: float) -> str:
+    """The scenario text with its top-level ``tick_hz`` set (replaced, or added first).
+
+    The run records and fingerprints this effective text, so a report rebuilt from the
+    recording's scenario gets the tick the run really used.
+    """
+    head_end = m.start() if (m := _FIRST_TABLE.search(text)) else len(text)
+    line = f"tick_hz = {tick_hz!r}"
+    found = _TICK_LINE.search(text, 0, head_end)
+    if found:
+        return text[: found.start()] + line + text[found.end():]
+    return f"{line}\n{text}"
+
+
+def load_for_run(path: str, tick_hz: float | None = None) -> Scenario:
+    """The scenario of a run, optionally at another tick rate (``--tick-hz``).
+
+    The gains, trigger constants and estimator period are derived for the new tick by the
+    same code as for the file's own (hil.scenario.load); ``hil check`` on the effective
+    scenario says whether its assumptions still hold there.
+    """
+    sc = load_scenario(path)
+    if tick_hz is None or tick_hz == sc.cfg.tick_hz:
+        return sc
+    if not (math.isfinite(tick_hz) and tick_hz > 0):
+        raise ScenarioError(path, "tick_hz", f"--tick-hz must be positive, got {tick_hz:g}")
+    text = with_tick_hz(sc.text, float(tick_hz))
+    return build(parse_text(text, path), path, text)

@@ -1,0 +1,153 @@
+"""The recorder: every message of the run, byte for byte, into one MCAP file.
+
+Subscribes to ``hil/<run>/**``. The Zenoh callback only appends (key, payload, receive
+time) to a deque; a writer thread drains it in batches every few milliseconds (no wake-up
+per message) and writes with RecordingWriter: topic = the key after ``hil/<run>/``,
+``log_time`` = receive wall time (ns), ``publish_time`` = the message's ``t_send``,
+``sequence`` = its ``seq`` (read from the codec header only; payloads are stored as sent,
+even malformed ones on a known topic, which are evidence). The writer flushes at least once
+a second, so a killed recorder loses at most the last second.
+
+Health documents (JSON, not codec messages) go to JSON channels ``node/<name>/health``
+(message encoding ``json``, so Foxglove shows them); the last one of each node is also
+stored as metadata ``health`` (node -> JSON) when the file is closed. The start message is
+metadata ``run`` (with ``t0_ns``). Other keys (control/start) are not channels.
+The scenario goes in as metadata ``scenario`` and attachment ``scenario.toml``, as in
+hil.sim.record.write_mcap.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections import deque
+
+from hil.net import keyexpr as kx
+from hil.net.codec import HEADER, MAGIC, Kind
+from hil.nodes.base import Node, NodeArgs, NodeError
+from hil.nodes.protocol import StartInfo
+from hil.recording.writer import RecordingWriter
+from hil.scenario.load import Scenario
+
+#: Channel kind of each recorded topic, from its first and last key segments.
+KIND_OF = {("agent", "y"): Kind.Y, ("agent", "meas"): Kind.MEAS, ("agent", "yhat"): Kind.YHAT,
+           ("agent", "u"): Kind.U, ("agent", "uc"): Kind.UC, ("agent", "status"): Kind.STATUS,
+           ("truth", "x"): Kind.TRUTH_X, ("truth", "ua"): Kind.TRUTH_UA}
+#: Queue marker of the run metadata (compared by identity: no key can be this object).
+RUN_META = "\0run"
+FLUSH_NS = 1_000_000_000
+IDLE_S = 0.002
+#: After the run's end the recorder stops once nothing has arrived for this long.
+QUIET_NS = 300_000_000
+
+
+class RecorderNode(Node):
+    kind = "recorder"
+    linger_s = 1.0
+
+    def __init__(self, args: NodeArgs, sc: Scenario) -> None:
+        super().__init__(args, sc)
+        if not args.out:
+            raise NodeError("the recorder needs --out FILE (the run.mcap to write)")
+        try:
+            self.writer = RecordingWriter(args.out)
+        except OSError as exc:
+            raise NodeError(f"{args.out}: cannot write the recording ({exc.strerror})") from None
+        self.writer.metadata("scenario", {"name": sc.name, "path": sc.path, "toml": sc.text})
+        self.writer.attachment("scenario.toml", "application/toml", sc.text.encode())
+        self.prefix = f"{kx.ROOT}/{self.run_id}/"
+        self.queue: deque[tuple[str, bytes, int]] = deque()
+        self.health_docs: dict[str, str] = {}
+        self._channels: dict[str, tuple[int, bool]] = {}
+        self.ignored = 0
+        self.max_queue = 0
+        self.last_rx = 0
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._write_loop, name="writer", daemon=True)
+
+    def declare(self) -> None:
+        q = self.queue
+        self.subscribe(kx.run_pattern(self.run_id),
+                       lambda s: q.append((str(s.key_expr), s.payload.to_bytes(),
+                                           time.time_ns())))
+        self._thread.start()
+
+    def started(self, start: StartInfo) -> None:
+        """Queue the ``run`` metadata: only the writer thread touches the writer."""
+        self.queue.append((RUN_META, start.to_json(), 0))
+
+    def _write_loop(self) -> None:
+        q, last_flush = self.queue, time.time_ns()
+        while True:
+            n = len(q)
+            self.max_queue = max(self.max_queue, n)
+            for _ in range(n):
+                self._write(*q.popleft())
+            now = time.time_ns()
+            if now - last_flush >= FLUSH_NS:
+                self.writer.flush()
+                last_flush = now
+            if not n:
+                if self._done.is_set():
+                    return
+                time.sleep(IDLE_S)
+
+    def _channel(self, key: str) -> tuple[int, bool]:
+        """(MCAP channel id, is JSON) of a key; (-1, False) for keys that are not recorded."""
+        topic = key[len(self.prefix):] if key.startswith(self.prefix) else key
+        parts = topic.split("/")
+        if len(parts) != 3:
+            return -1, False
+        if parts[0] == "node" and parts[2] == "health":
+            return self.writer.json_channel(topic), True
+        kind = KIND_OF.get((parts[0], parts[2]))
+        return (-1, False) if kind is None else (self.writer.channel(topic, kind), False)
+
+    def _write(self, key: str, payload: bytes, rx: int) -> None:
+        if key is RUN_META:
+            self._run_metadata(json.loads(payload))
+            return
+        self.stats.msgs_in += 1
+        self.last_rx = rx
+        chan = self._channels.get(key)
+        if chan is None:
+            chan = self._channels[key] = self._channel(key)
+        cid, is_json = chan
+        if cid < 0:
+            self.ignored += 1
+            return
+        seq, t_send = 0, rx
+        if is_json:
+            text = payload.decode("utf-8", "replace")
+            self.health_docs[key.split("/")[-2]] = text
+            try:
+                doc = json.loads(text)
+                seq, t_send = int(doc.get("seq", 0)), int(doc.get("t_send_ns", rx))
+            except (ValueError, TypeError, AttributeError):
+                pass
+        elif len(payload) >= HEADER.size:
+            head = HEADER.unpack_from(payload)
+            if head[0] == MAGIC:
+                seq, t_send = head[5], head[6]
+        self.writer.write_raw(cid, payload, rx, t_send, seq)
+        self.stats.msgs_out += 1
+
+    def _run_metadata(self, start: dict) -> None:
+        meta = {"mode": "hil", "seed": self.sc.seed, "scenario_path": self.sc.path, **start,
+                "nodes": ",".join(start.get("nodes", []))}
+        self.writer.metadata("run", {k: str(v) for k, v in meta.items()})
+
+    def finish(self) -> None:
+        self._done.set()
+        if self._thread.is_alive():
+            self._thread.join(10.0)
+        self.writer.metadata("health", dict(self.health_docs))
+        self.writer.close()
+
+    def busy(self) -> bool:
+        return bool(self.queue) or time.time_ns() - self.last_rx < QUIET_NS
+
+    def health(self) -> dict[str, object]:
+        return {"written": self.writer.count, "queue": len(self.queue),
+                "max_queue": self.max_queue, "ignored": self.ignored}

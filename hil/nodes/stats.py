@@ -1,0 +1,97 @@
+"""Bounded-memory statistics a node keeps about itself and reports as health.
+
+Every tick and every received message adds a sample, for runs of any length, so the
+statistics are fixed-size histograms (1 us bins up to 50 ms, one overflow bin) with an
+exact maximum, not lists of samples. Recording a sample is one array increment (about
+0.2 us); percentiles come from one cumulative sum (about 50 us) when health is published.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+BIN_NS = 1_000
+BINS = 50_000  # 50 ms in 1 us bins; anything slower lands in the overflow bin
+
+
+class Histogram:
+    """Latency-like samples in nanoseconds (negative values count as 0)."""
+
+    __slots__ = ("_bins", "count", "max_ns")
+
+    def __init__(self) -> None:
+        self._bins = np.zeros(BINS + 1, dtype=np.int64)
+        self.count = 0
+        self.max_ns = 0
+
+    def add(self, ns: int) -> None:
+        b = ns // BIN_NS
+        self._bins[b if 0 <= b < BINS else (0 if b < 0 else BINS)] += 1
+        self.count += 1
+        if ns > self.max_ns:
+            self.max_ns = ns
+
+    def percentiles_us(self, qs: tuple[float, ...] = (50.0, 99.0)) -> list[float | None]:
+        """Nearest-rank percentiles in microseconds (bin upper edges), None when empty."""
+        if self.count == 0:
+            return [None for _ in qs]
+        cum = np.cumsum(self._bins)
+        ranks = np.maximum(1, np.ceil(np.asarray(qs) * self.count / 100.0))
+        idx = np.minimum(np.searchsorted(cum, ranks), BINS - 1)
+        return [float((b + 1) * BIN_NS) / 1e3 for b in idx]
+
+    def merge(self, other: Histogram) -> None:
+        """Add another histogram's samples (totals over the nodes of a run)."""
+        self._bins += other._bins
+        self.count += other.count
+        self.max_ns = max(self.max_ns, other.max_ns)
+
+    def summary(self) -> dict[str, float | int | None]:
+        """``{"n", "p50_us", "p99_us", "max_us"}`` for health messages."""
+        p50, p99 = self.percentiles_us()
+        return {"n": self.count, "p50_us": p50, "p99_us": p99,
+                "max_us": self.max_ns / 1e3 if self.count else None}
+
+
+class NodeStats:
+    """What every node reports: ticks, lateness, misses, traffic, per-link receive delay.
+
+    ``rx`` holds, per input key (``"y"``, ``"meas"``, ...), the delay from the sender's
+    ``t_send`` to this node's receive time: the one-way latency of that hop as the real
+    receiver sees it (the recorder measures the same hop on its own subscription).
+    """
+
+    def __init__(self) -> None:
+        self.ticks = 0
+        self.lateness = Histogram()
+        self.deadline_misses = 0
+        self.msgs_in = 0
+        self.msgs_out = 0
+        self.rejected: dict[str, int] = {}
+        self.rx: dict[str, Histogram] = {}
+
+    def tick(self, lateness_ns: int, period_ns: int) -> None:
+        self.ticks += 1
+        self.lateness.add(lateness_ns)
+        if lateness_ns > period_ns:
+            self.deadline_misses += 1
+
+    def received(self, link: str, t_send_ns: int, t_recv_ns: int) -> None:
+        h = self.rx.get(link)
+        if h is None:
+            h = self.rx[link] = Histogram()
+        h.add(t_recv_ns - t_send_ns)
+
+    def reject(self, reason: str) -> None:
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+
+    def as_dict(self) -> dict[str, object]:
+        out: dict[str, object] = {
+            "ticks": self.ticks, "deadline_misses": self.deadline_misses,
+            "msgs_in": self.msgs_in, "msgs_out": self.msgs_out,
+            "rejected": dict(self.rejected),
+            "rx_latency": {k: h.summary() for k, h in self.rx.items()},
+        }
+        if self.ticks:
+            out["lateness"] = self.lateness.summary()
+        return out

@@ -1,0 +1,106 @@
+"""Child processes of a run: started fresh, each in its own process group, always reaped.
+
+Nodes are never forked from a process that has a Zenoh session open (sessions are not
+fork-safe): each is a new interpreter (``subprocess``). Each child leads its own process
+group (``start_new_session``), so that
+
+* a Ctrl-C in the terminal reaches only the supervisor, which then stops the nodes in
+  order (recorder last) instead of every process dying at once mid-write;
+* stopping a child signals its whole group (``killpg``): nothing it spawned survives.
+
+Stopping is SIGTERM (a node publishes its final health and closes its session), then
+SIGKILL for whatever is still alive after a grace period. Output goes to one log file per
+child, whose last lines are shown when the child fails.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+#: One BLAS thread per process: tiny matrices gain nothing from threads, and 17 processes
+#: with idle-spinning BLAS pools on two cores would steal the CPU from the pacing.
+CHILD_ENV = {"PYTHONUNBUFFERED": "1", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
+             "MKL_NUM_THREADS": "1"}
+
+
+@dataclass
+class Child:
+    """One child process with its log file."""
+
+    name: str
+    argv: list[str]
+    log_path: Path
+    proc: subprocess.Popen | None = field(default=None, repr=False)
+
+    def start(self) -> None:
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.log_path, "wb") as log:
+            self.proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=log,
+                                         stderr=subprocess.STDOUT, start_new_session=True,
+                                         env={**os.environ, **CHILD_ENV})
+
+    @property
+    def pid(self) -> int | None:
+        return self.proc.pid if self.proc else None
+
+    def poll(self) -> int | None:
+        """Exit status, or None while running (or never started)."""
+        return self.proc.poll() if self.proc else None
+
+    def running(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def signal(self, sig: int) -> None:
+        """Signal the child's process group (the child and anything it started)."""
+        if self.proc is None:
+            return
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self.proc.pid, sig)
+
+    def tail(self, lines: int = 6) -> str:
+        """The last lines of the child's output (for the one-line failure report)."""
+        try:
+            text = self.log_path.read_text(errors="replace")
+        except OSError:
+            return ""
+        return "\n".join(text.strip().splitlines()[-lines:])
+
+
+def stop_all(children: Sequence[Child], grace_s: float = 5.0) -> None:
+    """SIGTERM every running child, wait up to ``grace_s``, SIGKILL the rest; reap all."""
+    for c in children:
+        if c.running():
+            c.signal(signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    while any(c.running() for c in children) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    for c in children:
+        if c.running():
+            c.signal(signal.SIGKILL)
+    for c in children:
+        if c.proc is not None:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                c.proc.wait(timeout=5.0)
+            c.signal(signal.SIGKILL)  # the group: a grandchild left behind by the child
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether a process with this pid exists (and is not a zombie)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return True

@@ -1,0 +1,101 @@
+"""What a finished networked run reports: summary.json (as ``hil sim`` writes it, mode "hil")
+plus the run's facts, per-node health totals and the network figures, and their tables.
+
+Network figures, both measured, both in the summary:
+
+* ``links``: per hop, the recorder's ``log_time - publish_time`` of every message on the
+  hop's key (hil.report.latency.link_stats) with the sequence gaps (loss);
+* ``nodes``: each node's final health, whose ``rx_latency`` is the same hop as its real
+  receiver saw it, and whose ``lateness``/``deadline_misses`` are the pacing figures.
+"""
+
+from __future__ import annotations
+
+import math
+
+from rich.table import Table
+
+from hil.core.attacks import AttackSpec
+from hil.recording.reader import read_recording
+from hil.report.latency import LINKS, link_stats
+from hil.report.summary import build_summary
+from hil.runtime.supervisor import RunConfig, RunOutcome
+
+
+def commanded_attacks(health: dict[str, dict]) -> list[AttackSpec]:
+    """The attacks started by command during the run, from the attacker's final health."""
+    out = []
+    for a in health.get("attacker", {}).get("attacks", []):
+        if a.get("source") != "command" or a.get("start_s") is None:
+            continue
+        stop = a.get("stop_s")
+        out.append(AttackSpec(agent=int(a["agent"]) - 1, kind=a["kind"],
+                              amplitude=float(a["amplitude"]), omega=float(a["omega"]),
+                              phase=float(a["phase"]), offset=float(a["offset"]),
+                              start=float(a["start_s"]),
+                              stop=math.inf if stop is None else float(stop)))
+    return out
+
+
+def node_totals(health: dict[str, dict]) -> dict[str, dict]:
+    """Each node's final health document without the bulky or per-message fields."""
+    drop = {"node", "seq", "t_send_ns", "final"}
+    return {name: {k: v for k, v in doc.items() if k not in drop}
+            for name, doc in sorted(health.items())}
+
+
+def summarise(cfg: RunConfig, outcome: RunOutcome) -> dict:
+    """summary.json of the run (the recorder's file must exist)."""
+    sc = cfg.sc
+    assert outcome.recording is not None
+    rec = read_recording(outcome.recording)
+    duration = outcome.start.duration_s if outcome.start else cfg.duration
+    attacks = (list(sc.attacks) if cfg.attack else []) + commanded_attacks(outcome.health)
+    agents = list(range(1, sc.n + 1))
+    links = {}
+    for link in LINKS:
+        st = link_stats(rec.series, link, agents)
+        st.pop("histogram", None)
+        links[link.key] = st
+    return build_summary(
+        sc, rec.series, "hil", duration, attacks, cfg.defense, None,
+        run_id=cfg.run_id, endpoint=outcome.endpoint,
+        t0_ns=outcome.start.t0_ns if outcome.start else None,
+        interrupted=outcome.interrupted, recording_truncated=rec.truncated,
+        messages=rec.messages, links=links, nodes=node_totals(outcome.health))
+
+
+def _f(v: object, fmt: str = "{:.0f}") -> str:
+    return fmt.format(v) if isinstance(v, int | float) else "-"
+
+
+def timing_table(summary: dict) -> Table:
+    """Per plant and controller: tick lateness and deadline misses; per node: traffic."""
+    t = Table(title="pacing and traffic (node health)", header_style="bold")
+    for col in ("node", "ticks", "late p50 us", "late p99 us", "late max us", "misses",
+                "in", "out", "rejected", "rx p50 us", "rx p99 us"):
+        t.add_column(col, justify="right")
+    for name, doc in summary.get("nodes", {}).items():
+        late = doc.get("lateness") or {}
+        rej = doc.get("rejected") or {}
+        rx = list((doc.get("rx_latency") or {}).items())
+        t.add_row(name, _f(doc.get("ticks")), _f(late.get("p50_us")), _f(late.get("p99_us")),
+                  _f(late.get("max_us")), _f(doc.get("deadline_misses")),
+                  _f(doc.get("msgs_in")), _f(doc.get("msgs_out")),
+                  _f(sum(rej.values()) if rej else 0),
+                  " ".join(f"{k}:{_f(v.get('p50_us'))}" for k, v in rx) or "-",
+                  " ".join(f"{k}:{_f(v.get('p99_us'))}" for k, v in rx) or "-")
+    return t
+
+
+def link_table(summary: dict) -> Table:
+    """Per hop: latency percentiles (recorder's view) and sequence gaps."""
+    t = Table(title="hops (recorder: log_time - publish_time)", header_style="bold")
+    for col in ("key", "hop", "messages", "p50 us", "p90 us", "p99 us", "max us", "lost"):
+        t.add_column(col, justify="right")
+    for key, st in summary.get("links", {}).items():
+        ms = {q: st.get(f"{q}_ms") for q in ("p50", "p90", "p99", "max")}
+        t.add_row(key, st.get("link", ""), _f(st.get("count")),
+                  *(_f(v * 1e3) if isinstance(v, float) else "-" for v in ms.values()),
+                  _f(st.get("lost")))
+    return t

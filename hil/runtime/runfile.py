@@ -1,0 +1,68 @@
+"""Run files: how ``hil attack`` finds a live run without being told its id or endpoint.
+
+While a run is live, its supervisor keeps ``<runtime dir>/runs/<run-id>.json`` with
+``{"run_id", "endpoint", "pid", "scenario", "started"}``; the runtime dir is
+``$HIL_RUNTIME_DIR``, else ``$XDG_RUNTIME_DIR/hil``, else ``/tmp/hil-<uid>`` (mode 0700).
+A file whose supervisor pid is gone is stale and ignored (and removed when seen).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from hil.runtime.procs import pid_alive
+
+
+@dataclass(frozen=True)
+class RunFile:
+    run_id: str
+    endpoint: str
+    pid: int
+    scenario: str
+    started: float
+
+
+def runtime_dir() -> Path:
+    env = os.environ.get("HIL_RUNTIME_DIR")
+    if env:
+        return Path(env)
+    xdg = os.environ.get("XDG_RUNTIME_DIR")
+    return Path(xdg) / "hil" if xdg else Path(f"/tmp/hil-{os.getuid()}")
+
+
+def _runs() -> Path:
+    return runtime_dir() / "runs"
+
+
+def write(run_id: str, endpoint: str, scenario: str) -> Path:
+    """Announce a live run of this process; returns the file to remove at the end."""
+    d = _runs()
+    d.mkdir(mode=0o700, parents=True, exist_ok=True)
+    path = d / f"{run_id}.json"
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(asdict(RunFile(run_id, endpoint, os.getpid(), scenario,
+                                              time.time()))))
+    os.replace(tmp, path)
+    return path
+
+
+def live_runs() -> list[RunFile]:
+    """Every run whose supervisor is still alive, newest first."""
+    out = []
+    d = _runs()
+    if not d.is_dir():
+        return out
+    for p in d.glob("*.json"):
+        try:
+            rf = RunFile(**json.loads(p.read_text()))
+        except (OSError, ValueError, TypeError):
+            continue
+        if pid_alive(rf.pid):
+            out.append(rf)
+        else:
+            p.unlink(missing_ok=True)
+    return sorted(out, key=lambda r: -r.started)
