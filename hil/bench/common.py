@@ -231,6 +231,14 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def load_average() -> float:
+    """The 1-minute load average (NaN where the OS has none): how busy the machine was."""
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return float("nan")
+
+
 def _version(dist: str) -> str | None:
     """Installed version of a distribution, or None (numba decides the simulator's speed)."""
     from importlib import metadata
@@ -260,10 +268,7 @@ def machine() -> dict[str, object]:
     """What a reader needs to judge the absolute figures: cores, CPU, Python, date."""
     import numpy as np  # local: keep ``hil --help`` fast
 
-    try:
-        load = os.getloadavg()[0]
-    except OSError:
-        load = float("nan")
+    load = load_average()
     return {
         "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "commit": _commit(),

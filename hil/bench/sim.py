@@ -13,13 +13,13 @@ Baselines, each measured in the same process right next to ours:
   network nodes execute between them). Its trajectory is checked against ours (max |dx|).
 
 Timings are the best of a few repeats (noise on a shared machine only ever adds time). The
-suite runs with OpenBLAS on one thread, which changes no result bit and removes the largest
-source of noise at large N (hil.bench.common.blas_threads); one row shows the default.
+suite runs with OpenBLAS on one thread (hil.bench.common.blas_threads): that changes no
+result bit, and a dense matrix product on two threads of a loaded two-core machine swung
+by 50x between calls (the simulator's consensus law was one, before it became sparse).
 """
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -43,8 +43,6 @@ X_RT_TARGET = Target("ours", ">=", 100.0, "issue 2/7: paper cases >= 100x real t
 N1000_TARGET = Target("ours", ">=", 1.0, "issue 2/7: N = 1000 >= 1x real time at 1 kHz")
 FLAT_TARGET = Target("ratio", "<=", 2.0, "issue 2: cost per agent-step roughly flat in N")
 IVP_RTOL, IVP_ATOL = 1e-6, 1e-9
-#: What OpenBLAS picks by itself (one thread per core).
-DEFAULT_THREADS = os.cpu_count() or 1
 
 
 def scenario_dir() -> Path:
@@ -175,25 +173,14 @@ def scaling_rows(quick: bool) -> list[Row]:
                 rows.append(Row(SUITE, f"N={n} {kind} at 1 kHz", "x RT", xrt, xrt_b,
                                 "per-agent Python loop", "higher", N1000_TARGET,
                                 f"{ours * 1e3:.3g} ms per tick"))
-            if n == min(1000, sizes[-1]) and hetero:
-                rows.append(_threads_row(sim, sc, ours, budget))
             if n == sizes[-1] and hetero:
                 rows.append(_consensus_row(sc))
     big, small = sizes[-1], sizes[-2]
     rows.append(Row(SUITE, f"flatness: N={big} vs N={small}", "µs/agent-step",
                     ours_cost[big] / big * 1e6, ours_cost[small] / small * 1e6,
                     f"ours at N={small}", "lower", FLAT_TARGET,
-                    "ratio > 1: the cost per agent grows with N"))
+                    "a ratio above 1 means the cost per agent grows with N"))
     return rows
-
-
-def _threads_row(sim: Simulation, sc: Scenario, one_thread: float, budget: float) -> Row:
-    """The same run with OpenBLAS at its default thread count (the suite runs on one)."""
-    with blas_threads(DEFAULT_THREADS):
-        default, _ = _cost_per_tick(lambda k: sim.run(k * sc.dt, trace=False), budget, 2000)
-    return Row(SUITE, f"N={sc.n} hetero, BLAS default threads", "µs/agent-step",
-               default / sc.n * 1e6, one_thread / sc.n * 1e6, "OpenBLAS on 1 thread", "lower",
-               None, f"{DEFAULT_THREADS} threads; same bits either way")
 
 
 def _consensus_row(sc: Scenario) -> Row:

@@ -3,7 +3,8 @@
 Prints one table per suite as it completes (a full run takes minutes, so results show up as
 they come) and, with --json, writes every row with the machine it ran on. The exit status
 says whether the benchmark ran, not whether targets were met: the targets are reported, and
-CI only checks that the command works (tests/bench).
+CI only checks that the command works (tests/bench). Each suite's title carries the load
+average after it ran: on a shared machine, that is what explains a bad run.
 """
 
 from __future__ import annotations
@@ -18,11 +19,11 @@ from rich.table import Table
 from hil.cli.console import console
 
 
-def _table(suite: str, rows: list, seconds: float) -> Table:
+def _table(suite: str, rows: list, seconds: float, load: float) -> Table:
     from hil.bench.common import fmt
 
-    t = Table(title=f"hil bench {suite} ({seconds:.0f} s)", header_style="bold",
-              title_justify="left")
+    t = Table(title=f"hil bench {suite} ({seconds:.0f} s, load average {load:.1f})",
+              header_style="bold", title_justify="left")
     for col, just in (("case", "left"), ("unit", "left"), ("ours", "right"),
                       ("baseline", "right"), ("ratio", "right"), ("target", "left"),
                       ("meets?", "center"), ("baseline is / note", "left")):
@@ -45,7 +46,7 @@ def _table(suite: str, rows: list, seconds: float) -> Table:
               help="Small sizes and short loops (well under a minute): a smoke test.")
 def bench(suite: str, json_path: str | None, quick: bool) -> None:
     """Benchmarks, each figure a ratio against a baseline measured in the same run."""
-    from hil.bench.common import SUITES, machine, run_suite
+    from hil.bench.common import SUITES, load_average, machine, run_suite
 
     con = console()
     info = machine()
@@ -59,8 +60,10 @@ def bench(suite: str, json_path: str | None, quick: bool) -> None:
         with con.status(f"running {name} ..."):
             rows = run_suite(name, quick)
         seconds = time.perf_counter() - t0
-        con.print(_table(name, rows, seconds))
-        out["suites"][name] = {"seconds": seconds, "rows": len(rows)}  # type: ignore[index]
+        load = load_average()
+        con.print(_table(name, rows, seconds, load))
+        out["suites"][name] = {  # type: ignore[index]
+            "seconds": seconds, "rows": len(rows), "loadavg_1min": load}
         rows_json += [r.to_json() for r in rows]
         out["rows"] = rows_json
         if json_path:  # rewrite after each suite: a long run interrupted keeps what it did

@@ -25,7 +25,7 @@ ROW_KEYS = {"suite", "case", "unit", "ours", "baseline", "baseline_name", "bette
 EXPECTED = {
     "sim": ({"paper_case_a run(trace=False)", "paper_case_a run(trace=True)",
              "paper_case_c run(trace=False)", "paper_case_c run(trace=True)",
-             "N=10 hetero", "N=100 hetero"}, ("consensus", "flatness", "N=100 hetero, BLAS")),
+             "N=10 hetero", "N=100 hetero"}, ("consensus", "flatness")),
     "crypto": ({"sign + verify, MEAS p=1 (74 B)",
                 "sign + verify, MEAS p=1, one message per 1 ms"},
                ("sign: ", "verify: ", "codec encode + decode, MEAS", "codec encode + decode, "
