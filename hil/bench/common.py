@@ -276,3 +276,34 @@ def machine() -> dict[str, object]:
         "numpy": np.__version__, "numba": _version("numba"), "platform": platform.platform(),
         "loadavg_1min": load,
     }
+
+
+def to_markdown(doc: dict[str, object]) -> str:
+    """A README "Benchmarks" section from the --json document: machine, date, one table a
+    suite (README.md carries the latest run; regenerate it rather than edit numbers)."""
+    m = doc["machine"]
+    assert isinstance(m, dict)
+    lines = ["## Benchmarks", "",
+             f"`hil bench all{' --quick' if doc.get('quick') else ''}` on {m['nproc']} x "
+             f"{m['cpu']}, Python {m['python']}, numpy {m['numpy']}, numba {m['numba']}, "
+             f"commit {m['commit']}, {m['date']}. Ratio = ours / baseline, both measured in "
+             "the same run; ↑/↓: higher/lower is better.", ""]
+    suites = doc["suites"]
+    assert isinstance(suites, dict)
+    rows = doc["rows"]
+    assert isinstance(rows, list)
+    for name, info in suites.items():
+        lines += [f"### {name} ({info['seconds']:.0f} s, load average "
+                  f"{info.get('loadavg_1min', float('nan')):.1f})", "",
+                  "| case | unit | ours | baseline | ratio | target | meets? "
+                  "| baseline is / note |",
+                  "|---|---|--:|--:|--:|---|:-:|---|"]
+        for r in (r for r in rows if r["suite"] == name):
+            tgt = r["target"]["label"] if r["target"] else "-"
+            meets = {True: "yes", False: "**NO**", None: "-"}[r["meets"]]
+            note = "; ".join(x for x in (r["baseline_name"], r["note"]) if x).replace("|", "\\|")
+            arrow = "↑" if r["better"] == "higher" else "↓"
+            lines.append(f"| {r['case']} | {r['unit']} {arrow} | {fmt(r['ours'])} | "
+                         f"{fmt(r['baseline'])} | {fmt(r['ratio'])} | {tgt} | {meets} | {note} |")
+        lines.append("")
+    return "\n".join(lines)

@@ -1,4 +1,4 @@
-"""``hil bench [sim|bus|crypto|record|capacity|all] [--json FILE] [--quick]``.
+"""``hil bench [sim|bus|crypto|record|capacity|all] [--json FILE] [--markdown FILE] [--quick]``.
 
 Prints one table per suite as it completes (a full run takes minutes, so results show up as
 they come) and, with --json, writes every row with the machine it ran on. The exit status
@@ -42,11 +42,13 @@ def _table(suite: str, rows: list, seconds: float, load: float) -> Table:
                 type=click.Choice(["all", "sim", "crypto", "record", "bus", "capacity"]))
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None,
               help="Also write every row, with the machine and the date, to FILE.")
+@click.option("--markdown", "md_path", type=click.Path(dir_okay=False), default=None,
+              help="Also write the tables as a Markdown section (for README.md) to FILE.")
 @click.option("--quick", is_flag=True,
               help="Small sizes and short loops (well under a minute): a smoke test.")
-def bench(suite: str, json_path: str | None, quick: bool) -> None:
+def bench(suite: str, json_path: str | None, md_path: str | None, quick: bool) -> None:
     """Benchmarks, each figure a ratio against a baseline measured in the same run."""
-    from hil.bench.common import SUITES, load_average, machine, run_suite
+    from hil.bench.common import SUITES, load_average, machine, run_suite, to_markdown
 
     con = console()
     info = machine()
@@ -68,5 +70,7 @@ def bench(suite: str, json_path: str | None, quick: bool) -> None:
         out["rows"] = rows_json
         if json_path:  # rewrite after each suite: a long run interrupted keeps what it did
             Path(json_path).write_text(json.dumps(out, indent=2, default=str) + "\n")
-    if json_path:
-        con.print(f"wrote {json_path}")
+    if md_path:
+        Path(md_path).write_text(to_markdown(out), encoding="utf-8")
+    for path in (p for p in (json_path, md_path) if p):
+        con.print(f"wrote {path}")

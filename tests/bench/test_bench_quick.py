@@ -63,12 +63,16 @@ def check_report(doc: dict, suite: str) -> None:
 
 @pytest.mark.parametrize("suite", ["sim", "crypto", "record", "capacity"])
 def test_quick_suite(suite: str, tmp_path: Path) -> None:
-    out = tmp_path / "bench.json"
-    r = CliRunner().invoke(cli, ["bench", suite, "--quick", "--json", str(out)])
+    out, md = tmp_path / "bench.json", tmp_path / "bench.md"
+    r = CliRunner().invoke(cli, ["bench", suite, "--quick", "--json", str(out),
+                                 "--markdown", str(md)])
     assert r.exit_code == 0, r.output + repr(r.exception)
     assert f"hil bench {suite}" in r.output and "ratio" in r.output
     doc = json.loads(out.read_text())
     check_report(doc, suite)
+    text = md.read_text()
+    assert text.startswith("## Benchmarks") and f"### {suite} " in text
+    assert text.count("\n| ") == len(doc["rows"]) + 1  # header + one line per row
     if suite == "sim":
         check_sim_baselines(doc["rows"])
 
