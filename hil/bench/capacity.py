@@ -42,7 +42,7 @@ from hil.sim.engine import Simulation
 SUITE = "capacity"
 RATES = (500.0, 1000.0)
 MISS_LIMIT = 1e-3
-MIN_N = 2  # the smallest generated scenario (a ring needs two agents)
+MIN_N = 1
 Step = Callable[[int], None]
 
 
