@@ -30,18 +30,6 @@ def jit(fn):
 
 
 @jit
-def mv(M, v, out):
-    """out[k] = M[k] @ v[k] for every agent k: (N, r, c) x (N, c) -> (N, r)."""
-    n, r, c = M.shape
-    for k in range(n):
-        for i in range(r):
-            s = 0.0
-            for j in range(c):
-                s += M[k, i, j] * v[k, j]
-            out[k, i] = s
-
-
-@jit
 def mv_add(M, v, out):
     """out[k] += M[k] @ v[k]."""
     n, r, c = M.shape
@@ -54,14 +42,10 @@ def mv_add(M, v, out):
 
 
 @jit
-def dot_rows(a, b, out):
-    """out[k] = a[k] . b[k]."""
-    n, m = a.shape
-    for k in range(n):
-        s = 0.0
-        for j in range(m):
-            s += a[k, j] * b[k, j]
-        out[k] = s
+def mv(M, v, out):
+    """out[k] = M[k] @ v[k] for every agent k: (N, r, c) x (N, c) -> (N, r)."""
+    out[:] = 0.0
+    mv_add(M, v, out)
 
 
 @jit
