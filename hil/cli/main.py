@@ -22,21 +22,24 @@ VERBS = [("check", "check"), ("sim", "sim"), ("run", "run"), ("attack", "attack"
          ("node", "node")]
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Verbs(click.Group):
+    """Imports a verb's module only when that verb is used: ``hil attack`` in a live run
+    must not wait a second for the report's plotting stack and the checker's scipy."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return [attr for mod, attr in VERBS if importlib.util.find_spec(f"hil.cli.{mod}")]
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        for mod, attr in VERBS:
+            if attr == cmd_name and importlib.util.find_spec(f"hil.cli.{mod}"):
+                return getattr(importlib.import_module(f"hil.cli.{mod}"), attr)
+        return None
+
+
+@click.group(cls=_Verbs, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="hil")
 def cli() -> None:
     """Passivity-based FDI attack detection on a networked HIL emulator (Zenoh + MCAP)."""
-
-
-def _register() -> None:
-    for mod, attr in VERBS:
-        name = f"hil.cli.{mod}"
-        if importlib.util.find_spec(name) is None:
-            continue
-        cli.add_command(getattr(importlib.import_module(name), attr))
-
-
-_register()
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -170,11 +170,13 @@ class AttackerNode(Node):
         self.stats.msgs_out += 1
 
     def _on_cmd(self, query: zenoh.Query) -> None:
+        """Answer one command (before t0, scenario time is 0 and ``started`` false)."""
         payload = query.payload.to_bytes() if query.payload is not None else b""
+        t = (time.time_ns() - self.t0_ns) / 1e9 if self.t0_ns else 0.0
         with self.lock:
             self.commands += 1
-            reply = self.book.handle(payload, (time.time_ns() - self.t0_ns) / 1e9
-                                     if self.t0_ns else 0.0)
+            reply = self.book.handle(payload, t)
+        reply["started"] = bool(self.t0_ns)
         query.reply(kx.attacker_cmd(self.run_id), json.dumps(reply).encode())
 
     def finish(self) -> None:

@@ -76,6 +76,7 @@ class NodeArgs:
     defense: bool = True
     start_timeout_s: float = 120.0
     spin_us: float | None = None
+    lowlatency: bool = False
 
 
 def default_listen(connect: tuple[str, ...]) -> tuple[str, ...]:
@@ -265,8 +266,9 @@ class Node:
             late = pacer.wait(k, stop)
             if stop():
                 break
-            self.stats.tick(late, period)
+            woke = time.perf_counter_ns()
             self.tick(k, pacer.scenario_time(k))
+            self.stats.tick(late, period, time.perf_counter_ns() - woke)
 
 
     def _run_events(self, start: StartInfo) -> None:
@@ -284,7 +286,7 @@ class Node:
         set_timer_slack(1)
         _stop_on_signals(self.stop)
         cfg = make_config("peer", listen=self.args.listen or default_listen(self.args.connect),
-                          connect=self.args.connect)
+                          connect=self.args.connect, lowlatency=self.args.lowlatency)
         self.session = zenoh.open(cfg)
         health_pub = None
         try:

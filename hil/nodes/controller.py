@@ -40,6 +40,8 @@ from hil.scenario import assemble
 from hil.scenario.load import Scenario
 
 Array = np.ndarray
+#: After the last tick, how long to wait for measurements still in flight (counted only).
+DRAIN_S = 0.2
 
 #: Status field -> verifier reason whose count it carries.
 COUNTERS = {"accepted": "ok", "rejected_tag": "tag", "rejected_agent": "agent",
@@ -153,13 +155,21 @@ class ControllerNode(Node):
             self.stats.msgs_out += 1
         self.seq += 1
 
+    def finish(self) -> None:
+        """Verify (and count) what arrived after the last tick, so that the final health
+        accounts for every measurement the gateway sent (none reaches the observer)."""
+        time.sleep(DRAIN_S)
+        self._take_meas()
+        self._take_yhat()
+
     def health(self) -> dict[str, object]:
         last = self.last
         counts = self.verifier.counts
         rejected = dict(self.stats.rejected)
         rejected.update({r: c for r, c in counts.items() if r != "ok" and c})
         doc: dict[str, object] = {"accepted": counts["ok"], "rejected": rejected,
-                                  "waiting_ticks": self.waiting_ticks, "alarms": self.alarms}
+                                  "steps": self.seq, "waiting_ticks": self.waiting_ticks,
+                                  "alarms": self.alarms}
         if last is not None:
             doc.update(mode=int(last.mode[0]), alarm=bool(last.alarm[0]),
                        armed=bool(last.terms.armed[0]))

@@ -64,15 +64,18 @@ class NodeStats:
     def __init__(self) -> None:
         self.ticks = 0
         self.lateness = Histogram()
+        self.work = Histogram()
         self.deadline_misses = 0
         self.msgs_in = 0
         self.msgs_out = 0
         self.rejected: dict[str, int] = {}
         self.rx: dict[str, Histogram] = {}
 
-    def tick(self, lateness_ns: int, period_ns: int) -> None:
+    def tick(self, lateness_ns: int, period_ns: int, work_ns: int = 0) -> None:
+        """One paced tick: how late it woke, and how long its work took."""
         self.ticks += 1
         self.lateness.add(lateness_ns)
+        self.work.add(work_ns)
         if lateness_ns > period_ns:
             self.deadline_misses += 1
 
@@ -94,4 +97,5 @@ class NodeStats:
         }
         if self.ticks:
             out["lateness"] = self.lateness.summary()
+            out["work"] = self.work.summary()
         return out

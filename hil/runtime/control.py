@@ -25,7 +25,7 @@ class ControlError(UserError):
 
 def open_client(endpoint: str) -> zenoh.Session:
     try:
-        return zenoh.open(make_config("client", connect=[endpoint]))
+        return zenoh.open(make_config("client", connect=[endpoint], lowlatency=False))
     except (zenoh.ZError, ValueError) as exc:
         raise ControlError(f"cannot connect to {endpoint}: {exc}") from None
 

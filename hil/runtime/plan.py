@@ -66,6 +66,7 @@ class NodeCommand:
     defense: bool
     tick_hz: float | None = None
     spin_us: float | None = None
+    lowlatency: bool = False
 
     def argv(self, spec: NodeSpec) -> list[str]:
         a = [sys.executable, "-m", "hil.cli.node", spec.kind, "--scenario", self.scenario,
@@ -74,6 +75,8 @@ class NodeCommand:
             a += ["--agent", str(spec.agent)]
         if self.tick_hz is not None:
             a += ["--tick-hz", repr(self.tick_hz)]
+        if self.lowlatency:
+            a.append("--lowlatency")
         if spec.kind == "plant" and self.spin_us is not None:
             a += ["--spin-us", repr(self.spin_us)]
         if spec.kind in ("gateway", "controller") and self.keys:

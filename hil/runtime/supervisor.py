@@ -78,6 +78,7 @@ class RunConfig:
     live_timeout_s: float = 90.0
     tick_hz: float | None = None
     spin_us: float | None = None
+    lowlatency: bool = False
 
     @property
     def leader(self) -> bool:
@@ -154,7 +155,8 @@ class Supervisor:
             return cfg.connect[0]
         listen = cfg.listen or tcp_endpoint("127.0.0.1", free_port())
         self.router = Child("router", [sys.executable, "-m", "hil.net.router", "--listen",
-                                       listen], self.log_dir / "router.log")
+                                       listen, *([] if cfg.lowlatency else ["--no-lowlatency"])],
+                            self.log_dir / "router.log")
         self.router.start()
         deadline = time.monotonic() + ROUTER_READY_S
         while "listening" not in self.router.tail(3):
@@ -167,7 +169,8 @@ class Supervisor:
 
     def _watch(self, endpoint: str) -> None:
         """Liveliness of the run's nodes and their health documents."""
-        self.session = zenoh.open(make_config("client", connect=[endpoint]))
+        self.session = zenoh.open(make_config("client", connect=[endpoint],
+                                              lowlatency=self.cfg.lowlatency))
         run = self.cfg.run_id
 
         def on_alive(s: zenoh.Sample) -> None:
@@ -195,7 +198,7 @@ class Supervisor:
         cfg = self.cfg
         cmd = NodeCommand(cfg.sc.path, cfg.run_id, endpoint, keys,
                           str(self.recording) if self.recording else None, cfg.attack,
-                          cfg.defense, cfg.tick_hz, cfg.spin_us)
+                          cfg.defense, cfg.tick_hz, cfg.spin_us, cfg.lowlatency)
         for spec in plan(cfg.sc.n, cfg.kinds):
             child = Child(spec.name, cmd.argv(spec), self.log_dir / f"{spec.name}.log")
             child.start()
