@@ -14,6 +14,7 @@ import json
 import secrets
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,7 @@ from hil.net.session import make_config
 from hil.nodes.protocol import load_for_run
 from hil.recording.reader import read_recording
 from hil.sim.engine import Simulation
-from tests.e2e.conftest import SCENARIO, TICK_HZ, alive, output_of, wait_for
+from tests.e2e.conftest import SCENARIO, TICK_HZ, LiveRun, alive, output_of, wait_for
 
 pytestmark = pytest.mark.net
 
@@ -120,7 +121,7 @@ def _sim_delay(onset: float) -> float | None:
     return float(tr.t[hit[0]] - onset) if hit.size else None
 
 
-def test_live_run_attack_forgery_and_recording(start_run) -> None:
+def test_live_run_attack_forgery_and_recording(start_run: Callable[..., LiveRun]) -> None:
     run = start_run(f"e2e{secrets.token_hex(3)}", DURATION, "--no-attack")
     endpoint = wait_for(lambda: run.endpoint() or run.proc.poll() is not None, 60, "run file")
     assert run.proc.poll() is None, output_of(start_run.tmp, run.run_id)

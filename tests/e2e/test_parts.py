@@ -1,0 +1,174 @@
+"""The pieces of the networked run that need no network: commands, statistics, pacing,
+the start message, tick overrides, the node plan. Fast; run on every commit."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+
+from hil.core.attacks import AttackSpec
+from hil.nodes.commands import AttackBook
+from hil.nodes.controller import status_vector
+from hil.nodes.pacing import Pacer
+from hil.nodes.protocol import StartInfo, load_for_run, scenario_digest, with_tick_hz
+from hil.nodes.stats import Histogram, NodeStats
+from hil.runtime.plan import NodeCommand, parse_only, plan
+from hil.runtime.results import commanded_attacks
+from hil.scenario import assemble
+from tests.e2e.conftest import SCENARIO
+
+
+@pytest.fixture(scope="module")
+def sc():
+    return load_for_run(SCENARIO)
+
+
+def _cmd(book: AttackBook, t: float, **cmd: object) -> dict:
+    return book.handle(json.dumps(cmd).encode(), t)
+
+
+def test_attack_book_start_list_stop(sc) -> None:
+    book = AttackBook(sc, list(sc.attacks))
+    assert [e.id for e in book.entries] == ["s1", "s2", "s3", "s4"]
+    r = _cmd(book, 1.0, op="start", agent=4, kind="sine", amplitude=15, frequency=2,
+             duration=3)
+    assert r["ok"] and r["id"] == "c1"
+    a = r["attack"]
+    assert (a["agent"], a["start_s"], a["stop_s"]) == (4, 1.0, 4.0)
+    assert a["frequency"] == pytest.approx(2.0)
+    ua = book.inject(1.1)
+    assert ua[3, 0] == pytest.approx(15 * math.sin(2 * math.pi * 2 * 1.1))
+    assert _cmd(book, 1.2, op="stop", id="c1") == {"ok": True, "stopped": ["c1"], "t": 1.2}
+    assert book.inject(1.3)[3, 0] == 0.0
+    listing = _cmd(book, 1.3, op="list")["attacks"]
+    assert [(x["id"], x["active"]) for x in listing][-1] == ("c1", False)
+    assert _cmd(book, 2.5, op="stop", all=True)["stopped"] == ["s1", "s2", "s3", "s4"]
+    assert not book.inject(3.0).any()
+
+
+@pytest.mark.parametrize(("cmd", "error"), [
+    ({"op": "start", "agent": 9}, "agent must be an integer 1..5"),
+    ({"op": "start", "agent": True}, "agent must be an integer"),
+    ({"op": "start", "agent": 1, "kind": "laser"}, "unknown kind 'laser'"),
+    ({"op": "start", "agent": 1, "amplitude": "big"}, "amplitude must be a finite number"),
+    ({"op": "start", "agent": 1, "duration": -1}, "duration must be positive"),
+    ({"op": "start", "agent": 1, "frequency": 1, "omega": 2}, "not both"),
+    ({"op": "start", "agent": 1, "colour": "red"}, "unknown field 'colour'"),
+    ({"op": "stop"}, 'stop needs "id", "agent" or "all"'),
+    ({"op": "stop", "id": "c7"}, "no attack with id 'c7'"),
+    ({"op": "launch"}, "unknown op 'launch'"),
+])
+def test_bad_commands_get_an_error_reply(sc, cmd: dict, error: str) -> None:
+    r = AttackBook(sc, []).handle(json.dumps(cmd).encode(), 0.5)
+    assert r["ok"] is False and error in r["error"]
+
+
+def test_non_json_commands_are_refused(sc) -> None:
+    book = AttackBook(sc, [])
+    for payload in (b"", b"{", b"[1, 2]", b"\xff\xfe"):
+        assert book.handle(payload, 0.0)["ok"] is False
+
+
+def test_an_attack_starts_no_earlier_than_now(sc) -> None:
+    r = _cmd(AttackBook(sc, []), 2.0, op="start", agent=1, at=0.5)
+    assert r["attack"]["start_s"] == 2.0
+
+
+def test_commanded_attacks_come_back_from_health(sc) -> None:
+    book = AttackBook(sc, [])
+    _cmd(book, 1.0, op="start", agent=2, kind="step", amplitude=3, duration=1)
+    health = {"attacker": {"attacks": [book.describe(e, 1.0) for e in book.entries]}}
+    (spec,) = commanded_attacks(health)
+    assert spec == AttackSpec(agent=1, kind="step", amplitude=3.0, omega=2 * math.pi,
+                              start=1.0, stop=2.0)
+
+
+def test_histogram_percentiles_and_merge() -> None:
+    h = Histogram()
+    assert h.summary()["p50_us"] is None
+    for us in range(1, 101):
+        h.add(us * 1000 - 1)
+    assert h.percentiles_us() == [50.0, 99.0]
+    h.add(10**12)  # beyond the last bin: counted, max exact
+    assert h.summary()["max_us"] == 1e9
+    g = Histogram()
+    g.add(-5)  # negative (clock step) counts as 0
+    g.merge(h)
+    assert g.count == 102
+
+
+def test_node_stats_count_misses_and_links() -> None:
+    st = NodeStats()
+    st.tick(10_000, 1_000_000)
+    st.tick(2_000_000, 1_000_000)
+    st.received("y", 100, 300_100)
+    st.reject("tag")
+    d = st.as_dict()
+    assert d["ticks"] == 2 and d["deadline_misses"] == 1
+    assert d["rx_latency"]["y"]["p50_us"] == 301.0 and d["rejected"] == {"tag": 1}
+
+
+def test_pacer_deadlines_are_absolute() -> None:
+    now = [1_000]
+    p = Pacer(t0_ns=10_000, period_ns=1_000, phase=0.5, clock=lambda: now[0])
+    assert p.deadline(0) == 10_500 and p.deadline(3) == 13_500
+    assert p.scenario_time(2) == pytest.approx(2.5e-6)
+    now[0] = 20_000  # far behind: no wait, lateness measured against the deadline
+    assert p.wait(3) == 20_000 - 13_500
+    real = Pacer(time.time_ns() + 2_000_000, 1_000_000)
+    late = real.wait(0)
+    assert 0 <= late < 50_000_000
+
+
+def test_pacer_returns_on_stop() -> None:
+    p = Pacer(time.time_ns() + 60 * 10**9, 1_000_000)
+    t = time.monotonic()
+    assert p.wait(0, stop=lambda: True) == 0
+    assert time.monotonic() - t < 0.5
+
+
+def test_start_message_round_trip_and_errors() -> None:
+    s = StartInfo("r1", 123, 4.0, 500.0, "x", "abcd", False, True, ["plant-1"])
+    assert StartInfo.from_json(s.to_json()) == s
+    assert s.end_ns == 123 + 4 * 10**9
+    for bad in (b"nope", b"[]", b'{"run_id": "r1"}',
+                json.dumps({**json.loads(s.to_json()), "duration_s": -1}).encode()):
+        with pytest.raises(ValueError):
+            StartInfo.from_json(bad)
+
+
+def test_tick_override_rewrites_the_effective_scenario(sc) -> None:
+    fast = load_for_run(SCENARIO, 500.0)
+    assert fast.cfg.tick_hz == 500.0 and fast.dt == 0.002
+    assert "tick_hz = 500.0" in fast.text and scenario_digest(fast.text) != scenario_digest(
+        sc.text)
+    assert with_tick_hz('name = "a"\n[x]\ntick_hz = 3\n', 7.0).startswith("tick_hz = 7.0\n")
+    assert load_for_run(SCENARIO, sc.cfg.tick_hz) is not None
+
+
+def test_status_vector_matches_the_codec_layout(sc) -> None:
+    bank = assemble.controllers(sc, [0])
+    step = bank.step(np.zeros((1, sc.p)), np.zeros((1, sc.p)))
+    v = status_vector(step, {"ok": 7, "tag": 2, "replay": 1})
+    from hil.net.codec import STATUS_FIELDS
+
+    f = {name: v[k] for k, name in enumerate(STATUS_FIELDS)}
+    assert (f["accepted"], f["rejected_tag"], f["rejected_replay"]) == (7, 2, 1)
+    assert len(v) == len(STATUS_FIELDS) + sc.p
+
+
+def test_plan_and_node_command_lines(sc) -> None:
+    names = [s.name for s in plan(sc.n)]
+    assert names[0] == "recorder" and names[-1] == "attacker" and len(names) == 17
+    assert parse_only("plants,gateways") == ("plant", "gateway")
+    cmd = NodeCommand(SCENARIO, "r1", "tcp/127.0.0.1:7447", "keys", "out.mcap", False, False,
+                      tick_hz=400.0)
+    argv = {s.name: cmd.argv(s) for s in plan(sc.n)}
+    assert "--keys" in argv["gateway-1"] and "--keys" not in argv["plant-1"]
+    assert argv["recorder"][-2:] == ["--out", "out.mcap"]
+    assert "--no-attack" in argv["attacker"] and "--no-defense" in argv["controller-2"]
+    assert "400.0" in argv["plant-3"]
