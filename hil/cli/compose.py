@@ -1,0 +1,55 @@
+"""``hil compose SCENARIO -o FILE``: a docker compose file running SCENARIO, one container
+per node process plus the router (hil.deploy.compose says what each service does)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import click
+
+from hil.errors import UserError
+
+
+def default_run_id(name: str) -> str:
+    """A valid run id from the scenario's name (run ids allow A-Z a-z 0-9 _ -)."""
+    return re.sub(r"[^A-Za-z0-9_-]", "-", name)[:64] or "run"
+
+
+def _positive(name: str, value: float | None) -> None:
+    if value is not None and not value > 0:
+        raise click.BadParameter(f"must be positive, got {value}", param_hint=name)
+
+
+@click.command("compose")
+@click.argument("scenario", type=click.Path(exists=True, dir_okay=False))
+@click.option("-o", "--out", "out_file", required=True, type=click.Path(dir_okay=False),
+              help="Compose file to write (paths in it are relative to its folder).")
+@click.option("--run-id", default=None,
+              help="Default run id (overridable with HIL_RUN_ID; default: the scenario's name).")
+@click.option("--image", default=None, help="Image of every service (default: hil:latest).")
+@click.option("--keys", "keys_dir", default="keys", show_default=True,
+              type=click.Path(file_okay=False), help="Key directory on the docker host.")
+@click.option("--tick-hz", type=float, default=None,
+              help="Run at this tick rate instead of the scenario's tick_hz.")
+@click.option("--duration", type=float, default=None, help="Seconds to run (default: scenario).")
+def compose(scenario: str, out_file: str, run_id: str | None, image: str | None,
+            keys_dir: str, tick_hz: float | None, duration: float | None) -> None:
+    """Write a docker compose file that runs SCENARIO in containers."""
+    from hil.deploy.compose import DEFAULT_IMAGE, generate
+    from hil.net.keyexpr import check_run_id
+    from hil.scenario import load_scenario
+
+    _positive("--tick-hz", tick_hz)
+    _positive("--duration", duration)
+    sc = load_scenario(scenario)
+    rid = run_id or default_run_id(sc.name)
+    try:
+        check_run_id(rid)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    text = generate(scenario, out_file, rid, image or DEFAULT_IMAGE, keys_dir, tick_hz, duration)
+    out = Path(out_file)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    click.echo(f"wrote {out}: {sc.n} agents, run id {rid}")

@@ -1,0 +1,186 @@
+"""A docker compose file for one scenario: one service per node process, plus the router.
+
+The services do exactly what ``hil run`` does on one host, split into containers:
+
+* ``router``: ``python -m hil.net.router`` on ``tcp/0.0.0.0:7447`` (published on the
+  host's loopback only, so that ``hil attack --connect tcp/127.0.0.1:7447`` works from the
+  host and nothing is exposed beyond it);
+* ``plant-<i>``, ``gateway-<i>``, ``controller-<i>``, ``attacker``: one ``python -m
+  hil.cli.node KIND ...`` each, with the command line of hil.runtime.plan (the contract
+  the supervisor uses), joined to ``tcp/router:7447``;
+* ``recorder``: ``hil run --only recorder --connect tcp/router:7447``. The runtime's rule is
+  that the host running the recorder leads: it waits for every node of the scenario to be
+  live, sends the start message, and writes ``summary.json`` next to ``run.mcap``. So this
+  one service is both the recorder and the supervisor, and its exit ends the run.
+
+Key files are compose secrets, each mounted only where it is used (agent i's key in
+gateway-i and controller-i, as ``/run/secrets/agent-<i>.key``, the layout ``--keys``
+expects); the scenario file is a read-only bind mount in every service (every process must
+read the same file: nodes refuse a start message whose digest differs); recordings go to the
+named volume ``recordings``. The run id is ``${HIL_RUN_ID:-<default>}``, substituted by
+compose in every service's command and environment, so ``HIL_RUN_ID=r2 docker-compose up``
+starts a fresh run without regenerating the file.
+
+Relative paths are relative to the compose file's directory (compose's own rule), so the
+generator takes them already relative (see ``relative_source``).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+
+from hil.deploy import yamlout
+from hil.net.keys import key_path
+from hil.runtime.plan import NodeCommand, NodeSpec, plan
+from hil.runtime.procs import CHILD_ENV
+
+ROUTER = "router"
+ROUTER_PORT = 7447
+ROUTER_ENDPOINT = f"tcp/{ROUTER}:{ROUTER_PORT}"
+DEFAULT_IMAGE = "hil:latest"
+SCENARIO_DIR = PurePosixPath("/etc/hil")
+SECRETS_DIR = "/run/secrets"
+RECORDINGS = "/recordings"
+HEALTHCHECK = ["CMD", "python", "-m", "hil.deploy.health"]
+
+
+@dataclass(frozen=True)
+class ComposeOptions:
+    """What the generated file depends on besides the scenario.
+
+    ``scenario_src`` and ``keys_src`` are paths as compose resolves them: relative to the
+    directory of the compose file (or absolute).
+    """
+
+    scenario_src: str
+    keys_src: str = "../keys"
+    run_id: str = "run"
+    image: str = DEFAULT_IMAGE
+    tick_hz: float | None = None
+    duration: float | None = None
+
+    @property
+    def run_id_ref(self) -> str:
+        """The run id as compose interpolates it (overridable from the environment)."""
+        return f"${{HIL_RUN_ID:-{self.run_id}}}"
+
+    @property
+    def scenario_target(self) -> str:
+        return str(SCENARIO_DIR / PurePosixPath(self.scenario_src).name)
+
+
+def relative_source(path: str | os.PathLike[str], compose_file: str | os.PathLike[str]) -> str:
+    """``path`` as written in a compose file at ``compose_file`` (relative to its folder)."""
+    base = Path(compose_file).resolve().parent
+    rel = os.path.relpath(Path(path).resolve(), base)
+    return rel if rel.startswith("..") else f"./{rel}"
+
+
+def _service(opts: ComposeOptions, name: str, command: list[str], *, wait_router: bool = True,
+             secrets: list[str] | None = None) -> dict:
+    """The parts every service shares; ``HIL_NODE`` names the node whose liveliness the
+    image's health check (hil.deploy.health) asks the router about."""
+    svc: dict[str, object] = {
+        "image": opts.image,
+        "init": True,  # reaps whatever a node leaves behind; signals reach the node
+        "hostname": name,
+        "environment": {"HIL_RUN_ID": opts.run_id_ref, "HIL_NODE": name,
+                        "HIL_CONNECT": ROUTER_ENDPOINT, **CHILD_ENV},
+        "command": command,
+        "volumes": [{"type": "bind", "source": opts.scenario_src,
+                     "target": opts.scenario_target, "read_only": True}],
+    }
+    if secrets:
+        svc["secrets"] = secrets
+    if wait_router:
+        svc["depends_on"] = {ROUTER: {"condition": "service_healthy"}}
+    return svc
+
+
+def router_service(opts: ComposeOptions) -> dict:
+    """The run's Zenoh router; QoS transport, as the nodes' default (they must match)."""
+    cmd = ["python", "-m", "hil.net.router", "--listen", f"tcp/0.0.0.0:{ROUTER_PORT}",
+           "--no-lowlatency"]
+    svc = _service(opts, ROUTER, cmd, wait_router=False)
+    # The image's health check, polled faster: every other service waits for this one.
+    svc["healthcheck"] = {"test": HEALTHCHECK, "interval": "2s", "timeout": "5s",
+                          "retries": 3, "start_period": "30s"}
+    svc["ports"] = [f"127.0.0.1:{ROUTER_PORT}:{ROUTER_PORT}"]
+    return svc
+
+
+def node_service(opts: ComposeOptions, spec: NodeSpec) -> dict:
+    """One node process, with the supervisor's own command line for it."""
+    keyed = spec.kind in ("gateway", "controller")
+    cmd = NodeCommand(opts.scenario_target, opts.run_id_ref, ROUTER_ENDPOINT,
+                      SECRETS_DIR if keyed else None, None, attack=True, defense=True,
+                      tick_hz=opts.tick_hz)
+    argv = ["python", *cmd.argv(spec)[1:]]  # the image's python, not this interpreter
+    secrets = [key_path("", spec.agent).name] if keyed and spec.agent else None
+    return _service(opts, spec.name, argv, secrets=secrets)
+
+
+def leader_service(opts: ComposeOptions) -> dict:
+    """The recorder, started by ``hil run --only recorder``: it leads the run (see above)."""
+    out = f"{RECORDINGS}/{opts.run_id_ref}"
+    cmd = ["hil", "run", opts.scenario_target, "--only", "recorder", "--connect",
+           ROUTER_ENDPOINT, "--run-id", opts.run_id_ref, "-o", out]
+    if opts.tick_hz is not None:
+        cmd += ["--tick-hz", repr(opts.tick_hz)]
+    if opts.duration is not None:
+        cmd += ["--duration", repr(opts.duration)]
+    svc = _service(opts, "recorder", cmd)
+    svc["volumes"] = [*svc["volumes"], {"type": "volume", "source": "recordings",
+                                        "target": RECORDINGS}]
+    svc["stop_grace_period"] = "60s"  # the recorder writes its backlog before it exits
+    return svc
+
+
+def compose_dict(n: int, opts: ComposeOptions) -> dict:
+    """The compose file of a scenario with ``n`` agents, as plain data."""
+    services = {ROUTER: router_service(opts), "recorder": leader_service(opts)}
+    for spec in plan(n):
+        if spec.kind != "recorder":
+            services[spec.name] = node_service(opts, spec)
+    secrets = {key_path("", i).name: {"file": f"{opts.keys_src}/{key_path('', i).name}"}
+               for i in range(1, n + 1)}
+    return {"services": services, "secrets": secrets, "volumes": {"recordings": {}}}
+
+
+def header(command: str, opts: ComposeOptions) -> str:
+    """The comment on top of a generated file: how it was made and how to use it."""
+    return (f"Generated by: {command}\n"
+            "Do not edit: regenerate. Build the image first, from the repository root:\n"
+            "  docker build -f docker/Dockerfile -t hil .\n"
+            f"Key files: {opts.keys_src}/agent-<i>.key, relative to this file (hil keys gen).\n"
+            "Run: HIL_RUN_ID=r1 docker-compose -f THIS_FILE up --detach; the run is over\n"
+            "when the recorder service has exited (docker-compose ps); then docker-compose down.\n")
+
+
+def render(n: int, opts: ComposeOptions, command: str) -> str:
+    """The compose file's text (YAML), headed by the command that made it."""
+    return yamlout.dump(compose_dict(n, opts), header(command, opts))
+
+
+def generate(scenario: str, out_file: str, run_id: str, image: str = DEFAULT_IMAGE,
+             keys_dir: str = "keys", tick_hz: float | None = None,
+             duration: float | None = None) -> str:
+    """The text of ``out_file`` for ``scenario`` (what ``hil compose`` writes).
+
+    Paths are taken as given (relative to the working directory) and written relative to
+    ``out_file``'s folder; the header repeats the command line, so the file says how to
+    regenerate it.
+    """
+    from hil.scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    opts = ComposeOptions(relative_source(scenario, out_file),
+                          relative_source(keys_dir, out_file), run_id, image, tick_hz, duration)
+    command = " ".join(["hil compose", scenario, "-o", out_file, "--run-id", run_id,
+                        *(["--image", image] if image != DEFAULT_IMAGE else []),
+                        *(["--keys", keys_dir] if keys_dir != "keys" else []),
+                        *(["--tick-hz", f"{tick_hz:g}"] if tick_hz is not None else []),
+                        *(["--duration", f"{duration:g}"] if duration is not None else [])])
+    return render(sc.n, opts, command)
