@@ -1,0 +1,104 @@
+"""The image's pieces that can be checked without Docker: the health check against a real
+(in-process) Zenoh router, the warm-up entry, and the Dockerfile's own consistency."""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import shlex
+import time
+from collections.abc import Iterator
+
+import pytest
+import zenoh
+
+from hil.deploy import health, warm
+from hil.net import keyexpr as kx
+from hil.net.router import Router
+from hil.net.session import free_port, make_config, tcp_endpoint
+from tests.conftest import ROOT
+
+DOCKER = ROOT / "docker"
+
+
+@pytest.fixture
+def router() -> Iterator[str]:
+    endpoint = tcp_endpoint("127.0.0.1", free_port())
+    with Router([endpoint], lowlatency=False):
+        yield endpoint
+
+
+def settled(want: bool, node: str, run_id: str, endpoint: str) -> tuple[bool, str]:
+    """The check's answer once a token change has reached the router (within 5 s)."""
+    deadline = time.monotonic() + 5.0
+    while True:
+        got = health.check(node, run_id, endpoint, 0.5)
+        if got[0] == want or time.monotonic() > deadline:
+            return got
+        time.sleep(0.05)
+
+
+def test_health_follows_the_nodes_liveliness(router: str) -> None:
+    assert health.check("router", "r1", router, 1.0)[0]
+    assert not health.check("plant-1", "r1", router, 0.5)[0]
+    with zenoh.open(make_config("peer", connect=[router], lowlatency=False)) as node:
+        token = node.liveliness().declare_token(kx.node_key("r1", "plant-1", "alive"))
+        assert settled(True, "plant-1", "r1", router) == (True, "plant-1 is live")
+        assert not health.check("plant-1", "other-run", router, 0.5)[0]
+        token.undeclare()
+        ok, why = settled(False, "plant-1", "r1", router)
+    assert not ok and "no liveliness token" in why
+
+
+def test_health_without_a_router_or_a_node(capsys: pytest.CaptureFixture[str]) -> None:
+    dead = tcp_endpoint("127.0.0.1", free_port())
+    assert health.main(["--node", "plant-1", "--run-id", "r1", "--connect", dead]) == 1
+    assert "cannot reach the router" in capsys.readouterr().out
+    assert health.main(["--node", ""]) == 0  # not a node container: nothing to check
+
+
+def test_warm_needs_a_scenario() -> None:
+    assert warm.main([]) == 2
+
+
+def dockerfile() -> list[tuple[str, str]]:
+    """(instruction, arguments) of docker/Dockerfile, continuation lines joined."""
+    text = re.sub(r"\\\n", " ", (DOCKER / "Dockerfile").read_text())
+    out = []
+    for line in text.splitlines():
+        line = line.strip()
+        if line and not line.startswith("#"):
+            word, _, rest = line.partition(" ")
+            out.append((word.upper(), rest.strip()))
+    return out
+
+
+def test_dockerfile_shape() -> None:
+    ins = dockerfile()
+    assert ins[0] == ("FROM", "python:3.11-slim")
+    users = [a for i, a in ins if i == "USER"]
+    assert users and users[-1] not in ("root", "0")
+    home = f"/home/{users[-1]}/"
+    env = " ".join(a for i, a in ins if i == "ENV")
+    assert f"NUMBA_CACHE_DIR={home}" in env
+    last_user = max(k for k, (i, _) in enumerate(ins) if i == "USER")
+    warm_runs = [k for k, (i, a) in enumerate(ins) if i == "RUN" and "hil.deploy.warm" in a]
+    assert warm_runs and min(warm_runs) > last_user  # caches written as the runtime user
+    check = next(a for i, a in ins if i == "HEALTHCHECK")
+    module = re.search(r'"-m", "([\w.]+)"', check)
+    assert module and importlib.util.find_spec(module.group(1)) is not None
+
+
+def test_dockerfile_copies_only_what_the_ignore_file_keeps() -> None:
+    kept = {line[1:] for line in (DOCKER / "Dockerfile.dockerignore").read_text().splitlines()
+            if line.startswith("!")}
+    for instr, args in dockerfile():
+        if instr != "COPY":
+            continue
+        *sources, _dest = shlex.split(args)
+        for src in sources:
+            assert (ROOT / src).exists(), src
+            assert src.rstrip("/") in kept, f"{src} is excluded by Dockerfile.dockerignore"
+    for scenario in re.findall(r"/opt/hil/(scenarios/\S+\.toml)", (DOCKER / "Dockerfile")
+                               .read_text()):
+        assert (ROOT / scenario).exists(), scenario
