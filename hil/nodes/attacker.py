@@ -162,12 +162,10 @@ class AttackerNode(Node):
         self.ua_count[a - 1] += 1
         if k % self.truth_every == 0:
             self.pub_ua[a - 1].put(encode(Kind.TRUTH_UA, a, k // self.truth_every, rx, t, ua))
-            self.stats.msgs_out += 1
 
     def _send_uc(self, a: int, seq: int, t: float, uc: Array) -> None:
         """Publish u^c (t_send is stamped now: after the emulated delay, if any)."""
         self.pub_uc[a - 1].put(encode(Kind.UC, a, seq, time.time_ns(), t, uc))
-        self.stats.msgs_out += 1
 
     def _on_cmd(self, query: zenoh.Query) -> None:
         """Answer one command (before t0, scenario time is 0 and ``started`` false)."""

@@ -90,6 +90,20 @@ def default_listen(connect: tuple[str, ...]) -> tuple[str, ...]:
     return ("tcp/127.0.0.1:0",) if local else ("tcp/0.0.0.0:0",)
 
 
+class Outlet:
+    """A publisher declared once per key that counts what it sends (health ``sent``: the
+    recorder's count of the key is then checked against it, so losses are visible)."""
+
+    __slots__ = ("_pub", "_stats", "label")
+
+    def __init__(self, pub: zenoh.Publisher, stats: NodeStats, label: str) -> None:
+        self._pub, self._stats, self.label = pub, stats, label
+
+    def put(self, payload: bytes) -> None:
+        self._pub.put(payload)
+        self._stats.sent(self.label)
+
+
 class Node:
     """Base of every node kind; subclasses set the class constants and the hooks."""
 
@@ -131,12 +145,13 @@ class Node:
         """``hil/<run>/agent/<i>/<leaf>`` of this node's agent (or of ``agent``)."""
         return kx.agent_key(self.run_id, agent or self.agent, leaf)
 
-    def publisher(self, key: str) -> zenoh.Publisher:
-        """Declare a publisher once per key (a put on a declared publisher is cheaper)."""
+    def publisher(self, key: str) -> Outlet:
+        """Declare a publisher once per key (a put on a declared publisher is cheaper);
+        its messages are counted under the key's last segment (``y``, ``uc``, ...)."""
         assert self.session is not None
         pub = self.session.declare_publisher(key)
         self._decls.append(pub)
-        return pub
+        return Outlet(pub, self.stats, key.rsplit("/", 1)[-1])
 
     def subscribe(self, key: str, fn: Callable[[zenoh.Sample], None]) -> None:
         """Run ``fn(sample)`` in Zenoh's receive thread for every sample on ``key``.
@@ -293,7 +308,9 @@ class Node:
             self.declare()
             self.warm_up()
             self.subscribe(kx.control_start(self.run_id), self._on_start)
-            health_pub = self.publisher(kx.node_key(self.run_id, self.name, "health"))
+            health_pub = self.session.declare_publisher(
+                kx.node_key(self.run_id, self.name, "health"))
+            self._decls.append(health_pub)
             self._decls.append(self.session.liveliness().declare_token(
                 kx.node_key(self.run_id, self.name, "alive")))
             start = self._wait_start()

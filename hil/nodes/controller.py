@@ -148,11 +148,9 @@ class ControllerNode(Node):
         a, seq = self.agent, self.seq
         self.pub_u.put(encode(Kind.U, a, seq, now, t, step.u[0]))
         self.pub_yhat.put(encode(Kind.YHAT, a, seq, now, t, step.yhat[0]))
-        self.stats.msgs_out += 2
         if seq % self.status_every == 0:
             self.pub_status.put(encode(Kind.STATUS, a, seq // self.status_every, now, t,
                                        status_vector(step, self.verifier.counts)))
-            self.stats.msgs_out += 1
         self.seq += 1
 
     def finish(self) -> None:

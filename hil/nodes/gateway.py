@@ -70,7 +70,6 @@ class GatewayNode(Node):
             self.seq += 1
             self.events += 1
             self.pub_meas.put(payload)  # under the lock: sent in sequence order
-        st.msgs_out += 1
 
     def health(self) -> dict[str, object]:
         return {"events": self.events, "eta": float(self.trigger.eta[0])}

@@ -101,11 +101,9 @@ class PlantNode(Node):
         self._watchdog(now)
         bank = self.bank
         self.pub_y.put(encode(Kind.Y, self.agent, k, now, t, bank.output()[0]))
-        self.stats.msgs_out += 1
         if k % self.truth_every == 0:
             self.pub_x.put(encode(Kind.TRUTH_X, self.agent, k // self.truth_every, now, t,
                                   bank.x[0, : self.m]))
-            self.stats.msgs_out += 1
         bank.step(self.uc)
 
     def health(self) -> dict[str, object]:

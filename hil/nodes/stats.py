@@ -68,6 +68,7 @@ class NodeStats:
         self.deadline_misses = 0
         self.msgs_in = 0
         self.msgs_out = 0
+        self.sent_by: dict[str, int] = {}
         self.rejected: dict[str, int] = {}
         self.rx: dict[str, Histogram] = {}
 
@@ -78,6 +79,11 @@ class NodeStats:
         self.work.add(work_ns)
         if lateness_ns > period_ns:
             self.deadline_misses += 1
+
+    def sent(self, label: str) -> None:
+        """One message published on the key labelled ``label`` (its last segment)."""
+        self.msgs_out += 1
+        self.sent_by[label] = self.sent_by.get(label, 0) + 1
 
     def received(self, link: str, t_send_ns: int, t_recv_ns: int) -> None:
         h = self.rx.get(link)
@@ -91,7 +97,7 @@ class NodeStats:
     def as_dict(self) -> dict[str, object]:
         out: dict[str, object] = {
             "ticks": self.ticks, "deadline_misses": self.deadline_misses,
-            "msgs_in": self.msgs_in, "msgs_out": self.msgs_out,
+            "msgs_in": self.msgs_in, "msgs_out": self.msgs_out, "sent": dict(self.sent_by),
             "rejected": dict(self.rejected),
             "rx_latency": {k: h.summary() for k, h in self.rx.items()},
         }

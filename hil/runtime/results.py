@@ -4,7 +4,8 @@ plus the run's facts, per-node health totals and the network figures, and their 
 Network figures, both measured, both in the summary:
 
 * ``links``: per hop, the recorder's ``log_time - publish_time`` of every message on the
-  hop's key (hil.report.latency.link_stats) with the sequence gaps (loss);
+  hop's key (hil.report.latency.link_stats) with the sequence gaps (loss), and ``sent``
+  (the senders' own count, from health) against what was recorded (``missing``);
 * ``nodes``: each node's final health, whose ``rx_latency`` is the same hop as its real
   receiver saw it, and whose ``lateness``/``deadline_misses`` are the pacing figures.
 """
@@ -56,6 +57,10 @@ def summarise(cfg: RunConfig, outcome: RunOutcome) -> dict:
     for link in LINKS:
         st = link_stats(rec.series, link, agents)
         st.pop("histogram", None)
+        sent = sum(int((doc.get("sent") or {}).get(link.key, 0))
+                   for doc in outcome.health.values())
+        st["sent"] = sent
+        st["missing"] = max(0, sent - int(st.get("count", 0)))  # lost or cut off at the end
         links[link.key] = st
     return build_summary(
         sc, rec.series, "hil", duration, attacks, cfg.defense, None,
@@ -91,11 +96,12 @@ def timing_table(summary: dict) -> Table:
 def link_table(summary: dict) -> Table:
     """Per hop: latency percentiles (recorder's view) and sequence gaps."""
     t = Table(title="hops (recorder: log_time - publish_time)", header_style="bold")
-    for col in ("key", "hop", "messages", "p50 us", "p90 us", "p99 us", "max us", "lost"):
+    for col in ("key", "hop", "sent", "recorded", "p50 us", "p90 us", "p99 us", "max us",
+                "gaps", "missing"):
         t.add_column(col, justify="right")
     for key, st in summary.get("links", {}).items():
         ms = {q: st.get(f"{q}_ms") for q in ("p50", "p90", "p99", "max")}
-        t.add_row(key, st.get("link", ""), _f(st.get("count")),
+        t.add_row(key, st.get("link", ""), _f(st.get("sent")), _f(st.get("count")),
                   *(_f(v * 1e3) if isinstance(v, float) else "-" for v in ms.values()),
-                  _f(st.get("lost")))
+                  _f(st.get("lost")), _f(st.get("missing")))
     return t

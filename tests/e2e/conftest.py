@@ -18,9 +18,10 @@ ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = str(ROOT / "scenarios" / "paper_case_a.toml")
 #: The tick of the e2e runs. 1 kHz does not hold on the 2-core development machine with
 #: the full recording (17 processes, ~35 messages a tick); the tests must pass on a shared,
-#: loaded machine, so they run at 250 Hz. There the attacked agent is still detected within
-#: tens of ms in the simulator; neighbours may raise alarms after the onset (they do in the
-#: simulator too below 400 Hz), never before it.
+#: loaded machine, so they run at 250 Hz, where the simulator detects the test's attack on
+#: agent 4 within 50-72 ms and raises no other alarm. Runs use --no-defense: below 1 kHz
+#: case A's defense mode (estimator stepped every tick instead of every t_d = 1 ms)
+#: diverges, in the simulator as well.
 TICK_HZ = 250.0
 
 

@@ -111,7 +111,7 @@ def _gapless(rec, topic: str) -> tuple[int, int]:
 def _sim_delay(onset: float) -> float | None:
     """The simulator's detection delay of agent 4 for the same attack at the same tick."""
     sc = load_for_run(SCENARIO, TICK_HZ)
-    sim = Simulation(sc, attacks=False)
+    sim = Simulation(sc, attacks=False, defense=False)
     sim.schedule = AttackSchedule([AttackSpec(agent=3, kind="sine", amplitude=15.0,
                                               omega=2 * np.pi * 2, start=onset,
                                               stop=onset + 3)], sc.n, sc.p)
@@ -122,7 +122,7 @@ def _sim_delay(onset: float) -> float | None:
 
 
 def test_live_run_attack_forgery_and_recording(start_run: Callable[..., LiveRun]) -> None:
-    run = start_run(f"e2e{secrets.token_hex(3)}", DURATION, "--no-attack")
+    run = start_run(f"e2e{secrets.token_hex(3)}", DURATION, "--no-attack", "--no-defense")
     endpoint = wait_for(lambda: run.endpoint() or run.proc.poll() is not None, 60, "run file")
     assert run.proc.poll() is None, output_of(start_run.tmp, run.run_id)
     client = Client(endpoint, run.run_id, start_run.keys)
@@ -168,10 +168,13 @@ def test_live_run_attack_forgery_and_recording(start_run: Callable[..., LiveRun]
     assert 0 <= delay <= DETECTION_BOUND_S
     for a in summary["agents"]:
         assert all(t0 >= onset for t0, _ in a["alarms"]), (a["id"], a["alarms"])
+        assert a["id"] == 4 or a["false_alarms"] == 0, a  # the simulator raises none either
     sim_delay = _sim_delay(onset)
     print(f"detection delay agent 4: hil {delay:.4f} s, sim {sim_delay} s (onset {onset:.3f})")
 
     # every sensor and actuator message recorded, in sequence, nothing missing
+    for key in ("y", "meas", "u", "uc", "yhat"):
+        assert summary["links"][key]["missing"] == 0, (key, summary["links"][key])
     ticks = round(DURATION * TICK_HZ)
     for i in range(1, 6):
         assert _gapless(rec, f"agent/{i}/y") == (0, ticks - 1)
