@@ -23,11 +23,16 @@ class ControlError(UserError):
     """No run to talk to, or no answer: one line."""
 
 
+def zenoh_reason(exc: Exception) -> str:
+    """A Zenoh error without the Rust source location it carries."""
+    return str(exc).split(" at /")[0].strip()
+
+
 def open_client(endpoint: str) -> zenoh.Session:
     try:
         return zenoh.open(make_config("client", connect=[endpoint], lowlatency=False))
     except (zenoh.ZError, ValueError) as exc:
-        raise ControlError(f"cannot connect to {endpoint}: {exc}") from None
+        raise ControlError(f"cannot connect to {endpoint}: {zenoh_reason(exc)}") from None
 
 
 def locate(run_id: str | None, connect: tuple[str, ...]) -> tuple[str | None, str]:

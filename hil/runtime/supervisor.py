@@ -41,6 +41,7 @@ from hil.net import keys as keyfiles
 from hil.net.session import free_port, make_config, tcp_endpoint
 from hil.nodes.protocol import StartInfo, scenario_digest
 from hil.runtime import runfile
+from hil.runtime.control import zenoh_reason
 from hil.runtime.plan import NodeCommand, NodeSpec, plan
 from hil.runtime.procs import Child, stop_all
 from hil.runtime.progress import Progress
@@ -169,8 +170,12 @@ class Supervisor:
 
     def _watch(self, endpoint: str) -> None:
         """Liveliness of the run's nodes and their health documents."""
-        self.session = zenoh.open(make_config("client", connect=[endpoint],
-                                              lowlatency=self.cfg.lowlatency))
+        try:
+            self.session = zenoh.open(make_config("client", connect=[endpoint],
+                                                  lowlatency=self.cfg.lowlatency))
+        except zenoh.ZError as exc:
+            raise RunFailedError(f"cannot connect to the run's router at {endpoint}: "
+                                 f"{zenoh_reason(exc)}") from None
         run = self.cfg.run_id
 
         def on_alive(s: zenoh.Sample) -> None:
