@@ -6,11 +6,13 @@ from __future__ import annotations
 import json
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from hil.core.attacks import AttackSpec
+from hil.nodes.base import Node
 from hil.nodes.commands import AttackBook
 from hil.nodes.controller import status_vector
 from hil.nodes.pacing import Pacer
@@ -18,7 +20,7 @@ from hil.nodes.protocol import StartInfo, load_for_run, scenario_digest, with_ti
 from hil.nodes.stats import Histogram, NodeStats
 from hil.runtime.plan import NodeCommand, parse_only, plan
 from hil.runtime.results import commanded_attacks
-from hil.scenario import assemble
+from hil.scenario import Scenario, assemble
 from tests.e2e.conftest import SCENARIO
 
 
@@ -172,3 +174,77 @@ def test_plan_and_node_command_lines(sc) -> None:
     assert argv["recorder"][-2:] == ["--out", "out.mcap"]
     assert "--no-attack" in argv["attacker"] and "--no-defense" in argv["controller-2"]
     assert "400.0" in argv["plant-3"]
+
+
+class _Sample:
+    """Just enough of a zenoh.Sample for a node's callback."""
+
+    def __init__(self, payload: bytes, key: str = "hil/r/agent/1/y") -> None:
+        self.payload = type("Z", (), {"to_bytes": lambda _self: payload})()
+        self.key_expr = key
+
+
+def _node(kind: str, sc: Scenario, tmp_path: Path, agent: int | None = 1) -> Node:
+    from hil.net.keys import generate
+    from hil.nodes import node_class
+    from hil.nodes.base import NodeArgs
+
+    keys = tmp_path / "keys"
+    if not keys.exists():
+        generate(keys, sc.n)
+    return node_class(kind)(NodeArgs(kind, SCENARIO, "r", agent, keys=str(keys)), sc)
+
+
+def test_plant_keeps_the_newest_actuator_value_and_has_a_watchdog(sc, tmp_path) -> None:
+    from hil.net.codec import Kind, encode
+
+    plant = _node("plant", sc, tmp_path)
+    plant.started(StartInfo("r", 0, 1.0, 1000.0, "x", "d"))
+    for seq, v in ((0, 1.0), (2, 3.0), (1, 2.0)):  # the late seq 1 is older than seq 2
+        plant.inbox.append((encode(Kind.UC, 1, seq, 0, 0.0, [v]), 10))
+    plant.inbox.append((b"junk", 10))
+    plant._take_uc()
+    assert plant.uc[0, 0] == 3.0 and plant.stats.rejected == {"stale": 1, "malformed": 1}
+    plant._watchdog(10 + plant.watchdog_ns // 2)
+    assert not plant.in_failsafe and plant.uc[0, 0] == 3.0
+    plant._watchdog(11 + plant.watchdog_ns)
+    assert plant.in_failsafe and plant.failsafe_entries == 1 and plant.uc[0, 0] == 0.0  # zero
+
+
+def test_gateway_signs_events_and_drops_bad_samples(sc, tmp_path) -> None:
+    from hil.net.auth import Verifier
+    from hil.net.codec import Kind, encode
+    from hil.net.keys import load_key
+
+    gw = _node("gateway", sc, tmp_path)
+    sent: list[bytes] = []
+    gw.pub_meas = type("P", (), {"put": lambda _self, b: sent.append(b)})()
+    gw._on_y(_Sample(encode(Kind.Y, 1, 0, time.time_ns(), 0.0, [5.0])))  # first: always fires
+    gw._on_y(_Sample(encode(Kind.Y, 1, 0, time.time_ns(), 0.0, [9.0])))  # duplicate seq
+    gw._on_y(_Sample(encode(Kind.Y, 2, 1, time.time_ns(), 0.0, [5.0])))  # another agent's
+    gw._on_y(_Sample(b"\x00" * 40))
+    assert len(sent) == 1 and gw.stats.rejected == {"replay": 1, "malformed": 2}
+    v = Verifier(load_key(tmp_path / "keys", 1), "r", 1, 5.0)
+    msg, reason = v.check(sent[0])
+    assert reason == "ok" and msg is not None and msg.values.tolist() == [5.0]
+
+
+def test_controller_rejections_never_reach_the_observer(sc, tmp_path) -> None:
+    from hil.net.auth import Signer
+    from hil.net.keys import load_key
+
+    ctl = _node("controller", sc, tmp_path, agent=2)
+    good = Signer(load_key(tmp_path / "keys", 2), "r", 2)
+    forged = Signer(bytes(32), "r", 2)
+    now = time.time_ns()
+    ctl.meas_in.extend([(forged.sign(5, now, 0.0, [99.0]), now),
+                        (good.sign(0, now, 0.0, [1.5]), now),
+                        (good.sign(0, now, 0.0, [7.0]), now)])  # replayed seq
+    ctl._take_meas()
+    assert ctl.ybar is not None and ctl.ybar.tolist() == [1.5]
+    assert ctl.verifier.counts["tag"] == 1 and ctl.verifier.counts["replay"] == 1
+    sent: list[bytes] = []
+    sink = type("P", (), {"put": lambda _self, b: sent.append(b)})()
+    ctl.pub_u = ctl.pub_yhat = ctl.pub_status = sink
+    ctl.tick(0, 0.0005)
+    assert len(sent) == 3 and ctl.seq == 1
