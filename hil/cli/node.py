@@ -40,6 +40,8 @@ from hil.nodes.protocol import KINDS
               help="Seconds to wait for the start message.")
 @click.option("--tick-hz", type=float, default=None,
               help="Run the scenario at this tick rate instead of its own tick_hz.")
+@click.option("--mode", type=click.Choice(["peer", "client"]), default="peer", show_default=True,
+              help="Zenoh mode: peer (direct links between nodes) or client (all via the router).")
 @click.option("--lowlatency", is_flag=True,
               help="Zenoh's lowlatency transport (no batching); must match the router.")
 @click.option("--spin-us", type=float, default=None,
@@ -48,7 +50,7 @@ from hil.nodes.protocol import KINDS
 def node(kind: str, scenario: str, run_id: str, agent: int | None, connect: tuple[str, ...],
          listen: tuple[str, ...], keys: str | None, out: str | None, no_attack: bool,
          no_defense: bool, start_timeout: float, tick_hz: float | None,
-         lowlatency: bool, spin_us: float | None) -> None:
+         mode: str, lowlatency: bool, spin_us: float | None) -> None:
     """Run one node process of a networked run until the run's end or SIGTERM."""
     from hil.net.keyexpr import check_run_id
     from hil.nodes import node_class
@@ -63,7 +65,7 @@ def node(kind: str, scenario: str, run_id: str, agent: int | None, connect: tupl
     sc.designs  # noqa: B018 - design (from the disk cache) before the session opens
     args = NodeArgs(kind, scenario, run_id, agent, connect, listen, keys, out,
                     attack=not no_attack, defense=not no_defense, start_timeout_s=start_timeout,
-                    spin_us=spin_us, lowlatency=lowlatency)
+                    spin_us=spin_us, lowlatency=lowlatency, mode=mode)
     sys.exit(node_class(kind)(args, sc).run())
 
 

@@ -44,12 +44,15 @@ def default_run_id() -> str:
               help="Run at this tick rate instead of the scenario's tick_hz.")
 @click.option("--spin-us", type=float, default=None,
               help="Plants busy-wait this long before each tick (default 60).")
+@click.option("--mode", type=click.Choice(["peer", "client"]), default="peer", show_default=True,
+              help="Nodes as Zenoh peers (direct links) or clients (every message via the "
+                   "router).")
 @click.option("--lowlatency", is_flag=True,
               help="Zenoh's lowlatency transport: lower latency, no batching, more CPU.")
 def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
         no_defense: bool, run_id: str | None, listen: str | None, connect: tuple[str, ...],
         only: str | None, keys: str | None, lead: float, tick_hz: float | None,
-        spin_us: float | None, lowlatency: bool) -> None:
+        spin_us: float | None, mode: str, lowlatency: bool) -> None:
     """Run SCENARIO as separate processes over Zenoh; write DIR/run.mcap and summary.json."""
     from hil.runtime.plan import parse_only
     from hil.runtime.results import link_table, summarise, timing_table
@@ -71,7 +74,8 @@ def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
     out.mkdir(parents=True, exist_ok=True)
     cfg = RunConfig(sc, out, duration or sc.duration, rid, kinds, attack=not no_attack,
                     defense=not no_defense, listen=listen, connect=connect, keys=keys,
-                    lead_s=lead, tick_hz=tick_hz, spin_us=spin_us, lowlatency=lowlatency)
+                    lead_s=lead, tick_hz=tick_hz, spin_us=spin_us, lowlatency=lowlatency,
+                    mode=mode)
     con = console()
     con.print(f"[bold]{sc.name}[/]: run {rid}, {sc.n} agents, {cfg.duration:g} s at "
               f"{sc.cfg.tick_hz:g} Hz, nodes: {', '.join(kinds)}")

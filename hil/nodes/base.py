@@ -77,6 +77,7 @@ class NodeArgs:
     start_timeout_s: float = 120.0
     spin_us: float | None = None
     lowlatency: bool = False
+    mode: str = "peer"
 
 
 def default_listen(connect: tuple[str, ...]) -> tuple[str, ...]:
@@ -300,8 +301,10 @@ class Node:
         """The whole life of the node process; returns its exit status."""
         set_timer_slack(1)
         _stop_on_signals(self.stop)
-        cfg = make_config("peer", listen=self.args.listen or default_listen(self.args.connect),
-                          connect=self.args.connect, lowlatency=self.args.lowlatency)
+        peer = self.args.mode == "peer"
+        cfg = make_config(self.args.mode, connect=self.args.connect,
+                          listen=(self.args.listen or default_listen(self.args.connect)) if peer
+                          else (), lowlatency=self.args.lowlatency)
         self.session = zenoh.open(cfg)
         health_pub = None
         try:

@@ -67,6 +67,7 @@ class NodeCommand:
     tick_hz: float | None = None
     spin_us: float | None = None
     lowlatency: bool = False
+    mode: str = "peer"
 
     def argv(self, spec: NodeSpec) -> list[str]:
         a = [sys.executable, "-m", "hil.cli.node", spec.kind, "--scenario", self.scenario,
@@ -77,6 +78,8 @@ class NodeCommand:
             a += ["--tick-hz", repr(self.tick_hz)]
         if self.lowlatency:
             a.append("--lowlatency")
+        if self.mode != "peer":
+            a += ["--mode", self.mode]
         if spec.kind == "plant" and self.spin_us is not None:
             a += ["--spin-us", repr(self.spin_us)]
         if spec.kind in ("gateway", "controller") and self.keys:

@@ -80,6 +80,7 @@ class RunConfig:
     tick_hz: float | None = None
     spin_us: float | None = None
     lowlatency: bool = False
+    mode: str = "peer"
 
     @property
     def leader(self) -> bool:
@@ -203,7 +204,7 @@ class Supervisor:
         cfg = self.cfg
         cmd = NodeCommand(cfg.sc.path, cfg.run_id, endpoint, keys,
                           str(self.recording) if self.recording else None, cfg.attack,
-                          cfg.defense, cfg.tick_hz, cfg.spin_us, cfg.lowlatency)
+                          cfg.defense, cfg.tick_hz, cfg.spin_us, cfg.lowlatency, cfg.mode)
         for spec in plan(cfg.sc.n, cfg.kinds):
             child = Child(spec.name, cmd.argv(spec), self.log_dir / f"{spec.name}.log")
             child.start()
