@@ -164,7 +164,7 @@ class Supervisor:
         while "listening" not in self.router.tail(3):
             if self.router.poll() is not None or time.monotonic() > deadline:
                 raise RunFailedError(f"the Zenoh router on {listen} did not start: "
-                                f"{self.router.tail(3) or 'no output'}")
+                                     f"{self.router.tail(3) or 'no output'}")
             self._check_stop()
             time.sleep(POLL_S)
         return local_endpoint(listen)
@@ -226,7 +226,7 @@ class Supervisor:
             if code != 0 or (early and c.name != "recorder"):
                 when = "before the start" if t_end is None else "during the run"
                 raise RunFailedError(f"node {c.name} (pid {c.pid}) exited with status {code} "
-                                f"{when}" + (f":\n{c.tail()}" if c.tail() else ""))
+                                     f"{when}" + (f":\n{c.tail()}" if c.tail() else ""))
 
     def _expected(self) -> list[str]:
         kinds = None if self.cfg.leader else self.cfg.kinds
@@ -243,7 +243,7 @@ class Supervisor:
                 if time.monotonic() > deadline:
                     missing = sorted(set(expected) - self.live)
                     raise RunFailedError(f"nodes not live after {self.cfg.live_timeout_s:g} s: "
-                                    + ", ".join(missing))
+                                         + ", ".join(missing))
                 time.sleep(POLL_S)
         return expected
 
@@ -292,8 +292,9 @@ class Supervisor:
                 now = time.time()
                 dead = [n for n in remote if n in self.lost and self.lost[n] < end - END_MARGIN_S]
                 if dead:
-                    raise RunFailedError(f"node {dead[0]} (on another host) lost its liveliness "
-                                    f"at t = {self.lost[dead[0]] - start.t0_ns / 1e9:.2f} s")
+                    raise RunFailedError(f"node {dead[0]} (on another host) lost its "
+                                         f"liveliness at t = "
+                                         f"{self.lost[dead[0]] - start.t0_ns / 1e9:.2f} s")
                 prog.update(now - start.t0_ns / 1e9, self.health)
                 if all(c.poll() is not None for c in workers) and now >= end and (
                         not remote or now >= end + 1.0):
