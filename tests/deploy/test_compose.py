@@ -130,3 +130,18 @@ def test_yaml_writer_refuses_what_it_cannot_write() -> None:
         yamlout.dump({"a": {1, 2}})
     with pytest.raises(ValueError, match="non-finite"):
         yamlout.dump({"a": float("nan")})
+
+
+def test_cli_writes_what_generate_renders(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from click.testing import CliRunner
+
+    from hil.cli.compose import compose
+
+    monkeypatch.chdir(ROOT)
+    out = tmp_path / "c.yaml"
+    res = CliRunner().invoke(compose, ["scenarios/paper_case_c.toml", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert out.read_text() == generate("scenarios/paper_case_c.toml", str(out), "paper_case_c")
+    bad = CliRunner().invoke(compose, ["scenarios/paper_case_c.toml", "-o", str(out),
+                                       "--run-id", "no spaces"])
+    assert bad.exit_code != 0

@@ -23,6 +23,8 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
+import statistics
 import subprocess
 import sys
 import threading
@@ -94,7 +96,7 @@ class PeerLinks(threading.Thread):
 
     def run(self) -> None:
         peer = self.topo.addr("control")
-        while not self.done.wait(0.5):
+        while shutil.which("ss") and not self.done.wait(0.5):
             with_peer = re.findall(rf"ESTAB.*\s{re.escape(peer)}:\d+",
                                    self.topo.sh("plant", "ss -tn").stdout)
             self.most = max(self.most, len(with_peer))
@@ -140,6 +142,17 @@ def hop_figures(rec_path: Path) -> dict[str, dict]:
     return out
 
 
+def receiver_medians(summary: dict) -> dict[str, float]:
+    """Per input key, the median over the receiving nodes of their own p50 receive delay
+    (health ``rx_latency``: the hop as the real receiver saw it, not the recorder)."""
+    p50s: dict[str, list[float]] = {}
+    for doc in summary.get("nodes", {}).values():
+        for key, st in (doc.get("rx_latency") or {}).items():
+            if st.get("p50_us") is not None:
+                p50s.setdefault(key, []).append(st["p50_us"])
+    return {k: statistics.median(v) for k, v in sorted(p50s.items())}
+
+
 def test_scenario_across_three_hosts(topology: Topology, tmp_path: Path) -> None:
     started = time.monotonic()
     tbf_error = topology.tbf("router", "control", TBF_RATE)
@@ -157,14 +170,15 @@ def test_scenario_across_three_hosts(topology: Topology, tmp_path: Path) -> None
 
     rec = tmp_path / "control" / "run.mcap"
     figures = hop_figures(rec)
+    summary = json.loads((tmp_path / "control" / "summary.json").read_text())
     result = {"wall_s": round(time.monotonic() - started, 1), "hops": figures,
+              "receivers_p50_us": receiver_medians(summary),
               "direct_peer_links": links.most, "netem": netem,
               "tbf": tbf_error or {**tbf_sent(topology.qdisc_stats("router", "control")),
                                    "rate": TBF_RATE}}
     (tmp_path / "netns_figures.json").write_text(json.dumps(result, indent=2))
     print(json.dumps(result, indent=1))  # the measured figures, with pytest -s
 
-    assert (tmp_path / "control" / "summary.json").exists()
     ticks = round(DURATION_S * TICK_HZ)
     assert figures["_y_per_plant"] == {i: ticks for i in range(1, 6)}
     series = read_recording(rec).series
@@ -178,6 +192,7 @@ def test_scenario_across_three_hosts(topology: Topology, tmp_path: Path) -> None
             assert f["lost"] == 0 and f["count"] > 0, (key, f)
             assert f["min_ms"] > 0, f"{key}: a latency <= 0 on one shared clock: {f}"
             assert f["p50_ms"] < P50_BOUND_MS, (key, f)
-    assert links.most > 0, "no direct peer link between the plant and control hosts"
+    if shutil.which("ss"):
+        assert links.most > 0, "no direct peer link between the plant and control hosts"
     if tbf_error is None:
         assert result["tbf"]["bytes"] > 0, "no traffic crossed the shaped link"
