@@ -168,13 +168,14 @@ class AttackerNode(Node):
         self.pub_uc[a - 1].put(encode(Kind.UC, a, seq, time.time_ns(), t, uc))
 
     def _on_cmd(self, query: zenoh.Query) -> None:
-        """Answer one command (before t0, scenario time is 0 and ``started`` false)."""
+        """Answer one command; before t0 the scenario time is taken as 0 (an attack started
+        then begins at t0) and the reply says ``"started": false``."""
         payload = query.payload.to_bytes() if query.payload is not None else b""
-        t = (time.time_ns() - self.t0_ns) / 1e9 if self.t0_ns else 0.0
+        t = (time.time_ns() - self.t0_ns) / 1e9 if self.t0_ns else -1.0
         with self.lock:
             self.commands += 1
-            reply = self.book.handle(payload, t)
-        reply["started"] = bool(self.t0_ns)
+            reply = self.book.handle(payload, max(t, 0.0))
+        reply["started"] = t >= 0.0
         query.reply(kx.attacker_cmd(self.run_id), json.dumps(reply).encode())
 
     def finish(self) -> None:
