@@ -66,6 +66,8 @@ def print_summary(con: Console, a: Analysis, cmp: dict | None) -> None:
         con.print(f"[yellow]note:[/] {n}")
     con.print(detection_table(a.summary))
     con.print(rich_table(tables.claims(a)))
+    if a.auth.get("agents"):
+        con.print(rich_table(tables.authentication(a)))
     if a.latency["zero_by_construction"]:
         n = sum(r["count"] for r in a.latency["links"])
         e2e = a.latency["end_to_end"]["ticks"].get("max_ticks")

@@ -17,6 +17,7 @@ import numpy as np
 from hil.errors import UserError
 from hil.net.codec import STATUS_FIELDS
 from hil.recording.reader import Recording, RecordingError, Series, read_recording
+from hil.report.auth import authentication
 from hil.report.jitter import HealthRecord, jitter_report, parse_t0_ns, read_health
 from hil.report.latency import latency_report
 from hil.report.summary import decaying_agents, summarise
@@ -38,6 +39,8 @@ class Analysis:
     jitter: dict
     health: list[HealthRecord]
     recording: dict
+    #: Measurement authentication per agent (hil.report.auth).
+    auth: dict = field(default_factory=dict)
     designs: list | None = None
     decaying: set[int] = field(default_factory=set)
     notes: list[str] = field(default_factory=list)
@@ -197,6 +200,7 @@ def analyse(path: str | Path) -> Analysis:
         jitter=jitter_report(health, bad_health, rec.series, agents, t0, origin, tick_s),
         health=health,
         recording=recording_facts(rec, len(health), bad_health, span, expected),
+        auth=authentication(rec.series, agents),
         designs=designs, decaying=decaying, notes=notes)
 
 

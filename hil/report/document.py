@@ -36,6 +36,7 @@ def document(a: Analysis, figures: list[Rendered], comparison: dict | None = Non
         "notes": a.notes,
         "focus_agent": a.focus_agent(),
         "summary": a.summary,
+        "authentication": a.auth,
         "latency": a.latency,
         "jitter": {**a.jitter, "health_fields": [
             {"name": f.name, "json_stems": list(f.stems), "kind": f.kind}

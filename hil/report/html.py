@@ -56,8 +56,9 @@ footer { margin-top:40px; color:var(--mute); font-size:12px; border-top:1px soli
                figure, table { break-inside:avoid; } }
 """
 
-SECTIONS = (("detection", "Detection"), ("claims", "Claims"), ("figures", "Figures"),
-            ("latency", "Latency"), ("jitter", "Jitter"), ("comparison", "Comparison"))
+SECTIONS = (("detection", "Detection"), ("authentication", "Authentication"),
+            ("claims", "Claims"), ("figures", "Figures"), ("latency", "Latency"),
+            ("jitter", "Jitter"), ("comparison", "Comparison"))
 
 def table_html(t: TableData) -> str:
     if not t.rows:
@@ -179,6 +180,8 @@ def page(a: Analysis, figures: list[Rendered], cmp: dict | None = None) -> str:
     notes = "".join(f'<p class="note">{escape(n)}</p>' for n in a.notes)
     body = [
         _section("detection", "Detection", table_html(tables.detection(a))),
+        _section("authentication", "Measurement authentication",
+                 table_html(tables.authentication(a))),
         _section("claims", "Claims of the paper", table_html(tables.claims(a))),
         _section("figures", "Figures", "".join(paper) or "<p>No figure: the recording holds "
                  "no agent channel.</p>"),

@@ -89,6 +89,20 @@ def detection(a: Analysis) -> TableData:
         "entered).")
 
 
+def authentication(a: Analysis) -> TableData:
+    """Per agent: measurements the controller accepted and rejected, by reason."""
+    reasons = list(a.auth.get("by_reason", {}))
+    rows = [[str(r["id"]), str(r["accepted"]), *(str(r[k]) for k in reasons),
+             str(r["rejected"])] for r in a.auth.get("agents", [])]
+    return TableData(
+        "Measurement authentication per agent (controller status)",
+        ["agent", "accepted", *reasons, "rejected"], rows,
+        "From the controllers' cumulative counters on agent/<i>/status. tag: forged, "
+        "tampered or wrong key; agent: signed for or naming another agent; replay: sequence "
+        "number not above the last accepted; stale: send time outside the freshness window; "
+        "malformed: not a measurement. A rejected measurement never reaches the observer.")
+
+
 def claims(a: Analysis) -> TableData:
     rows, status = [], {}
     for k, c in enumerate(a.summary["claims"]):

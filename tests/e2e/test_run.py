@@ -29,6 +29,7 @@ from hil.net.keys import load_key
 from hil.net.session import make_config
 from hil.nodes.protocol import load_for_run
 from hil.recording.reader import read_recording
+from hil.report.analysis import analyse
 from hil.sim.engine import Simulation
 from tests.e2e.conftest import SCENARIO, TICK_HZ, LiveRun, alive, output_of, wait_for
 
@@ -208,3 +209,7 @@ def test_live_run_attack_forgery_and_recording(start_run: Callable[..., LiveRun]
         assert ctl["rejected"] == {}
     assert summary["nodes"][f"controller-{FORGED_AGENT}"]["rejected"] == COUNTS
     assert Kind.MEAS is rec.series[f"agent/{FORGED_AGENT}/meas"].kind
+
+    # the report reads the same counts back from the recording alone
+    row = next(r for r in analyse(run.out / "run.mcap").auth["agents"] if r["id"] == FORGED_AGENT)
+    assert {k: row[k] for k in COUNTS} == COUNTS and row["accepted"] == st["accepted"]
