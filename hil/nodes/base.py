@@ -34,6 +34,7 @@ import signal
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import FrameType
@@ -44,7 +45,7 @@ from zenoh.handlers import Callback
 
 from hil.errors import UserError
 from hil.net import keyexpr as kx
-from hil.net.keys import KeyFileError, load_key
+from hil.net.keys import KeyFileError, KeyFilePermissionWarning, load_key
 from hil.net.session import make_config
 from hil.nodes.pacing import Pacer, set_timer_slack
 from hil.nodes.protocol import StartInfo, node_name, scenario_digest
@@ -175,13 +176,22 @@ class Node:
                                                                           indirect=False)))
 
     def load_key(self) -> bytes:
-        """This agent's HMAC key from ``--keys``; a missing or bad file is one line."""
+        """This agent's HMAC key from ``--keys``; a missing or bad file is one line.
+
+        A key file readable by group or others is used, but said once in the node's log
+        as one plain line (a Python warning would print the source line with it).
+        """
         if not self.args.keys:
             raise NodeError(f"{self.name} needs --keys DIR (make keys with: hil keys gen)")
-        try:
-            return load_key(self.args.keys, self.agent)
-        except KeyFileError as exc:
-            raise NodeError(str(exc)) from None
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", KeyFilePermissionWarning)
+            try:
+                key = load_key(self.args.keys, self.agent)
+            except KeyFileError as exc:
+                raise NodeError(str(exc)) from None
+        for w in caught[:1]:
+            print(f"{self.name}: warning: {w.message}", file=sys.stderr, flush=True)
+        return key
 
     def scenario_time(self, now_ns: int | None = None) -> float:
         """Seconds since t0 (negative before the start)."""

@@ -28,6 +28,7 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -137,11 +138,7 @@ class Supervisor:
             if cfg.keys is None and not all(keyfiles.key_path(d, i).exists()
                                             for i in range(1, n + 1)):
                 continue
-            for i in range(1, n + 1):
-                try:
-                    keyfiles.load_key(d, i)
-                except keyfiles.KeyFileError as exc:
-                    raise UserError(str(exc)) from None
+            self._check_keys(d, n)
             return d
         if users != {"gateway", "controller"}:
             raise UserError("gateways and controllers run on different hosts: give both the "
@@ -150,6 +147,21 @@ class Supervisor:
         self._tmp_keys = tempfile.mkdtemp(prefix="hil-keys-")
         keyfiles.generate(self._tmp_keys, n)
         return self._tmp_keys
+
+    def _check_keys(self, d: str, n: int) -> None:
+        """Every agent's key must load; loose permissions are one warning line for the
+        directory (each node also says it once in its own log)."""
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", keyfiles.KeyFilePermissionWarning)
+            for i in range(1, n + 1):
+                try:
+                    keyfiles.load_key(d, i)
+                except keyfiles.KeyFileError as exc:
+                    raise UserError(str(exc)) from None
+        if caught:
+            self.console.print(f"[yellow]warning:[/] {len(caught)} of {n} key files in {d} "
+                               f"are readable by group or others; run: chmod 600 {d}/*.key",
+                               highlight=False)
 
     def _endpoint(self) -> str:
         cfg = self.cfg

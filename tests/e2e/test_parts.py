@@ -248,3 +248,16 @@ def test_controller_rejections_never_reach_the_observer(sc, tmp_path) -> None:
     ctl.pub_u = ctl.pub_yhat = ctl.pub_status = sink
     ctl.tick(0, 0.0005)
     assert len(sent) == 3 and ctl.seq == 1
+
+
+def test_a_loose_key_file_is_one_warning_line_in_the_node_log(sc, tmp_path, capsys) -> None:
+    from hil.net.keys import generate, key_path
+
+    keys = tmp_path / "keys"
+    generate(keys, sc.n)
+    key_path(keys, 1).chmod(0o644)
+    _node("gateway", sc, tmp_path)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("gateway-1: warning: ") and "chmod 600" in err[0]
+    _node("gateway", sc, tmp_path, agent=2)  # a private key file: nothing said
+    assert capsys.readouterr().err == ""
