@@ -35,7 +35,7 @@ from pathlib import Path
 import pytest
 
 from hil.net import keys as keyfiles
-from hil.recording.reader import read_recording
+from hil.recording.reader import Recording, read_recording
 from hil.report.latency import LINKS, link_stats, sequence_loss
 from tests.conftest import scenario_path
 from tests.deploy.netns import NetnsUnavailableError, Topology, unavailable_reason
@@ -95,11 +95,13 @@ class PeerLinks(threading.Thread):
         self.topo, self.most, self.done = topo, 0, threading.Event()
 
     def run(self) -> None:
-        peer = self.topo.addr("control")
+        pattern = re.compile(rf"ESTAB.*\s{re.escape(self.topo.addr('control'))}:\d+")
         while shutil.which("ss") and not self.done.wait(0.5):
-            with_peer = re.findall(rf"ESTAB.*\s{re.escape(peer)}:\d+",
-                                   self.topo.sh("plant", "ss -tn").stdout)
-            self.most = max(self.most, len(with_peer))
+            try:
+                out = self.topo.sh("plant", "ss -tn").stdout
+            except subprocess.SubprocessError:
+                continue
+            self.most = max(self.most, len(pattern.findall(out)))
 
 
 def run_hosts(topo: Topology, tmp: Path) -> dict[str, subprocess.Popen]:
@@ -128,10 +130,9 @@ def tbf_sent(stats: str) -> dict[str, int]:
                     strict=True))
 
 
-def hop_figures(rec_path: Path) -> dict[str, dict]:
+def hop_figures(rec: Recording) -> dict[str, dict]:
     """Per hop: messages, sequence gaps and latency quantiles (ms), from the recording."""
-    rec = read_recording(rec_path)
-    out = {}
+    out: dict[str, dict] = {}
     for link in LINKS:
         st = link_stats(rec.series, link, [1, 2, 3, 4, 5])
         out[link.key] = {k: round(v, 3) if isinstance(v, float) else v for k, v in st.items()
@@ -168,7 +169,7 @@ def test_scenario_across_three_hosts(topology: Topology, tmp_path: Path) -> None
         assert code == 0, f"{host} host: hil run exited {code}:\n" + (
             tmp_path / f"{host}.out").read_text()[-3000:]
 
-    rec = tmp_path / "control" / "run.mcap"
+    rec = read_recording(tmp_path / "control" / "run.mcap")
     figures = hop_figures(rec)
     summary = json.loads((tmp_path / "control" / "summary.json").read_text())
     result = {"wall_s": round(time.monotonic() - started, 1), "hops": figures,
@@ -181,10 +182,9 @@ def test_scenario_across_three_hosts(topology: Topology, tmp_path: Path) -> None
 
     ticks = round(DURATION_S * TICK_HZ)
     assert figures["_y_per_plant"] == {i: ticks for i in range(1, 6)}
-    series = read_recording(rec).series
     for i in range(1, 6):
         for ch in CHANNELS:
-            s = series.get(f"agent/{i}/{ch}")
+            s = rec.series.get(f"agent/{i}/{ch}")
             assert s is not None and len(s), f"agent/{i}/{ch} missing"
             assert sequence_loss(s.seq)["lost"] == 0, f"gaps on agent/{i}/{ch}"
     for key, f in figures.items():
