@@ -1,4 +1,5 @@
-"""``hil attack start|stop|list``: inject, end and list attacks in a live run.
+"""``hil attack start|stop|list|forge``: inject, end and list attacks in a live run, and
+forge sensor measurements (hil.nodes.forgery) to show that the controllers refuse them.
 
 The command is a Zenoh query on ``hil/<run>/attacker/cmd`` whose JSON payload and reply
 are documented in hil.nodes.commands (and README "Inject an attack"). With one live run on
@@ -115,6 +116,29 @@ def stop(attack_id: str | None, agent: int | None, every: bool, run_id: str | No
         ids = reply.get("stopped") or []
         console().print(f"stopped {', '.join(ids) if ids else 'nothing (none active)'} "
                         f"at t = {reply['t']:.3f} s")
+
+
+@attack.command("forge")
+@click.option("--agent", type=int, required=True, help="1-based agent whose sensor link to forge.")
+@click.option("--mode", type=click.Choice(["forge", "tamper", "replay", "misroute"]),
+              default="forge", show_default=True,
+              help="forge: random-key tag; tamper: a captured one with a bit flipped; replay: "
+                   "a captured one again; misroute: another agent's on this agent's key.")
+@click.option("--duration", type=float, default=1.0, show_default=True, help="Seconds (<= 60).")
+@click.option("--rate", type=float, default=20.0, show_default=True,
+              help="Messages per second (<= 1000).")
+@_target
+def forge(agent: int, mode: str, duration: float, rate: float, run_id: str | None,
+          connect: tuple[str, ...], timeout: float, as_json: bool) -> None:
+    """Put bad measurements on one agent's sensor link: the controller must refuse them all
+    (see its rejected_* counters in hil report)."""
+    reply = _send({"op": "forge", "agent": agent, "mode": mode, "duration": duration,
+                   "rate": rate}, run_id, connect, timeout, as_json)
+    if not as_json:
+        f = reply["forge"]
+        console().print(f"started {reply['id']}: {f['mode']} on agent {f['agent']}'s "
+                        f"measurements, {f['rate']:g}/s for {f['duration']:g} s "
+                        f"(now t = {reply['t']:.3f} s)")
 
 
 @attack.command("list")

@@ -10,7 +10,9 @@ so the recorder sees the loss as a gap) or delayed by ``latency_ms + U(0, jitter
 (a delay line thread sends it when due; jitter may reorder, the plant keeps the newest).
 
 Commands arrive on the queryable ``attacker/cmd`` (see hil.nodes.commands); each query gets
-exactly one JSON reply and a bad command an error reply, never a crash.
+exactly one JSON reply and a bad command an error reply, never a crash. ``{"op": "forge"}``
+starts a bounded sensor-forging job instead (hil.nodes.forgery): bad measurements on
+``agent/i/meas`` that the controller must refuse, to demonstrate the authentication.
 
 Forwarding runs in the Zenoh callback (a few microseconds; a thread hand-over would add
 latency to every actuator message); a lock serialises the callbacks of the five u keys, the
@@ -34,6 +36,7 @@ from hil.net import keyexpr as kx
 from hil.net.codec import CodecError, Kind, Message, decode, encode
 from hil.nodes.base import Node, NodeArgs
 from hil.nodes.commands import AttackBook
+from hil.nodes.forgery import ForgeError, Forger
 from hil.nodes.protocol import StartInfo
 from hil.scenario.load import Scenario
 
@@ -95,10 +98,18 @@ class AttackerNode(Node):
         needs_y = any(e.spec.when != "time" for e in self.book.entries)
         self.y_last: Array | None = np.zeros((sc.n, sc.p)) if needs_y else None
         self.delay: DelayLine | None = None
+        self.forger = Forger(self.run_id, sc.n, lambda a, b: self.pub_meas[a - 1].put(b))
 
     def declare(self) -> None:
         n = self.sc.n
         self.pub_uc = [self.publisher(self.key("uc", i)) for i in range(1, n + 1)]
+        # sensor forging (hil.nodes.forgery): watch the measurements, put bad ones on
+        # command; remote_only so that the attacker never captures its own forgeries
+        self.pub_meas = [self.publisher(self.key("meas", i), remote_only=True)
+                         for i in range(1, n + 1)]
+        capture = self.forger.capture
+        self.subscribe(kx.agents_pattern(self.run_id, "meas"),
+                       lambda s: capture(s.payload.to_bytes()))
         self.pub_ua = [self.publisher(kx.truth_key(self.run_id, i, "ua")) for i in range(1, n + 1)]
         self.subscribe(kx.agents_pattern(self.run_id, "u"), self._on_u)
         if self.y_last is not None:  # condition-triggered attacks watch the outputs
@@ -114,6 +125,7 @@ class AttackerNode(Node):
 
     def started(self, start: StartInfo) -> None:
         self.t0_ns = start.t0_ns
+        self.forger.start()
 
     def _decode(self, sample: zenoh.Sample, kind: Kind) -> Message | None:
         try:
@@ -174,11 +186,25 @@ class AttackerNode(Node):
         t = (time.time_ns() - self.t0_ns) / 1e9 if self.t0_ns else -1.0
         with self.lock:
             self.commands += 1
-            reply = self.book.handle(payload, max(t, 0.0))
+            op = _op(payload)
+            reply = (self._forge(payload, t) if op == "forge"
+                     else self.book.handle(payload, max(t, 0.0)))
+        if op == "list" and reply.get("ok"):
+            reply["forgeries"] = self.forger.health()["forge_jobs"]
         reply["started"] = t >= 0.0
         query.reply(kx.attacker_cmd(self.run_id), json.dumps(reply).encode())
 
+    def _forge(self, payload: bytes, t: float) -> dict:
+        """A forge command: refused before t0 (nothing to capture yet), else a job."""
+        try:
+            if t < 0.0:
+                raise ForgeError("the run has not started: forge once it is live")
+            return {"ok": True, **self.forger.command(json.loads(payload)), "t": t}
+        except ForgeError as exc:
+            return {"ok": False, "error": str(exc), "t": max(t, 0.0)}
+
     def finish(self) -> None:
+        self.forger.close()
         if self.delay is not None:
             self.delay.close()
 
@@ -186,4 +212,14 @@ class AttackerNode(Node):
         t = (time.time_ns() - self.t0_ns) / 1e9 if self.t0_ns else 0.0
         with self.lock:
             attacks = [self.book.describe(e, t) for e in self.book.entries]
-        return {"lost": self.lost, "commands": self.commands, "attacks": attacks}
+        return {"lost": self.lost, "commands": self.commands, "attacks": attacks,
+                **self.forger.health()}
+
+
+def _op(payload: bytes) -> object:
+    """The ``op`` of a JSON command, None if it is not one (the book then says why)."""
+    try:
+        cmd = json.loads(payload)
+    except (ValueError, UnicodeDecodeError):
+        return None
+    return cmd.get("op") if isinstance(cmd, dict) else None

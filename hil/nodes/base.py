@@ -147,11 +147,13 @@ class Node:
         """``hil/<run>/agent/<i>/<leaf>`` of this node's agent (or of ``agent``)."""
         return kx.agent_key(self.run_id, agent or self.agent, leaf)
 
-    def publisher(self, key: str) -> Outlet:
+    def publisher(self, key: str, remote_only: bool = False) -> Outlet:
         """Declare a publisher once per key (a put on a declared publisher is cheaper);
-        its messages are counted under the key's last segment (``y``, ``uc``, ...)."""
+        its messages are counted under the key's last segment (``y``, ``uc``, ...).
+        ``remote_only``: not delivered to this node's own subscribers of the key."""
         assert self.session is not None
-        pub = self.session.declare_publisher(key)
+        pub = self.session.declare_publisher(
+            key, allowed_destination=zenoh.Locality.REMOTE if remote_only else None)
         self._decls.append(pub)
         return Outlet(pub, self.stats, key.rsplit("/", 1)[-1])
 
