@@ -76,6 +76,9 @@ def print_summary(con: Console, a: Analysis, cmp: dict | None) -> None:
     else:
         con.print(rich_table(tables.latency(a)))
         con.print(rich_table(tables.end_to_end(a)))
+        offset = tables.clock_offset(a)
+        if offset is not None:
+            con.print(rich_table(offset))
     if a.jitter["nodes"]:
         con.print(rich_table(tables.jitter(a)))
     plant = tables.plant_lateness(a)

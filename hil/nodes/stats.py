@@ -15,19 +15,29 @@ BINS = 50_000  # 50 ms in 1 us bins; anything slower lands in the overflow bin
 
 
 class Histogram:
-    """Latency-like samples in nanoseconds (negative values count as 0)."""
+    """Latency-like samples in nanoseconds.
 
-    __slots__ = ("_bins", "count", "max_ns")
+    Negative samples (a receiver whose clock is behind the sender's, on another host) fall
+    in the first bin for the percentiles, but the minimum and the mean are exact and signed:
+    the minima of two opposite links estimate the clock offset (hil.report.clock).
+    """
+
+    __slots__ = ("_bins", "count", "max_ns", "min_ns", "sum_ns")
 
     def __init__(self) -> None:
         self._bins = np.zeros(BINS + 1, dtype=np.int64)
         self.count = 0
         self.max_ns = 0
+        self.min_ns = 0
+        self.sum_ns = 0
 
     def add(self, ns: int) -> None:
         b = ns // BIN_NS
         self._bins[b if 0 <= b < BINS else (0 if b < 0 else BINS)] += 1
+        if self.count == 0 or ns < self.min_ns:
+            self.min_ns = ns
         self.count += 1
+        self.sum_ns += ns
         if ns > self.max_ns:
             self.max_ns = ns
 
@@ -42,15 +52,21 @@ class Histogram:
 
     def merge(self, other: Histogram) -> None:
         """Add another histogram's samples (totals over the nodes of a run)."""
+        if other.count and (self.count == 0 or other.min_ns < self.min_ns):
+            self.min_ns = other.min_ns
         self._bins += other._bins
         self.count += other.count
+        self.sum_ns += other.sum_ns
         self.max_ns = max(self.max_ns, other.max_ns)
 
     def summary(self) -> dict[str, float | int | None]:
-        """``{"n", "p50_us", "p99_us", "max_us"}`` for health messages."""
+        """``{"n", "p50_us", "p99_us", "max_us", "min_us", "mean_us"}`` for health messages."""
         p50, p99 = self.percentiles_us()
+        some = self.count > 0
         return {"n": self.count, "p50_us": p50, "p99_us": p99,
-                "max_us": self.max_ns / 1e3 if self.count else None}
+                "max_us": self.max_ns / 1e3 if some else None,
+                "min_us": self.min_ns / 1e3 if some else None,
+                "mean_us": self.sum_ns / self.count / 1e3 if some else None}
 
 
 class NodeStats:

@@ -18,6 +18,7 @@ from hil.errors import UserError
 from hil.net.codec import STATUS_FIELDS
 from hil.recording.reader import Recording, RecordingError, Series, read_recording
 from hil.report.auth import authentication
+from hil.report.clock import clock_report
 from hil.report.jitter import HealthRecord, jitter_report, parse_t0_ns, read_health
 from hil.report.latency import latency_report
 from hil.report.summary import decaying_agents, summarise
@@ -196,7 +197,9 @@ def analyse(path: str | Path) -> Analysis:
         (int(s.log_time.min()) for s in rec.series.values() if len(s)), default=0)
     return Analysis(
         path=rec.path, rec=rec, scenario=sc, run=run, tick_s=tick_s, duration_s=span,
-        summary=summary, latency=latency_report(rec.series, agents, tick_s),
+        summary=summary,
+        latency={**latency_report(rec.series, agents, tick_s),
+                 "clock": clock_report(rec, agents)},
         jitter=jitter_report(health, bad_health, rec.series, agents, t0, origin, tick_s),
         health=health,
         recording=recording_facts(rec, len(health), bad_health, span, expected),

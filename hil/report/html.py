@@ -148,6 +148,9 @@ def _latency_body(a: Analysis, figs: dict[str, str]) -> str:
     parts.append(table_html(tables.end_to_end(a)))
     if not a.latency["zero_by_construction"]:
         parts += [table_html(tables.stages(a)), figs.get("latency", "")]
+        offset = tables.clock_offset(a)
+        if offset is not None:
+            parts.append(table_html(offset))
     return "".join(parts)
 
 

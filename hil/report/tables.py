@@ -133,6 +133,23 @@ def latency(a: Analysis) -> TableData:
                       "p50 [ms]", "p90 [ms]", "p99 [ms]", "max [ms]"], rows, note)
 
 
+def clock_offset(a: Analysis) -> TableData | None:
+    """The NTP-style offset estimate of hil.report.clock, None without the receivers' minima."""
+    c = a.latency.get("clock") or {}
+    if not c.get("available"):
+        return None
+    rows = [[str(r["agent"]), num(r["forward_min_us"], "{:.1f}"),
+             num(r["backward_min_us"], "{:.1f}"), num(r["offset_us"], "{:.1f}"),
+             num(r["round_trip_floor_us"], "{:.1f}")] for r in c["agents"]]
+    return TableData(
+        f"Clock offset, control side - plant side: {num(c['offset_us'], '{:.1f}')} us "
+        f"(spread over agents {num(c['offset_spread_us'], '{:.1f}')} us)",
+        ["agent", "min gateway->controller [us]", "min attacker->plant [us]", "offset [us]",
+         "round-trip floor [us]"], rows,
+        f"{c['method']}. On one host the true offset is 0: the figure is then the path "
+        "asymmetry, the resolution of the estimate. Latencies above are not corrected.")
+
+
 def end_to_end(a: Analysis) -> TableData:
     e = a.latency["end_to_end"]
     t, w = e["ticks"], e["wall"]
