@@ -189,6 +189,8 @@ class AttackerNode(Node):
             op = _op(payload)
             reply = (self._forge(payload, t) if op == "forge"
                      else self.book.handle(payload, max(t, 0.0)))
+            if not reply.get("ok"):
+                self.stats.reject("command")  # refused, with its reason in the reply
         if op == "list" and reply.get("ok"):
             reply["forgeries"] = self.forger.health()["forge_jobs"]
         reply["started"] = t >= 0.0
@@ -220,6 +222,6 @@ def _op(payload: bytes) -> object:
     """The ``op`` of a JSON command, None if it is not one (the book then says why)."""
     try:
         cmd = json.loads(payload)
-    except (ValueError, UnicodeDecodeError):
+    except (ValueError, UnicodeDecodeError, RecursionError):
         return None
     return cmd.get("op") if isinstance(cmd, dict) else None

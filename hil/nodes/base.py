@@ -137,6 +137,7 @@ class Node:
         self.session: zenoh.Session | None = None
         self._decls: list[object] = []
         self._start_seen = threading.Event()
+        self._start_payload = b""
         self._callback_errors = 0
         self._health_seq = 0
         self._cpu0 = 0.0  # process CPU time at the start message (health: CPU of the run)
@@ -247,14 +248,19 @@ class Node:
         return doc
 
     def _on_start(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
         if self._start_seen.is_set():
+            if payload != self._start_payload:  # the leader's repeats are byte-identical
+                self.stats.reject("start")
             return
         try:
-            info = StartInfo.from_json(sample.payload.to_bytes())
+            info = StartInfo.from_json(payload)
         except ValueError as exc:
+            self.stats.reject("start")
             print(f"{self.name}: ignoring start message: {exc}", file=sys.stderr, flush=True)
             return
         self.start = info
+        self._start_payload = payload
         self._start_seen.set()
 
     def _check_start(self, info: StartInfo) -> None:

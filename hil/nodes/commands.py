@@ -40,6 +40,14 @@ Array = np.ndarray
 
 START_FIELDS = {"op", "agent", "kind", "amplitude", "frequency", "omega", "phase", "offset",
                 "slope", "rate", "hold", "seed", "at", "duration"}
+#: Largest |value| of a level or rate field. Finite is not enough: a frequency of 1e308 Hz
+#: makes omega infinite and a ramp of slope 1e308 overflows, and the attacker would then put
+#: NaN or inf on u^c, which the plant refuses: the "attack" would silently become a loss of
+#: the actuator link. Within this bound every injection stays finite for any run length.
+MAX_MAGNITUDE = 1e9
+#: Shortest hold of a random attack: (t - onset) / hold must stay a finite slot number.
+MIN_HOLD_S = 1e-6
+MAX_SEED = 2**63 - 1
 
 
 class CommandError(ValueError):
@@ -53,12 +61,16 @@ class Entry:
     spec: AttackSpec
 
 
-def _number(cmd: dict, name: str, default: float, positive: bool = False) -> float:
+def _number(cmd: dict, name: str, default: float, positive: bool = False,
+            bounded: bool = True) -> float:
+    """A numeric field; ``bounded``: at most MAX_MAGNITUDE in absolute value."""
     v = cmd.get(name, default)
     if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
         raise CommandError(f"{name} must be a finite number, got {v!r}")
     if positive and v <= 0:
         raise CommandError(f"{name} must be positive, got {v!r}")
+    if bounded and abs(v) > MAX_MAGNITUDE:
+        raise CommandError(f"{name} must be at most {MAX_MAGNITUDE:g} in size, got {v!r}")
     return float(v)
 
 
@@ -100,6 +112,8 @@ class AttackBook:
                 raise CommandError(f"unknown op {op!r}: use start, stop or list")
         except (CommandError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             return {"ok": False, "error": str(exc), "t": t}
+        except RecursionError:  # json.loads of deeply nested arrays: hostile, not a bug
+            return {"ok": False, "error": "a command nested too deeply to parse", "t": t}
         return {"ok": True, **out, "t": t}
 
     def start(self, cmd: dict, t: float) -> dict:
@@ -117,17 +131,20 @@ class AttackBook:
             raise CommandError("give frequency (Hz) or omega (rad/s), not both")
         omega = (2 * math.pi * _number(cmd, "frequency", 1.0) if "frequency" in cmd
                  else _number(cmd, "omega", 2 * math.pi))
-        at = max(_number(cmd, "at", t), t)
-        duration = _number(cmd, "duration", math.inf, positive=True) if "duration" in cmd \
-            else math.inf
+        at = max(_number(cmd, "at", t, bounded=False), t)
+        duration = _number(cmd, "duration", math.inf, positive=True, bounded=False) \
+            if "duration" in cmd else math.inf
         seed = cmd.get("seed", 0)
-        if isinstance(seed, bool) or not isinstance(seed, int):
-            raise CommandError(f"seed must be an integer, got {seed!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+            raise CommandError(f"seed must be an integer 0..{MAX_SEED}, got {seed!r}")
+        hold = _number(cmd, "hold", 0.1, positive=True)
+        if hold < MIN_HOLD_S:
+            raise CommandError(f"hold must be at least {MIN_HOLD_S:g} s, got {hold!r}")
         spec = AttackSpec(agent=agent - 1, kind=kind, amplitude=_number(cmd, "amplitude", 10.0),
                           omega=omega, phase=_number(cmd, "phase", 0.0),
                           offset=_number(cmd, "offset", 0.0), slope=_number(cmd, "slope", 1.0),
                           rate=_number(cmd, "rate", 1.0, positive=True),
-                          hold=_number(cmd, "hold", 0.1, positive=True), seed=seed,
+                          hold=hold, seed=seed,
                           start=at, stop=at + duration)
         self._commanded += 1
         entry = Entry(f"c{self._commanded}", "command", spec)

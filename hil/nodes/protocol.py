@@ -78,6 +78,8 @@ class StartInfo:
             d = json.loads(payload)
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise ValueError(f"start message is not JSON ({exc})") from None
+        except RecursionError:
+            raise ValueError("start message is nested too deeply to parse") from None
         if not isinstance(d, dict):
             raise ValueError("start message is not a JSON object")
         try:

@@ -124,12 +124,14 @@ class RecorderNode(Node):
             try:
                 doc = json.loads(text)
                 seq, t_send = int(doc.get("seq", 0)), int(doc.get("t_send_ns", rx))
-            except (ValueError, TypeError, AttributeError):
+            except (ValueError, TypeError, AttributeError, RecursionError, OverflowError):
                 pass
         elif len(payload) >= HEADER.size:
             head = HEADER.unpack_from(payload)
             if head[0] == MAGIC:
                 seq, t_send = head[5], head[6]
+        if not 0 <= t_send < 1 << 64:  # MCAP's u64 (a forged header would kill the writer)
+            t_send = rx
         self.writer.write_raw(cid, payload, rx, t_send, seq)
         self.stats.msgs_out += 1
 
