@@ -1,0 +1,52 @@
+"""Security of a live run: the attacker's sensor-forging mode is refused by the controllers,
+reason by reason, and never touches a valid measurement."""
+
+from __future__ import annotations
+
+import json
+import secrets
+from collections.abc import Callable
+
+import pytest
+
+from tests.e2e.conftest import LiveRun, alive, output_of, wait_for
+
+pytestmark = pytest.mark.net
+
+#: agent -> (forge mode, the controller's rejection reason)
+FORGED = {1: ("forge", "tag"), 2: ("tamper", "tag"), 3: ("replay", "replay"),
+          4: ("misroute", "agent")}
+
+
+def _live(run: LiveRun) -> None:
+    """Wait until the attacker answers and the run has started (t0 passed)."""
+    def started() -> bool:
+        r = run.attack("list", "--json", timeout=30)
+        return r.returncode == 0 and json.loads(r.stdout).get("started", False)
+    wait_for(lambda: run.proc.poll() is not None or started(), 120, "the run to start")
+    assert run.proc.poll() is None, output_of(run.out.parent, run.run_id)
+    run.snapshot_pids()
+
+
+def test_forged_sensor_messages_are_refused_by_reason(start_run: Callable[..., LiveRun]) -> None:
+    run = start_run(f"forge{secrets.token_hex(2)}", 8.0, "--no-attack", "--no-defense")
+    _live(run)
+    r = run.attack("forge", "--agent", "1", "--mode", "stale")
+    assert r.returncode == 2 and "is not one of" in r.stderr, r.stderr
+    for agent, (mode, _) in FORGED.items():
+        r = run.attack("forge", "--agent", str(agent), "--mode", mode, "--duration", "1",
+                       "--rate", "20")
+        assert r.returncode == 0 and f"{mode} on agent {agent}" in r.stdout, r.stderr
+    run.snapshot_pids()
+    assert run.wait(120) == 0, output_of(run.out.parent, run.run_id)
+    assert [p for p in run.pids if alive(p)] == []
+    nodes = json.loads((run.out / "summary.json").read_text())["nodes"]
+    jobs = {j["agent"]: j for j in nodes["attacker"]["forge_jobs"]}
+    for agent, (_, reason) in FORGED.items():
+        ctl, gw = nodes[f"controller-{agent}"], nodes[f"gateway-{agent}"]
+        sent = jobs[agent]["sent"]
+        assert not jobs[agent]["active"], jobs[agent]  # finished before the run's end
+        assert sent >= 15, jobs[agent]  # 20/s for 1 s (fewer only if nothing was captured)
+        assert ctl["rejected"] == {reason: sent}, (agent, ctl["rejected"], jobs[agent])
+        assert ctl["accepted"] == gw["events"]  # every valid measurement accepted
+    assert nodes["controller-5"]["rejected"] == {}
