@@ -88,10 +88,14 @@ class Verifier:
     """
 
     def __init__(self, key: bytes, run_id: str, agent: int, freshness_s: float,
-                 clock: Callable[[], int] = time.time_ns) -> None:
+                 clock: Callable[[], int] = time.time_ns, n_values: int | None = None) -> None:
         self._prefix = _keyed_prefix(key, run_id)
         self.run_id = run_id
         self.agent = check_agent(agent)
+        #: The receiver's output size: a tagged message of another size is malformed, and
+        #: refused before the replay guard, which would otherwise let it spend a sequence
+        #: number and count it as accepted.
+        self.n_values = n_values
         self.guard = ReplayGuard(freshness_s, clock)
         self.counts: dict[str, int] = dict.fromkeys(REASONS, 0)
 
@@ -111,6 +115,8 @@ class Verifier:
             msg = decode(b)
         except CodecError:
             return None, "malformed"  # correctly tagged but broken: a buggy key holder
+        if self.n_values is not None and msg.values.size != self.n_values:
+            return None, "malformed"
         if msg.agent != self.agent:
             return None, "agent"  # tagged with our key for another agent: keys are shared
         reason = self.guard.admit(msg.seq, msg.t_send_ns)

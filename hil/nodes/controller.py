@@ -17,7 +17,10 @@ tick, in the simulator's order (hil.sim.engine):
 4. ControllerBank.step(ybar, u^n): observer, detector, estimator, switching law;
 5. publish u and yhat every tick and status every ``record.status_every`` ticks (the
    STATUS_FIELDS layout of hil.net.codec, values as hil.sim.record writes them, with the
-   verifier's counters).
+   verifier's counters). Their sequence number is the tick index k, so that a controller
+   restarted mid-run (a fresh process: fresh observer, and a detector that must re-arm
+   before it can flag) continues above its predecessor's and its neighbours, which keep
+   only the newest yhat, accept its yhat at once.
 
 Until the first measurement has been accepted there is no ybar, and the controller only
 counts the tick (health ``waiting_ticks``): stepping the observer on a made-up ybar would
@@ -69,7 +72,7 @@ class ControllerNode(Node):
         super().__init__(args, sc)
         self.bank = assemble.controllers(sc, [self.i0], args.defense)
         self.verifier = Verifier(self.load_key(), self.run_id, self.agent,
-                                 sc.cfg.network.freshness_s)
+                                 sc.cfg.network.freshness_s, n_values=sc.p)
         self.K = sc.cfg.control.K
         self.L = sc.graph.laplacian[self.i0: self.i0 + 1]
         self.neighbours = sc.graph.neighbours(self.i0)
@@ -108,10 +111,7 @@ class ControllerNode(Node):
             self.stats.msgs_in += 1
             msg, _ = self.verifier.check(payload)
             if msg is None:
-                continue  # counted by the verifier; never reaches the observer
-            if msg.values.size != self.sc.p:
-                self.stats.reject("shape")
-                continue
+                continue  # counted by the verifier (a wrong size too); never reaches the observer
             self.stats.received("meas", msg.t_send_ns, rx)
             self.ybar = msg.values.copy()
 
@@ -145,7 +145,7 @@ class ControllerNode(Node):
         self.alarms += int(step.raised[0])
         self.last = step
         now = time.time_ns()
-        a, seq = self.agent, self.seq
+        a, seq = self.agent, k  # the tick index: a restarted controller continues it
         self.pub_u.put(encode(Kind.U, a, seq, now, t, step.u[0]))
         self.pub_yhat.put(encode(Kind.YHAT, a, seq, now, t, step.yhat[0]))
         if seq % self.status_every == 0:

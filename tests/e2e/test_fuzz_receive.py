@@ -121,3 +121,20 @@ def test_a_forged_send_time_does_not_kill_the_recorder(sc, tmp_path, t_send) -> 
     y = r.series["agent/1/y"]
     assert y.seq.tolist() == [7, 8] and y.publish_time.tolist() == [1_000, 5_000]
     assert len(r.json["node/plant-1/health"]) == 2 and math.isfinite(y.values.sum())
+
+
+def test_a_signed_measurement_of_the_wrong_size_spends_no_sequence_number(sc, tmp_path):
+    """It used to pass the verifier (counted accepted, seq 1000 admitted) and be dropped
+    after it, locking the real gateway's seq 1..1000 out."""
+    import time
+
+    from hil.net.auth import Signer
+    from hil.net.keys import load_key
+
+    ctl = _node("controller", sc, tmp_path, agent=3)
+    sign = Signer(load_key(tmp_path / "keys", 3), "r", 3).sign
+    now = time.time_ns()
+    ctl.meas_in.extend([(sign(1000, now, 0.0, [1.0, 2.0]), now), (sign(1, now, 0.0, [4.0]), now)])
+    ctl._take_meas()
+    assert ctl.verifier.counts["malformed"] == 1 and ctl.verifier.counts["ok"] == 1
+    assert ctl.ybar is not None and ctl.ybar.tolist() == [4.0]
