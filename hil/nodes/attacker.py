@@ -8,6 +8,9 @@ also applies the scenario's ``network`` conditions of this hop, seeded by the sc
 seed: each message is lost with probability ``loss`` (its sequence number is used anyway,
 so the recorder sees the loss as a gap) or delayed by ``latency_ms + U(0, jitter_ms)``
 (a delay line thread sends it when due; jitter may reorder, the plant keeps the newest).
+The sequence number of u^c_i (and of u^a_i) is that of the u_i it carries (the controller's
+tick index), so that an attacker restarted mid-run continues above its predecessor's and
+the plant, which keeps only the newest u^c, accepts it at once.
 
 Commands arrive on the queryable ``attacker/cmd`` (see hil.nodes.commands); each query gets
 exactly one JSON reply and a bad command an error reply, never a crash. ``{"op": "forge"}``
@@ -89,8 +92,6 @@ class AttackerNode(Node):
         self.jitter_ns = round(net.jitter_ms * 1e6)
         self.rng = np.random.default_rng([sc.seed, 3])
         self.lock = threading.Lock()
-        self.seq = [0] * sc.n
-        self.ua_count = [0] * sc.n
         self.truth_every = sc.cfg.record.truth_every
         self.lost = 0
         self.commands = 0
@@ -127,27 +128,33 @@ class AttackerNode(Node):
         self.t0_ns = start.t0_ns
         self.forger.start()
 
-    def _decode(self, sample: zenoh.Sample, kind: Kind) -> Message | None:
+    def _decode(self, sample: zenoh.Sample, kind: Kind, leaf: str) -> Message | None:
+        """The message of a sample on ``agent/<i>/<leaf>``, None (counted) if malformed.
+
+        The header's agent must be the key's: the subscription is a wildcard, and a u for
+        agent 3 put on agent 1's key would otherwise reach plant 3 from a foreign publisher.
+        """
         try:
             msg = decode(sample.payload.to_bytes())
         except CodecError:
             self.stats.reject("malformed")
             return None
         if msg.kind is not kind or not 1 <= msg.agent <= self.sc.n \
-                or msg.values.size != self.sc.p:
+                or msg.values.size != self.sc.p \
+                or not str(sample.key_expr).endswith(f"/{msg.agent}/{leaf}"):
             self.stats.reject("malformed")
             return None
         return msg
 
     def _on_y(self, sample: zenoh.Sample) -> None:
-        msg = self._decode(sample, Kind.Y)
+        msg = self._decode(sample, Kind.Y, "y")
         if msg is not None and self.y_last is not None:
             self.y_last[msg.agent - 1] = msg.values
 
     def _on_u(self, sample: zenoh.Sample) -> None:
         rx = time.time_ns()
         self.stats.msgs_in += 1
-        msg = self._decode(sample, Kind.U)
+        msg = self._decode(sample, Kind.U, "u")
         if msg is None:
             return
         self.stats.received("u", msg.t_send_ns, rx)
@@ -155,9 +162,8 @@ class AttackerNode(Node):
         t = (rx - self.t0_ns) / 1e9
         with self.lock:
             ua = self.book.inject(t, self.y_last)[a - 1]
-            seq = self.seq[a - 1]
-            self.seq[a - 1] += 1
-            self._truth(a, rx, t, ua)
+            seq = msg.seq
+            self._truth(a, seq, rx, t, ua)
             if self.loss and self.rng.random() < self.loss:
                 self.lost += 1  # seq is spent: the loss shows as a gap in the recording
                 return
@@ -169,9 +175,7 @@ class AttackerNode(Node):
                                           if self.jitter_ns else 0)
         self.delay.push(due, (a, seq, t, uc))
 
-    def _truth(self, a: int, rx: int, t: float, ua: Array) -> None:
-        k = self.ua_count[a - 1]
-        self.ua_count[a - 1] += 1
+    def _truth(self, a: int, k: int, rx: int, t: float, ua: Array) -> None:
         if k % self.truth_every == 0:
             self.pub_ua[a - 1].put(encode(Kind.TRUTH_UA, a, k // self.truth_every, rx, t, ua))
 

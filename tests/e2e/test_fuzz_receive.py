@@ -138,3 +138,24 @@ def test_a_signed_measurement_of_the_wrong_size_spends_no_sequence_number(sc, tm
     ctl._take_meas()
     assert ctl.verifier.counts["malformed"] == 1 and ctl.verifier.counts["ok"] == 1
     assert ctl.ybar is not None and ctl.ybar.tolist() == [4.0]
+
+
+def test_the_attacker_forwards_a_u_only_on_its_own_agents_key(sc, tmp_path) -> None:
+    """A foreign u for agent 3 put on agent 1's key used to reach plant 3."""
+    import time
+
+    att = _node("attacker", sc, tmp_path, agent=None)
+    att.t0_ns = time.time_ns()
+    sent: list[tuple[int, bytes]] = []
+
+    def sink(a: int):
+        return type("P", (), {"put": lambda _self, b: sent.append((a, b))})()
+
+    att.pub_uc = [sink(a) for a in range(1, sc.n + 1)]
+    att.pub_ua = [sink(-a) for a in range(1, sc.n + 1)]
+    u3 = encode(Kind.U, 3, 0, time.time_ns(), 0.0, [1.0])
+    att._on_u(_Sample(u3, "hil/r/agent/1/u"))
+    att._on_u(_Sample(u3, "hil/r/agent/13/u"))
+    assert sent == [] and att.stats.rejected == {"malformed": 2}
+    att._on_u(_Sample(u3, "hil/r/agent/3/u"))
+    assert [a for a, _ in sent if a > 0] == [3]
