@@ -11,12 +11,16 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import click
 from rich.table import Table
 
 from hil.cli.console import console
 from hil.errors import UserError
+
+if TYPE_CHECKING:
+    from hil.net.session import Security
 
 
 class AttackRefusedError(UserError):
@@ -38,12 +42,26 @@ def _send(cmd: dict, run_id: str | None, connect: tuple[str, ...], timeout: floa
     from hil.runtime.control import command, locate
 
     rid, endpoint = locate(run_id, connect)
-    rid, reply = command(rid, endpoint, cmd, timeout)
+    rid, reply = command(rid, endpoint, cmd, timeout, _security(rid))
     if as_json:
         click.echo(json.dumps(reply, indent=2))
     if not reply.get("ok"):
         raise AttackRefusedError(f"attacker of run {rid} refused: {reply.get('error')}")
     return reply
+
+
+def _security(run_id: str | None) -> Security | None:
+    """A secure run's ``cli`` user (the only one its router lets query the attacker) and a
+    TLS run's CA, from the run's secrets directory on this host (None: a plain run)."""
+    from hil.net.acl import CredentialsError, RunSecrets
+    from hil.runtime.runfile import secrets_dir
+
+    if run_id is None:
+        return None
+    try:
+        return RunSecrets(secrets_dir(run_id)).security("cli")
+    except CredentialsError as exc:
+        raise UserError(str(exc)) from None
 
 
 def _window(a: dict) -> str:

@@ -17,6 +17,18 @@ from hil.net.keyexpr import check_run_id
 from hil.nodes.protocol import load_for_run
 
 
+def _mode(mode: str | None, secure: bool, tls: bool) -> str:
+    """peer by default; client for --secure/--tls, where the router must see every
+    message (a direct peer link would bypass its access control and its TLS)."""
+    if not (secure or tls):
+        return mode or "peer"
+    if mode == "peer":
+        raise click.BadParameter("--secure and --tls need every message to cross the router: "
+                                 "use --mode client (the default with them)",
+                                 param_hint="--mode")
+    return "client"
+
+
 def default_run_id() -> str:
     return f"r{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(2)}"
 
@@ -44,15 +56,24 @@ def default_run_id() -> str:
               help="Run at this tick rate instead of the scenario's tick_hz.")
 @click.option("--spin-us", type=float, default=None,
               help="Plants busy-wait this long before each tick (default 60).")
-@click.option("--mode", type=click.Choice(["peer", "client"]), default="peer", show_default=True,
+@click.option("--mode", type=click.Choice(["peer", "client"]), default=None,
               help="Nodes as Zenoh peers (direct links) or clients (every message via the "
-                   "router).")
+                   "router). Default: peer; client with --secure or --tls.")
+@click.option("--secure", is_flag=True,
+              help="Per-process users and passwords, and the router's access control: only "
+                   "gateways put measurements, only controllers u/yhat/status, only the "
+                   "attacker hop uc and the true injection, only the recorder reads the "
+                   "truth. Implies --mode client.")
+@click.option("--tls", "tls_dir", default=None, type=click.Path(file_okay=False),
+              metavar="DIR", help="TLS to the router with the CA in DIR (made if absent). "
+                                  "Implies --mode client.")
 @click.option("--lowlatency", is_flag=True,
               help="Zenoh's lowlatency transport: lower latency, no batching, more CPU.")
 def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
         no_defense: bool, run_id: str | None, listen: str | None, connect: tuple[str, ...],
         only: str | None, keys: str | None, lead: float, tick_hz: float | None,
-        spin_us: float | None, mode: str, lowlatency: bool) -> None:
+        spin_us: float | None, mode: str | None, secure: bool, tls_dir: str | None,
+        lowlatency: bool) -> None:
     """Run SCENARIO as separate processes over Zenoh; write DIR/run.mcap and summary.json."""
     from hil.runtime.plan import parse_only
     from hil.runtime.results import link_table, summarise, timing_table
@@ -68,6 +89,7 @@ def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
         check_run_id(rid)
     except ValueError as exc:
         raise UserError(str(exc)) from None
+    mode = _mode(mode, secure, tls_dir is not None)
     kinds = parse_only(only)
     sc = load_for_run(scenario, tick_hz)
     out = Path(out_dir)
@@ -75,10 +97,15 @@ def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
     cfg = RunConfig(sc, out, duration or sc.duration, rid, kinds, attack=not no_attack,
                     defense=not no_defense, listen=listen, connect=connect, keys=keys,
                     lead_s=lead, tick_hz=tick_hz, spin_us=spin_us, lowlatency=lowlatency,
-                    mode=mode)
+                    mode=mode, secure=secure, tls=tls_dir)
     con = console()
     con.print(f"[bold]{sc.name}[/]: run {rid}, {sc.n} agents, {cfg.duration:g} s at "
               f"{sc.cfg.tick_hz:g} Hz, nodes: {', '.join(kinds)}")
+    guards = [g for g, on in (("secure (per-process users, router ACL)", secure),
+                              (f"TLS (CA in {tls_dir})", tls_dir)) if on]
+    if guards:
+        con.print(" and ".join(guards) + ": nodes are Zenoh clients of the router "
+                  "(--mode client), so that every message crosses it", highlight=False)
     outcome = Supervisor(cfg, con).run()
     if outcome.message:
         click.echo(f"hil run: {outcome.message}", err=True)

@@ -1,81 +1,148 @@
 """Trust boundaries on the bus: Zenoh user/password authentication and access control.
 
-Generated from the scenario so that, on the router, only gateway i may put agent/i/meas,
-only plant i agent/i/y and truth/i/x, only controller i agent/i/{u,yhat,status}, only the
-attacker hop agent/*/uc and truth/*/ua, only the supervisor control/start, only the recorder
-may subscribe to truth/**, and only the supervisor and the attack CLI may query
-attacker/cmd. Every process authenticates with its own user name (its node name) and a
-random per-run password from a dictionary file the router reads.
+Every process of a secure run authenticates to the router with its own user name (its
+node name; ``supervisor`` and ``cli`` for the supervisor's and ``hil attack``'s sessions)
+and a random per-run password; the router reads the dictionary of all of them. Its
+access control is generated from the scenario as a **whitelist** (``default_permission:
+deny``): each user may send (ingress) and receive (egress) exactly the messages of its
+role, and nothing else, on any key:
 
-The boundary holds only where traffic crosses the router: nodes must run as Zenoh clients
-of it (peers that connect to each other directly bypass its access control). HMAC on the
-measurements stays the end-to-end defense; ACL keeps a compromised process from even
-putting on keys it does not own.
+* plant i puts ``agent/i/y`` and ``truth/i/x``, reads ``agent/i/uc``;
+* gateway i puts ``agent/i/meas``, reads ``agent/i/y``;
+* controller i puts ``agent/i/{u,yhat,status}``, reads ``agent/i/meas`` and every yhat;
+* the attacker hop puts ``agent/*/uc`` and ``truth/*/ua``, reads meas, u and y, serves
+  the queryable ``attacker/cmd``;
+* the recorder reads everything, and is the only one that receives ``truth/**``;
+* the supervisor puts ``control/start`` and watches health and liveliness;
+* ``cli`` (``hil attack``) is the only one that may query ``attacker/cmd``;
+* every node puts its own ``node/<name>/health`` and declares its own liveliness token.
+
+Why a whitelist: Zenoh decides a message by whether a rule's key expression *includes*
+the message's key. A deny list on ``agent/1/meas`` does not include a put on the
+wildcard ``agent/*/meas``, which the router delivers to controller 1 all the same
+(measured: a deny-list ACL let both ``agent/*/meas`` and ``**`` through). Under
+default deny a put is allowed only if one of the sender's allow rules includes its key,
+so a wildcard put is refused unless the sender owns every key it covers.
+
+What Zenoh's ACL cannot enforce (1.x: subjects are user names, interfaces, TLS
+certificate common names, link protocols and zids; messages are put, delete, queries,
+replies, declarations and liveliness): the payload (the agent id inside a message, the
+values, rates: HMAC and the controllers' checks stay the end-to-end defense), traffic
+that does not cross the router (peers with direct links: secure runs use clients only),
+and anything against the router itself (it holds the dictionary; a compromised router
+sees and may forge everything). Declarations (who subscribes to what) are visible to all
+users of the run: they carry no data. Without TLS the traffic, though authenticated at
+connection time, is plain text on the wire.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import secrets
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-READ_ONLY = ("observer",)  # a watcher: may subscribe to everything except the truth
+from hil.net.session import Security
+
+READ_ONLY = ("observer",)  # a watcher: may read everything except the truth
+
+#: Declarations the router forwards to clients (a publisher learns whether anyone
+#: subscribes): metadata, allowed to every user on every key of the run.
+DECLARATIONS = ("declare_subscriber", "declare_queryable", "liveliness_token",
+                "declare_liveliness_subscriber")
 
 
 @dataclass(frozen=True)
-class Grant:
-    """Only ``users`` may exchange ``message`` on ``key`` (relative to the run prefix).
+class Right:
+    """One allowed kind of ``message`` on ``key`` (relative to the run prefix).
 
-    ``ingress`` filters what a process sends to the router, ``egress`` what the router
-    forwards to it (needed for reads: a subscription to ``hil/<run>/**`` is broader than a
-    rule on ``truth/**``, so the declaration alone cannot be refused).
+    ``ingress``: what the user sends to the router; ``egress``: what the router forwards
+    to it (reads are egress: a subscription to ``**`` is allowed to be declared, but only
+    the keys of the user's egress rights are delivered).
     """
 
-    key: str
+    flow: str
     message: str
-    users: tuple[str, ...]
-    flow: str = "ingress"
+    key: str
 
 
-def users(n: int) -> list[str]:
-    """Every user name of a run with n agents (also the node names)."""
-    per_agent = [f"{kind}-{i}" for i in range(1, n + 1)
-                 for kind in ("plant", "gateway", "controller")]
-    return [*per_agent, "attacker", "recorder", "supervisor", "cli", *READ_ONLY]
+def _sends(message: str, *keys: str) -> list[Right]:
+    return [Right("ingress", message, k) for k in keys]
 
 
-def grants(n: int) -> list[Grant]:
-    """The exclusive rights of each process (see the module docstring)."""
-    out: list[Grant] = []
+def _reads(*keys: str) -> list[Right]:
+    """Subscribe to and receive puts on ``keys``."""
+    return [*_sends("declare_subscriber", *keys), *(Right("egress", "put", k) for k in keys)]
+
+
+def _node(name: str) -> list[Right]:
+    """What every node process does: health, liveliness token, the start message."""
+    return [*_sends("put", f"node/{name}/health"),
+            *_sends("liveliness_token", f"node/{name}/alive"), *_reads("control/start")]
+
+
+def rights(n: int) -> dict[str, list[Right]]:
+    """Every user of a run with n agents and what it may do (see the module docstring)."""
+    out: dict[str, list[Right]] = {}
     for i in range(1, n + 1):
-        out += [Grant(f"agent/{i}/y", "put", (f"plant-{i}",)),
-                Grant(f"truth/{i}/x", "put", (f"plant-{i}",)),
-                Grant(f"agent/{i}/meas", "put", (f"gateway-{i}",))]
-        out += [Grant(f"agent/{i}/{leaf}", "put", (f"controller-{i}",))
-                for leaf in ("u", "yhat", "status")]
-    out += [Grant("agent/*/uc", "put", ("attacker",)), Grant("truth/*/ua", "put", ("attacker",)),
-            Grant("truth/**", "declare_subscriber", ("recorder",)),
-            Grant("truth/**", "put", ("recorder",), "egress"),
-            Grant("control/start", "put", ("supervisor",)),
-            Grant("attacker/cmd", "query", ("supervisor", "cli"))]
+        a = f"agent/{i}"
+        out[f"plant-{i}"] = [*_sends("put", f"{a}/y", f"truth/{i}/x"), *_reads(f"{a}/uc")]
+        out[f"gateway-{i}"] = [*_sends("put", f"{a}/meas"), *_reads(f"{a}/y")]
+        out[f"controller-{i}"] = [*_sends("put", f"{a}/u", f"{a}/yhat", f"{a}/status"),
+                                  *_reads(f"{a}/meas", "agent/*/yhat")]
+    out["attacker"] = [*_sends("put", "agent/*/uc", "truth/*/ua"),
+                       *_reads("agent/*/meas", "agent/*/u", "agent/*/y"),
+                       *_sends("declare_queryable", "attacker/cmd"),
+                       *_sends("reply", "attacker/cmd"), Right("egress", "query", "attacker/cmd")]
+    out["recorder"] = _reads("**")
+    for name in list(out):
+        out[name] += _node(name)
+    alive = "node/*/alive"
+    out["supervisor"] = [*_sends("put", "control/start"),
+                         *_reads("control/start", "node/*/health"),
+                         *_sends("declare_liveliness_subscriber", alive),
+                         *_sends("liveliness_query", alive), Right("egress", "reply", alive)]
+    out["cli"] = [*_sends("query", "attacker/cmd"), Right("egress", "reply", "attacker/cmd")]
+    for watcher in READ_ONLY:
+        out[watcher] = [*_sends("declare_subscriber", "**"),
+                        *(Right("egress", "put", k) for k in ("agent/**", "node/**",
+                                                              "control/**"))]
+    for name in out:
+        out[name] += [Right("egress", m, "**") for m in DECLARATIONS]
     return out
 
 
+def users(n: int) -> list[str]:
+    """Every user name of a run with n agents (the node names, supervisor, cli, watchers)."""
+    return list(rights(n))
+
+
 def acl_config(run_id: str, n: int) -> dict:
-    """The router's ``access_control`` section: allow by default, deny everyone but the
-    owner on each exclusive key."""
-    everyone = users(n)
+    """The router's ``access_control`` section: deny by default, one policy per user
+    allowing exactly its rights (identical rights share one rule)."""
+    rule_ids: dict[Right, str] = {}
     rules, subjects, policies = [], [], []
-    for k, g in enumerate(grants(n)):
-        denied = [u for u in everyone if u not in g.users]
-        rules.append({"id": f"r{k}", "permission": "deny", "flows": [g.flow],
-                      "messages": [g.message], "key_exprs": [f"hil/{run_id}/{g.key}"]})
-        subjects.append({"id": f"s{k}", "usernames": denied})
-        policies.append({"id": f"p{k}", "rules": [f"r{k}"], "subjects": [f"s{k}"]})
-    return {"enabled": True, "default_permission": "allow", "rules": rules,
+    for user, granted in rights(n).items():
+        ids = []
+        for r in dict.fromkeys(granted):
+            if r not in rule_ids:
+                rule_ids[r] = f"r{len(rule_ids)}"
+                rules.append({"id": rule_ids[r], "permission": "allow", "flows": [r.flow],
+                              "messages": [r.message], "key_exprs": [f"hil/{run_id}/{r.key}"]})
+            ids.append(rule_ids[r])
+        subjects.append({"id": f"u-{user}", "usernames": [user]})
+        policies.append({"id": f"p-{user}", "rules": ids, "subjects": [f"u-{user}"]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}
+
+
+def _write_private(path: Path, text: str) -> None:
+    """Write ``text`` to a file only the owner can read (created 0600, never wider)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
 
 
 def write_credentials(path: str | Path, names: Iterable[str]) -> dict[str, str]:
@@ -83,9 +150,7 @@ def write_credentials(path: str | Path, names: Iterable[str]) -> dict[str, str]:
     creds = {u: secrets.token_urlsafe(18) for u in names}
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.writelines(f"{u}:{pw}\n" for u, pw in creds.items())
+    _write_private(p, "".join(f"{u}:{pw}\n" for u, pw in creds.items()))
     return creds
 
 
@@ -97,6 +162,69 @@ def read_credentials(path: str | Path) -> dict[str, str]:
             u, pw = line.split(":", 1)
             out[u] = pw
     return out
+
+
+class CredentialsError(ValueError):
+    """A credentials file is missing or unreadable: the message names it."""
+
+
+@dataclass(frozen=True)
+class RunSecrets:
+    """The secrets of one secure run in one private directory (0700, files 0600):
+    ``users.txt`` (the router's dictionary), ``<user>.cred`` (one ``user:password`` line
+    per process: a node gets only its own file) and ``acl.json`` (the router's ACL)."""
+
+    dir: Path
+
+    @property
+    def dictionary(self) -> Path:
+        return self.dir / "users.txt"
+
+    @property
+    def acl(self) -> Path:
+        return self.dir / "acl.json"
+
+    def user_file(self, user: str) -> Path:
+        return self.dir / f"{user}.cred"
+
+    @property
+    def ca(self) -> Path:
+        """A copy of a TLS run's CA certificate (public) for the clients of the run."""
+        return self.dir / "ca.pem"
+
+    def security(self, user: str) -> Security | None:
+        """The client side for ``user``: its credentials and the CA, those that exist
+        (None for a plain run)."""
+        cred, ca = self.user_file(user), self.ca
+        if not cred.exists() and not ca.exists():
+            return None
+        login = read_user_file(cred) if cred.exists() else (None, None)
+        return Security(user=login[0], password=login[1],
+                        root_ca=str(ca) if ca.exists() else None)
+
+    @classmethod
+    def create(cls, d: str | Path, run_id: str, n: int) -> RunSecrets:
+        """Fresh passwords for every user of the run (and the router's own), and the ACL."""
+        s = cls(Path(d))
+        s.dir.mkdir(mode=0o700, parents=True, exist_ok=True)
+        s.dir.chmod(0o700)  # mkdir's mode is masked by the umask, and ignored if it exists
+        creds = write_credentials(s.dictionary, [*users(n), "router"])
+        for user, pw in creds.items():
+            _write_private(s.user_file(user), f"{user}:{pw}\n")
+        _write_private(s.acl, json.dumps(acl_config(run_id, n)))
+        return s
+
+
+def read_user_file(path: str | Path) -> tuple[str, str]:
+    """(user, password) from a ``user:password`` file; a bad file is one line naming it."""
+    try:
+        line = Path(path).read_text().strip()
+    except OSError as exc:
+        raise CredentialsError(f"cannot read credentials {path}: {exc.strerror}") from None
+    user, sep, pw = line.partition(":")
+    if not sep or not user or not pw or "\n" in line:
+        raise CredentialsError(f"credentials {path}: expected one line user:password")
+    return user, pw
 
 
 def usrpwd(user: str, password: str, dictionary: str | Path | None = None) -> dict:

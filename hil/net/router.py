@@ -1,6 +1,11 @@
 """A Zenoh router inside a Python process (no zenohd on PyPI; no plugins: no REST, no storage).
 
     python -m hil.net.router --listen tcp/127.0.0.1:7447 [--listen ...] [--connect ...]
+        [--secrets DIR] [--tls DIR]
+
+``--secrets DIR`` (a hil.net.acl.RunSecrets directory): clients must authenticate with a
+user and password of its dictionary, and the router enforces its ACL (``acl.json``).
+``--tls DIR`` (hil.net.tls): serve ``tls/...`` endpoints with ``router.pem``/``router.key``.
 
 Prints one line ``router <zid> listening on <endpoints>`` once it accepts connections (a
 launcher can wait for that line), then serves until SIGTERM or SIGINT, closes the session
@@ -13,27 +18,32 @@ and exits 0. In-process use (tests, a supervisor thread)::
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 import threading
 from collections.abc import Sequence
+from pathlib import Path
 from types import FrameType, TracebackType
 
 import zenoh
 
-from hil.net.session import make_config
+from hil.net.acl import CredentialsError, RunSecrets, read_user_file
+from hil.net.session import Security, make_config
+from hil.net.tls import TlsFiles
 
 
 class Router:
     """Owns a router-mode session; ``close`` is idempotent and always safe to call."""
 
     def __init__(self, listen: Sequence[str], connect: Sequence[str] = (),
-                 lowlatency: bool = True) -> None:
+                 lowlatency: bool = True, security: Security | None = None) -> None:
         if not listen:
             raise ValueError("a router needs at least one --listen endpoint")
         self.listen = list(listen)
         self.session: zenoh.Session = zenoh.open(
-            make_config("router", listen=self.listen, connect=connect, lowlatency=lowlatency))
+            make_config("router", listen=self.listen, connect=connect, lowlatency=lowlatency,
+                        security=security))
 
     @property
     def zid(self) -> str:
@@ -79,6 +89,31 @@ def _install_stop_handlers(stop: threading.Event) -> None:
         signal.signal(sig, handler)
 
 
+def router_security(secrets: str | None, tls: str | None) -> Security | None:
+    """The router's side of a secure and/or TLS run from its directories (None: neither).
+
+    Raises CredentialsError (or ValueError) naming the file that cannot be used.
+    """
+    if secrets is None and tls is None:
+        return None
+    fields: dict[str, object] = {}
+    if secrets is not None:
+        s = RunSecrets(Path(secrets))
+        user, password = read_user_file(s.user_file("router"))
+        try:
+            acl = json.loads(s.acl.read_text())
+        except (OSError, ValueError) as exc:
+            raise CredentialsError(f"cannot read the ACL {s.acl}: {exc}") from None
+        fields.update(user=user, password=password, dictionary=str(s.dictionary), acl=acl)
+    if tls is not None:
+        t = TlsFiles(Path(tls))
+        for f in (t.certificate, t.private_key):
+            if not f.is_file():
+                raise CredentialsError(f"--tls {tls}: {f.name} is missing")
+        fields.update(certificate=str(t.certificate), private_key=str(t.private_key))
+    return Security(**fields)  # type: ignore[arg-type]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hil.net.router", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -88,11 +123,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="another router to connect to")
     parser.add_argument("--no-lowlatency", action="store_true",
                         help="use the universal transport with QoS (priorities) instead")
+    parser.add_argument("--secrets", metavar="DIR", default=None,
+                        help="authenticate clients (users.txt) and enforce acl.json from DIR")
+    parser.add_argument("--tls", metavar="DIR", default=None,
+                        help="certificate and key (router.pem, router.key) for tls/ endpoints")
     args = parser.parse_args(argv)
     stop = threading.Event()
     _install_stop_handlers(stop)
     try:
-        router = Router(args.listen, args.connect, lowlatency=not args.no_lowlatency)
+        router = Router(args.listen, args.connect, lowlatency=not args.no_lowlatency,
+                        security=router_security(args.secrets, args.tls))
     except (ValueError, zenoh.ZError) as e:
         print(f"error: cannot start router: {e}", file=sys.stderr)
         return 2

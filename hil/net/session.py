@@ -31,17 +31,54 @@ import json
 import socket
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 
 import zenoh
 
 MODES = ("peer", "router", "client")
 
 
+@dataclass(frozen=True)
+class Security:
+    """Authentication, access control and TLS of one session (hil.net.acl, hil.net.tls).
+
+    A client or node gives ``user``/``password`` (and ``root_ca`` to verify a TLS
+    router); the router gives its own user, the ``dictionary`` file of every user, the
+    ``acl`` section and its TLS ``certificate``/``private_key``.
+    """
+
+    user: str | None = None
+    password: str | None = None
+    dictionary: str | None = None
+    acl: dict | None = None
+    root_ca: str | None = None
+    certificate: str | None = None
+    private_key: str | None = None
+
+    def settings(self) -> dict[str, object]:
+        """The Zenoh 1.x config entries (``transport/auth/usrpwd``, ``access_control``,
+        ``transport/link/tls/*``) for the fields that are set."""
+        out: dict[str, object] = {}
+        if self.user is not None:
+            auth = {"user": self.user, "password": self.password or ""}
+            if self.dictionary is not None:
+                auth["dictionary_file"] = self.dictionary
+            out["transport/auth/usrpwd"] = auth
+        if self.acl is not None:
+            out["access_control"] = self.acl
+        tls = {"root_ca_certificate": self.root_ca, "listen_certificate": self.certificate,
+               "listen_private_key": self.private_key}
+        out.update({f"transport/link/tls/{k}": v for k, v in tls.items() if v is not None})
+        return out
+
+
 def make_config(mode: str = "peer", listen: Sequence[str] = (), connect: Sequence[str] = (),
-                timestamps: bool = False, lowlatency: bool = True) -> zenoh.Config:
+                timestamps: bool = False, lowlatency: bool = True,
+                security: Security | None = None) -> zenoh.Config:
     """A Zenoh config for one hil process; see the module docstring for why each setting.
 
-    ``listen``/``connect`` are Zenoh endpoints such as ``tcp/127.0.0.1:7447``.
+    ``listen``/``connect`` are Zenoh endpoints such as ``tcp/127.0.0.1:7447``
+    (``tls/HOST:PORT`` with a ``security`` that names the certificates).
     """
     if mode not in MODES:
         raise ValueError(f"unknown Zenoh mode {mode!r}: expected one of {', '.join(MODES)}")
@@ -56,6 +93,8 @@ def make_config(mode: str = "peer", listen: Sequence[str] = (), connect: Sequenc
     }
     if timestamps:
         settings["timestamping/enabled"] = True
+    if security is not None:
+        settings.update(security.settings())
     cfg = zenoh.Config()
     for path, value in settings.items():
         _insert(cfg, path, value)
@@ -63,11 +102,13 @@ def make_config(mode: str = "peer", listen: Sequence[str] = (), connect: Sequenc
 
 
 def _insert(cfg: zenoh.Config, path: str, value: object) -> None:
-    """Set one config entry; a refused value is a ValueError naming the entry."""
+    """Set one config entry; a refused value is a ValueError naming the entry (not the
+    value of a secret one, and not a whole ACL)."""
     try:
         cfg.insert_json5(path, json.dumps(value))
     except zenoh.ZError as e:
-        raise ValueError(f"Zenoh config {path} = {value!r} refused: {e}") from None
+        shown = "..." if "auth" in path or path == "access_control" else repr(value)
+        raise ValueError(f"Zenoh config {path} = {shown} refused: {e}") from None
 
 
 @contextmanager

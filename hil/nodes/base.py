@@ -45,8 +45,9 @@ from zenoh.handlers import Callback
 
 from hil.errors import UserError
 from hil.net import keyexpr as kx
+from hil.net.acl import CredentialsError, read_user_file
 from hil.net.keys import KeyFileError, KeyFilePermissionWarning, load_key
-from hil.net.session import make_config
+from hil.net.session import Security, make_config
 from hil.nodes.pacing import Pacer, set_timer_slack
 from hil.nodes.protocol import StartInfo, node_name, scenario_digest
 from hil.nodes.stats import NodeStats
@@ -79,6 +80,10 @@ class NodeArgs:
     spin_us: float | None = None
     lowlatency: bool = False
     mode: str = "peer"
+    #: ``user:password`` file of this node (secure runs: hil.net.acl).
+    credentials: str | None = None
+    #: CA certificate that the run's TLS router must present (hil.net.tls).
+    tls_ca: str | None = None
 
 
 def default_listen(connect: tuple[str, ...]) -> tuple[str, ...]:
@@ -315,15 +320,42 @@ class Node:
             if now >= cap or (now >= end and not self.busy()):
                 break
 
+    def _security(self) -> Security | None:
+        """Credentials and/or the TLS CA of a secure run (None: a plain run)."""
+        a = self.args
+        if not (a.credentials or a.tls_ca):
+            return None
+        user = password = None
+        if a.credentials:
+            try:
+                user, password = read_user_file(a.credentials)
+            except CredentialsError as exc:
+                raise NodeError(str(exc)) from None
+        return Security(user=user, password=password, root_ca=a.tls_ca)
+
+    def _open_session(self) -> zenoh.Session:
+        """A peer with its own listener, or a client of the router; in a secure run a
+        refused login or certificate is one line, not a traceback."""
+        a = self.args
+        peer = a.mode == "peer"
+        security = self._security()
+        cfg = make_config(a.mode, connect=a.connect,
+                          listen=(a.listen or default_listen(a.connect)) if peer else (),
+                          lowlatency=a.lowlatency, security=security)
+        try:
+            return zenoh.open(cfg)
+        except zenoh.ZError as exc:
+            if security is None:
+                raise
+            raise NodeError(f"{self.name}: the router at {', '.join(a.connect)} refused the "
+                            f"connection (credentials or TLS CA): "
+                            f"{str(exc).split(' at /')[0]}") from None
+
     def run(self) -> int:
         """The whole life of the node process; returns its exit status."""
         set_timer_slack(1)
         _stop_on_signals(self.stop)
-        peer = self.args.mode == "peer"
-        cfg = make_config(self.args.mode, connect=self.args.connect,
-                          listen=(self.args.listen or default_listen(self.args.connect)) if peer
-                          else (), lowlatency=self.args.lowlatency)
-        self.session = zenoh.open(cfg)
+        self.session = self._open_session()
         health_pub = None
         try:
             self.declare()

@@ -13,7 +13,7 @@ import zenoh
 
 from hil.errors import UserError
 from hil.net import keyexpr as kx
-from hil.net.session import make_config
+from hil.net.session import Security, make_config
 from hil.runtime import runfile
 
 DEFAULT_TIMEOUT_S = 5.0
@@ -28,9 +28,11 @@ def zenoh_reason(exc: Exception) -> str:
     return str(exc).split(" at /")[0].strip()
 
 
-def open_client(endpoint: str) -> zenoh.Session:
+def open_client(endpoint: str, security: Security | None = None) -> zenoh.Session:
+    """A client session; ``security``: the credentials and CA of a secure or TLS run."""
     try:
-        return zenoh.open(make_config("client", connect=[endpoint], lowlatency=False))
+        return zenoh.open(make_config("client", connect=[endpoint], lowlatency=False,
+                                      security=security))
     except (zenoh.ZError, ValueError) as exc:
         raise ControlError(f"cannot connect to {endpoint}: {zenoh_reason(exc)}") from None
 
@@ -72,9 +74,10 @@ def _replies(session: zenoh.Session, key: str, payload: bytes,
 
 
 def command(run_id: str | None, endpoint: str, cmd: dict,
-            timeout: float = DEFAULT_TIMEOUT_S) -> tuple[str, dict]:
+            timeout: float = DEFAULT_TIMEOUT_S,
+            security: Security | None = None) -> tuple[str, dict]:
     """Send one command; returns (run id, the attacker's reply)."""
-    session = open_client(endpoint)
+    session = open_client(endpoint, security)
     try:
         key = kx.attacker_cmd(run_id) if run_id else f"{kx.ROOT}/*/attacker/cmd"
         if run_id is None:  # find the run whose attacker answers, without side effects

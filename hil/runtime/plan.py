@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 from hil.errors import UserError
+from hil.net.acl import RunSecrets
 from hil.nodes.protocol import KINDS, PER_AGENT, node_name
 
 ALIASES = {**{k: k for k in KINDS}, **{f"{k}s": k for k in KINDS}}
@@ -68,6 +70,10 @@ class NodeCommand:
     spin_us: float | None = None
     lowlatency: bool = False
     mode: str = "peer"
+    #: A secure run's hil.net.acl.RunSecrets directory: each node gets its own user file.
+    secrets: str | None = None
+    #: The CA certificate of a TLS router.
+    tls_ca: str | None = None
 
     def argv(self, spec: NodeSpec) -> list[str]:
         a = [sys.executable, "-m", "hil.cli.node", spec.kind, "--scenario", self.scenario,
@@ -80,6 +86,10 @@ class NodeCommand:
             a.append("--lowlatency")
         if self.mode != "peer":
             a += ["--mode", self.mode]
+        if self.secrets:
+            a += ["--credentials", str(RunSecrets(Path(self.secrets)).user_file(spec.name))]
+        if self.tls_ca:
+            a += ["--tls-ca", self.tls_ca]
         if spec.kind == "plant" and self.spin_us is not None:
             a += ["--spin-us", repr(self.spin_us)]
         if spec.kind in ("gateway", "controller") and self.keys:

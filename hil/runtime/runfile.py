@@ -38,6 +38,12 @@ def _runs() -> Path:
     return runtime_dir() / "runs"
 
 
+def secrets_dir(run_id: str) -> Path:
+    """Where a secure or TLS run keeps its credentials and CA while it is live (the
+    supervisor makes and removes it; ``hil attack`` reads its ``cli`` user from it)."""
+    return _runs() / f"{run_id}.secrets"
+
+
 def write(run_id: str, endpoint: str, scenario: str) -> Path:
     """Announce a live run of this process; returns the file to remove at the end."""
     d = _runs()

@@ -24,6 +24,7 @@ import contextlib
 import json
 import shutil
 import signal
+import socket
 import sys
 import tempfile
 import threading
@@ -39,6 +40,8 @@ from rich.console import Console
 from hil.errors import UserError
 from hil.net import keyexpr as kx
 from hil.net import keys as keyfiles
+from hil.net import tls
+from hil.net.acl import RunSecrets
 from hil.net.session import free_port, make_config, tcp_endpoint
 from hil.nodes.protocol import StartInfo, scenario_digest
 from hil.runtime import runfile
@@ -82,6 +85,10 @@ class RunConfig:
     spin_us: float | None = None
     lowlatency: bool = False
     mode: str = "peer"
+    #: Authenticate every process and enforce the ACL of hil.net.acl on the router.
+    secure: bool = False
+    #: TLS directory (hil.net.tls): the router listens on tls/..., clients verify it.
+    tls: str | None = None
 
     @property
     def leader(self) -> bool:
@@ -121,6 +128,7 @@ class Supervisor:
         self.start: StartInfo | None = None
         self._stop = threading.Event()
         self._tmp_keys: str | None = None
+        self._secrets: RunSecrets | None = None  # secure or TLS runs: removed at the end
         self._runfile: Path | None = None
         self._decls: list[object] = []
         self.log_dir = cfg.out_dir / "logs"
@@ -163,13 +171,42 @@ class Supervisor:
                                f"are readable by group or others; run: chmod 600 {d}/*.key",
                                highlight=False)
 
+    def _protect(self, listen: str) -> tuple[str, list[str]]:
+        """A secure or TLS run's endpoint and router options; writes the run's secrets
+        (hil.net.acl.RunSecrets: passwords, ACL, a copy of the CA) to a private directory."""
+        cfg = self.cfg
+        if not (cfg.secure or cfg.tls):
+            return listen, []
+        d = runfile.secrets_dir(cfg.run_id)
+        try:
+            d.parent.mkdir(mode=0o700, parents=True, exist_ok=True)  # as runfile.write
+            if cfg.secure:
+                self._secrets = RunSecrets.create(d, cfg.run_id, cfg.sc.n)
+            else:
+                self._secrets = RunSecrets(d)
+                d.mkdir(mode=0o700, parents=True, exist_ok=True)
+            opts = ["--secrets", str(d)] if cfg.secure else []
+            if cfg.tls:
+                files = tls.prepare(cfg.tls, [tls.host_of(listen), socket.gethostname()])
+                shutil.copyfile(files.ca, self._secrets.ca)
+                listen, opts = tls.as_tls(listen), [*opts, "--tls", cfg.tls]
+        except OSError as exc:
+            raise UserError(f"cannot write the run's credentials in {d}: {exc}") from None
+        except tls.TlsError as exc:
+            raise UserError(str(exc)) from None
+        return listen, opts
+
     def _endpoint(self) -> str:
         cfg = self.cfg
         if cfg.connect:
+            if cfg.secure or cfg.tls:
+                raise UserError("--secure/--tls start the run's own router with the run's "
+                                "credentials: they cannot join an existing one (--connect)")
             return cfg.connect[0]
-        listen = cfg.listen or tcp_endpoint("127.0.0.1", free_port())
+        listen, protect = self._protect(cfg.listen or tcp_endpoint("127.0.0.1", free_port()))
         self.router = Child("router", [sys.executable, "-m", "hil.net.router", "--listen",
-                                       listen, *([] if cfg.lowlatency else ["--no-lowlatency"])],
+                                       listen, *([] if cfg.lowlatency else ["--no-lowlatency"]),
+                                       *protect],
                             self.log_dir / "router.log")
         self.router.start()
         deadline = time.monotonic() + ROUTER_READY_S
@@ -184,8 +221,9 @@ class Supervisor:
     def _watch(self, endpoint: str) -> None:
         """Liveliness of the run's nodes and their health documents."""
         try:
-            self.session = zenoh.open(make_config("client", connect=[endpoint],
-                                                  lowlatency=self.cfg.lowlatency))
+            self.session = zenoh.open(make_config(
+                "client", connect=[endpoint], lowlatency=self.cfg.lowlatency,
+                security=self._secrets.security("supervisor") if self._secrets else None))
         except zenoh.ZError as exc:
             raise RunFailedError(f"cannot connect to the run's router at {endpoint}: "
                                  f"{zenoh_reason(exc)}") from None
@@ -216,7 +254,9 @@ class Supervisor:
         cfg = self.cfg
         cmd = NodeCommand(cfg.sc.path, cfg.run_id, endpoint, keys,
                           str(self.recording) if self.recording else None, cfg.attack,
-                          cfg.defense, cfg.tick_hz, cfg.spin_us, cfg.lowlatency, cfg.mode)
+                          cfg.defense, cfg.tick_hz, cfg.spin_us, cfg.lowlatency, cfg.mode,
+                          str(self._secrets.dir) if cfg.secure and self._secrets else None,
+                          str(self._secrets.ca) if cfg.tls and self._secrets else None)
         for spec in plan(cfg.sc.n, cfg.kinds):
             child = Child(spec.name, cmd.argv(spec), self.log_dir / f"{spec.name}.log")
             child.start()
@@ -370,6 +410,8 @@ class Supervisor:
             stop_all([self.router])
         if self._runfile is not None:
             self._runfile.unlink(missing_ok=True)
+        if self._secrets is not None:
+            shutil.rmtree(self._secrets.dir, ignore_errors=True)
         if self._tmp_keys is not None:
             shutil.rmtree(self._tmp_keys, ignore_errors=True)
 
