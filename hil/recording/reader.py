@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import io
 import struct
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -210,29 +211,27 @@ def _decode_uniform(r: _Raw) -> tuple[Series, int] | None:
 
 
 def _decode_each(r: _Raw) -> tuple[Series | None, int]:
-    rows, vals, tags = [], [], []
-    bad = 0
+    """Decode message by message. A topic's stream has one (kind, agent, size): decodable
+    messages of another (a foreign client's, kept by the recorder as evidence) are counted
+    as undecodable instead of being mixed into the columns."""
+    decoded = []
     for k, d in enumerate(r.data):
         try:
-            m = decode(d)
+            decoded.append((k, decode(d)))
         except CodecError:
-            bad += 1
             continue
-        rows.append((k, m))
-        vals.append(m.values)
-        if m.tag:
-            tags.append(m.tag)
-    if not rows:
-        return None, bad
-    width = max(v.size for v in vals)
-    V = np.full((len(vals), width), np.nan)
-    for k, v in enumerate(vals):
-        V[k, : v.size] = v
+    if not decoded:
+        return None, len(r.data)
+    shape = Counter((m.kind, m.agent, m.values.size) for _, m in decoded).most_common(1)[0][0]
+    rows = [(k, m) for k, m in decoded if (m.kind, m.agent, m.values.size) == shape]
+    bad = len(r.data) - len(rows)
+    tags = [m.tag for _, m in rows if m.tag]
+    V = np.array([m.values for _, m in rows], dtype=float).reshape(len(rows), shape[2])
     ks = np.array([k for k, _ in rows])
     ms = [m for _, m in rows]
     return Series(ms[0].kind, ms[0].agent, np.asarray(r.log, dtype=np.int64)[ks],
                   np.asarray(r.pub, dtype=np.int64)[ks],
-                  np.array([m.seq for m in ms], dtype=np.int64),
+                  np.array([m.seq for m in ms], dtype=np.uint64).astype(np.int64),
                   np.array([m.t_sim for m in ms]), V,
                   np.array([m.flags for m in ms], dtype=np.int64), tags), bad
 

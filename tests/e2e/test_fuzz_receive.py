@@ -159,3 +159,21 @@ def test_the_attacker_forwards_a_u_only_on_its_own_agents_key(sc, tmp_path) -> N
     assert sent == [] and att.stats.rejected == {"malformed": 2}
     att._on_u(_Sample(u3, "hil/r/agent/3/u"))
     assert [a for a, _ in sent if a > 0] == [3]
+
+
+def test_foreign_messages_in_a_recorded_topic_are_set_apart(sc, tmp_path) -> None:
+    """A u64 seq above 2**63 crashed the reader (and so summary.json and hil report), and a
+    decodable message of another kind, agent or size was mixed into the topic's columns."""
+    from hil.recording.writer import RecordingWriter
+
+    out = tmp_path / "run.mcap"
+    with RecordingWriter(str(out)) as w:
+        real = [encode(Kind.Y, 1, k, 1_000 + k, k / 250, [float(k)]) for k in range(5)]
+        foreign = [encode(Kind.Y, 1, 2**64 - 1, 1, 0.0, [0.0, 1.0]),
+                   encode(Kind.U, 1, 3, 1, 0.0, [9.0]), encode(Kind.Y, 4, 3, 1, 0.0, [9.0]), b""]
+        for k, b in enumerate([real[0], *foreign, *real[1:]]):
+            w.write("agent/1/y", Kind.Y, b, 10 + k, 10 + k, 0)
+    r = read_recording(out)
+    y = r.series["agent/1/y"]
+    assert y.seq.tolist() == list(range(5)) and y.values[:, 0].tolist() == [0, 1, 2, 3, 4]
+    assert (y.kind, y.agent, r.undecodable) == (Kind.Y, 1, len(foreign))
