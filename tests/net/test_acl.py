@@ -82,3 +82,20 @@ def test_only_the_recorder_sees_the_true_injection(bus):
 def test_a_wrong_password_cannot_join(bus):
     with pytest.raises(zenoh.ZError):
         bus("gateway-1", "not-the-password")
+
+
+def test_a_wildcard_put_cannot_reach_a_key_the_sender_does_not_own(bus):
+    """Zenoh matches a rule by inclusion: a deny rule on agent/1/meas would not cover a put
+    on agent/*/meas; the whitelist refuses it because no allow rule of the sender covers it."""
+    controller = bus("controller-1")
+    got, _sub = _collect(controller, f"hil/{RUN}/agent/1/meas")
+    attacker, gateway = bus("attacker"), bus("gateway-1")
+    time.sleep(0.3)
+    for key in ("agent/1/meas", "agent/*/meas", "agent/**", "**"):
+        attacker.put(f"hil/{RUN}/{key}", f"forged on {key}".encode())
+    gateway.put(f"hil/{RUN}/agent/1/meas", b"meas from gateway-1")
+    deadline = time.time() + 3
+    while not got and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.2)
+    assert [p for _, p in got] == [b"meas from gateway-1"]
