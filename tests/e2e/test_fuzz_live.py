@@ -1,0 +1,295 @@
+"""Hostile input against a live run: a foreign Zenoh client puts generated bad payloads on
+every key a node subscribes to, and no node crashes, stalls or loses count.
+
+During a short run of paper case A (250 Hz, --no-defense, as the other e2e tests) the test
+joins the run's router as a plain client and puts, on ``agent/<i>/{y,meas,u,uc,yhat}`` of
+every agent, on ``control/start`` and as queries on ``attacker/cmd``: random bytes, empty
+and truncated messages, valid headers with the wrong kind, agent, size or length, NaN/inf
+values and t_sim, unknown kinds and versions, oversized payloads, measurements signed with
+the real key but replayed, stale, misaddressed, of the wrong size or NaN, non-JSON and
+wrong JSON. Every payload is checked to be invalid for its receiver before it is sent (a
+local Verifier for measurements), so the receivers' counters must match exactly:
+
+* each receiver's ``rejected`` counters in summary.json "nodes" add up to what was put on
+  its keys (measurements: by the verifier's reason), and every node counts each foreign
+  start message; every command gets exactly one refusal;
+* the run ends with exit 0, every plant and controller ran every tick, plants' deadline
+  misses stay under a bound, controllers accepted exactly the gateways' events;
+* the recorder kept every bad payload byte for byte (evidence), and summary.json exists.
+
+The codec alone is fuzzed by hypothesis in tests/net/test_fuzz_codec.py; the fixes this test
+found are pinned without a network in test_fuzz_receive.py.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import random
+import struct
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from hil.net import keyexpr as kx
+from hil.net.auth import Signer, Verifier
+from hil.net.codec import HEADER, MAX_VALUES, TAG_SIZE, CodecError, Kind, decode, encode
+from hil.net.keys import load_key
+from hil.net.session import make_config
+from hil.nodes.protocol import load_for_run
+from hil.recording.reader import read_recording
+from tests.e2e.conftest import SCENARIO, TICK_HZ, LiveRun, output_of, wait_for
+
+pytestmark = pytest.mark.net
+
+DURATION = 6.0
+FUZZ_FROM_S = 0.8  # scenario s: every node is in its loop
+FUZZ_UNTIL_S = DURATION - 1.5  # the plants' last ticks still drain their inboxes after it
+PER_KEY = 24  # generated payloads per agent key
+N_START = 20
+N_CMD = 20
+HUGE = 1 << 20
+BURST = 25
+#: Plants' deadline misses / ticks. The machine is shared with other engineers' runs (load
+#: averages of 20-40 on 2 cores were seen, with 25% misses and no fuzzer at all): the bound
+#: catches a plant stalled by hostile input (it would miss nearly every tick after it),
+#: not the machine's jitter.
+MISS_BOUND = 0.5
+LEAF_KIND = {"y": Kind.Y, "meas": Kind.MEAS, "u": Kind.U, "uc": Kind.UC, "yhat": Kind.YHAT}
+SEED = 20260615
+
+
+# ----- generators: every payload is invalid for the node that receives it ---------------
+
+def _valid(leaf: str, agent: int, p: int, payload: bytes) -> bool:
+    """Whether the receiver of ``agent/<agent>/<leaf>`` would take this unsigned payload."""
+    try:
+        m = decode(payload)
+    except CodecError:
+        return False
+    return m.kind is LEAF_KIND[leaf] and m.agent == agent and m.values.size == p
+
+
+def _header(kind: int, agent: int, n: int, t_sim: float = 1.0, ver: int = 1,
+            magic: bytes = b"HL") -> bytes:
+    return HEADER.pack(magic, ver, kind, agent, 0, 10**9, time.time_ns(), t_sim, n)
+
+
+def codec_garbage(rng: random.Random, kind: Kind, agent: int, n_agents: int, p: int,
+                  huge: bool) -> Iterator[bytes]:
+    """Bad messages for a receiver expecting ``kind`` from ``agent`` with p values."""
+    tag = bytes(rng.getrandbits(8) for _ in range(TAG_SIZE)) if kind is Kind.MEAS else b""
+    vals = [rng.uniform(-10, 10) for _ in range(p)]
+    good = encode(kind, agent, 10**9, time.time_ns(), 1.0, np.array(vals)) + tag
+    other = rng.choice([k for k in Kind if k is not kind])
+    yield b""
+    yield rng.randbytes(rng.randrange(1, HEADER.size))
+    yield rng.randbytes(rng.randrange(HEADER.size, 200))
+    yield good[: rng.randrange(1, len(good))]  # truncated
+    yield good + rng.randbytes(rng.randrange(1, 17))  # trailing bytes
+    yield encode(other, agent, 1, time.time_ns(), 1.0, np.array(vals)) + (
+        tag if other is Kind.MEAS else b"")  # wrong kind
+    yield encode(kind, rng.choice([0, agent % n_agents + 1, n_agents + 1, 65535]), 1,
+                 time.time_ns(), 1.0, np.array(vals)) + tag  # wrong agent
+    yield encode(kind, agent, 1, time.time_ns(), 1.0, np.zeros(rng.choice([0, p + 1, 64]))) \
+        + tag  # wrong size
+    yield _header(int(kind), agent, p + 3) + struct.pack(f"<{p}d", *vals) + tag  # wrong n
+    yield encode(kind, agent, 1, time.time_ns(), 1.0,
+                 np.array([rng.choice([math.nan, math.inf, -math.inf])] * p)) + tag
+    yield _header(int(kind), agent, p, t_sim=rng.choice([math.nan, math.inf])) \
+        + struct.pack(f"<{p}d", *vals) + tag
+    yield _header(rng.choice([0, 9, 200, 255]), agent, p) + struct.pack(f"<{p}d", *vals)
+    yield _header(int(kind), agent, p, ver=rng.choice([0, 2, 255])) \
+        + struct.pack(f"<{p}d", *vals) + tag
+    yield _header(int(kind), agent, p, magic=rng.choice([b"LH", b"\0\0", b"HM"])) \
+        + struct.pack(f"<{p}d", *vals) + tag
+    yield _header(int(kind), agent, MAX_VALUES + 1) + bytes(8 * (MAX_VALUES + 1)) + tag
+    yield _header(int(kind), agent, MAX_VALUES) + bytes(8 * MAX_VALUES) + tag  # 32 KiB
+    if huge:
+        yield rng.randbytes(HUGE)
+    while True:  # then random single-byte corruptions of a valid message
+        b = bytearray(good)
+        for _ in range(rng.randrange(1, 4)):
+            b[rng.randrange(len(b))] = rng.getrandbits(8)
+        yield bytes(b)
+
+
+def signed_garbage(rng: random.Random, real: Signer, other_key: Signer, agent: int,
+                   n_agents: int, p: int) -> list[tuple[bytes, str]]:
+    """Measurements that pass (or nearly pass) the tag, with the reason they must get."""
+    now, v = time.time_ns(), [rng.uniform(-1, 1) for _ in range(p)]
+    body_nan = encode(Kind.MEAS, agent, 10**8, now, 1.0, np.array([math.nan] * p))
+    misaddressed = encode(Kind.MEAS, agent % n_agents + 1, 10**8 + 1, now, 1.0, np.array(v))
+    body = encode(Kind.MEAS, agent, 10**8 + 4, now, 1.0, np.array(v))
+    return [
+        (real.sign(0, now, 1.0, v), "replay"),  # seq 0 was accepted long ago
+        (real.sign(10**8 + 2, now - 3_600 * 10**9, 1.0, v), "stale"),
+        (real.sign(10**8 + 3, now, 1.0, [*v, 0.5]), "malformed"),  # tagged, wrong size
+        (body_nan + real.tag(body_nan), "malformed"),  # tagged NaN
+        (misaddressed + real.tag(misaddressed), "agent"),
+        (body + other_key.tag(body), "tag"),  # another agent's key
+    ]
+
+
+START_GARBAGE = [b"", b"\xff\xfe", b"not json", b"[]", b"null", b"{}", b'{"run_id": 3}',
+                 b"[" * 50_000, b'{"t0_ns": "soon"}', b'{"run_id": "fz", "t0_ns": 1}']
+CMD_GARBAGE = [b"", b"\x00\xff", b"{", b"[1, 2]", b"[" * 50_000 + b"]" * 50_000,
+               b'{"op": "launch"}', b'{"op": null}', b'{"op": "start", "agent": 9}',
+               b'{"op": "start", "agent": 1, "frequency": 1e308}',
+               b'{"op": "start", "agent": 1, "kind": "random", "seed": -1}',
+               b'{"op": "start", "agent": 1, "kind": "random", "hold": 1e-300}',
+               b'{"op": "start", "agent": 1, "amplitude": NaN}',
+               b'{"op": "start", "agent": true}', b'{"op": "start", "agent": 1, "x": 1}',
+               b'{"op": "stop"}', b'{"op": "stop", "id": "c99"}',
+               b'{"op": "forge", "agent": 7}', b'{"op": "forge", "agent": 1, "mode": "x"}',
+               b'{"op": "forge", "agent": 1, "rate": 1e9}', b'{"op": "forge", "x": 1}']
+
+
+def plan_payloads(sc, run_id: str, keys: Path) -> tuple[list[tuple[str, bytes]],
+                                                        dict[int, Counter]]:
+    """(key, payload) to put, shuffled, and per agent the reasons its measurements get."""
+    rng = random.Random(SEED)
+    out: list[tuple[str, bytes]] = []
+    reasons: dict[int, Counter] = {}
+    signers = {a: Signer(load_key(keys, a), run_id, a) for a in range(1, sc.n + 1)}
+    for a in range(1, sc.n + 1):
+        verifier = Verifier(load_key(keys, a), run_id, a, 1.0, n_values=sc.p)
+        reasons[a] = Counter()
+        for leaf, kind in LEAF_KIND.items():
+            gen = codec_garbage(rng, kind, a, sc.n, sc.p, huge=a == 1)
+            got = 0
+            while got < PER_KEY:
+                b = next(gen)
+                if leaf == "meas":
+                    reason = verifier.check(b)[1]
+                    assert reason != "ok"
+                    reasons[a][reason] += 1
+                elif _valid(leaf, a, sc.p, b):
+                    continue  # valid by chance: not bad input
+                out.append((kx.agent_key(run_id, a, leaf), b))
+                got += 1
+        for b, reason in signed_garbage(rng, signers[a], signers[a % sc.n + 1], a, sc.n,
+                                        sc.p):
+            out.append((kx.agent_key(run_id, a, "meas"), b))
+            reasons[a][reason] += 1
+    starts = [START_GARBAGE[k % len(START_GARBAGE)] + (b" " * (k // len(START_GARBAGE)))
+              for k in range(N_START)]  # distinct bytes, never the leader's own
+    out += [(kx.control_start(run_id), b) for b in starts]
+    rng.shuffle(out)
+    return out, reasons
+
+
+# ----- the test -------------------------------------------------------------------------
+
+def _t0(session: zenoh.Session, run_id: str, timeout: float) -> int:
+    got: list[int] = []
+    sub = session.declare_subscriber(kx.control_start(run_id),
+                                     lambda s: got.append(json.loads(s.payload.to_bytes())
+                                                          ["t0_ns"]))
+    wait_for(lambda: got, timeout, "the start message")
+    sub.undeclare()
+    return got[0]
+
+
+def _commands(session: zenoh.Session, run_id: str) -> list[tuple[bytes, list[dict]]]:
+    """Each bad command and the replies it got (the attacker must send exactly one)."""
+    return [(payload, [json.loads(r.ok.payload.to_bytes())
+                       for r in session.get(kx.attacker_cmd(run_id), payload=payload,
+                                            timeout=10.0) if r.ok is not None])
+            for payload in (CMD_GARBAGE * 2)[:N_CMD]]
+
+
+def test_hostile_payloads_on_every_key_are_counted_and_harmless(
+        start_run: Callable[..., LiveRun]) -> None:
+    sc = load_for_run(SCENARIO, TICK_HZ)
+    run = start_run("fz", DURATION, "--no-defense")
+    plan, meas_reasons = plan_payloads(sc, run.run_id, start_run.keys)
+    endpoint = wait_for(run.endpoint, 60, "the run's endpoint")
+    session = zenoh.open(make_config("client", connect=[endpoint]))
+    try:
+        t0 = _t0(session, run.run_id, 90)
+        pubs = {k: session.declare_publisher(k, congestion_control=zenoh.CongestionControl.BLOCK,
+                                             reliability=zenoh.Reliability.RELIABLE)
+                for k in {k for k, _ in plan}}
+        while time.time_ns() < t0 + FUZZ_FROM_S * 1e9:
+            time.sleep(0.05)
+        run.snapshot_pids()
+        replies: list[tuple[bytes, list[dict]]] = []
+        queries = threading.Thread(target=lambda: replies.extend(_commands(session,
+                                                                           run.run_id)))
+        queries.start()
+        # bursts, not one sleep per message: on a loaded machine each sleep oversleeps
+        for k0 in range(0, len(plan), BURST):
+            for k, b in plan[k0: k0 + BURST]:
+                pubs[k].put(b)
+            time.sleep(0.02)
+        puts_done = (time.time_ns() - t0) / 1e9
+        queries.join(60)
+        late = (time.time_ns() - t0) / 1e9
+        assert late < FUZZ_UNTIL_S, (f"fuzzing ended at t = {late:.2f} s (puts at "
+                                     f"{puts_done:.2f} s), too close to the end")
+    finally:
+        session.close()
+    assert len(replies) == N_CMD
+    assert run.wait(180) == 0, output_of(start_run.tmp, run.run_id)
+    for payload, got in replies:
+        assert len(got) == 1 and got[0]["ok"] is False and got[0]["error"], (payload[:40], got)
+    summary = json.loads((run.out / "summary.json").read_text())
+    check_counts(sc, summary["nodes"], plan, meas_reasons)
+    check_valid_traffic(sc, summary["nodes"])
+    check_recorded(run.out / "run.mcap", run.run_id, plan)
+
+
+def _sent(plan: list[tuple[str, bytes]], run_id: str, leaf: str, agent: int) -> int:
+    k = kx.agent_key(run_id, agent, leaf)
+    return sum(1 for key, _ in plan if key == k)
+
+
+def check_counts(sc, nodes: dict, plan: list[tuple[str, bytes]],
+                 meas: dict[int, Counter]) -> None:
+    """Every bad payload counted by each of its receivers, with the expected reason."""
+    run_id = kx.parse(plan[0][0]).run_id
+    starts = sum(1 for k, _ in plan if k.endswith("/control/start"))
+    for name, doc in nodes.items():
+        assert doc["rejected"].get("start") == starts, (name, doc["rejected"])
+        assert not doc.get("callback_errors"), (name, doc)
+    needs_y = any(a.when != "time" for a in sc.attacks)
+    n_u = sum(_sent(plan, run_id, "u", a) + (_sent(plan, run_id, "y", a) if needs_y else 0)
+              for a in range(1, sc.n + 1))
+    assert nodes["attacker"]["rejected"] == {"malformed": n_u, "command": N_CMD,
+                                             "start": starts}
+    assert nodes["recorder"]["rejected"] == {"start": starts}
+    for a in range(1, sc.n + 1):
+        assert nodes[f"plant-{a}"]["rejected"] == {"malformed": _sent(plan, run_id, "uc", a),
+                                                   "start": starts}
+        assert nodes[f"gateway-{a}"]["rejected"] == {"malformed": _sent(plan, run_id, "y", a),
+                                                     "start": starts}
+        yhat = sum(_sent(plan, run_id, "yhat", j + 1) for j in sc.graph.neighbours(a - 1))
+        want = {**meas[a], "malformed_yhat": yhat, "start": starts}
+        assert nodes[f"controller-{a}"]["rejected"] == want, a
+
+
+def check_valid_traffic(sc, nodes: dict) -> None:
+    """The run's own traffic went on as without the fuzzer."""
+    ticks = sc.ticks(DURATION)
+    for a in range(1, sc.n + 1):
+        plant, ctl = nodes[f"plant-{a}"], nodes[f"controller-{a}"]
+        assert plant["ticks"] == ticks and ctl["ticks"] == ticks, (plant, ctl)
+        assert plant["deadline_misses"] <= MISS_BOUND * ticks, plant
+        assert ctl["accepted"] == nodes[f"gateway-{a}"]["events"] > 0, a
+
+
+def check_recorded(path: Path, run_id: str, plan: list[tuple[str, bytes]]) -> None:
+    """The recorder kept every bad payload, byte for byte."""
+    raw = read_recording(path, keep_raw=True).raw
+    prefix = f"{kx.ROOT}/{run_id}/"
+    for k, b in plan:
+        if "/agent/" in k:
+            topic = k.removeprefix(prefix)
+            assert b in raw.get(topic, ()), (topic, b[:40])
