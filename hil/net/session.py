@@ -18,7 +18,12 @@ Choices, measured with eclipse-zenoh 1.10.2 on the 2-core development machine:
   lowlatency peer or router: the transport falls back to the universal one, so plain
   Zenoh clients can watch a run;
 - timestamps are off unless asked for: in peer mode samples carry no timestamp unless
-  ``timestamping/enabled`` is set (hil messages carry their own send time anyway).
+  ``timestamping/enabled`` is set (hil messages carry their own send time anyway);
+- ``lease_s`` (``transport/link/tx/lease``, Zenoh's default 10 s, keep-alives 4 per lease):
+  the lease a process announces to the other end of each link. A process that sends nothing
+  for that long (frozen: SIGSTOP, a hung host) is dropped by its peers and its liveliness
+  tokens vanish, which is how the supervisor tells a frozen node from a live one. Measured:
+  a 1.5 s lease dropped a SIGSTOPped peer's token at a client of the router after 1.3 s.
 
 Pitfalls this module's helpers avoid: a session left open with callback subscribers can
 hang interpreter exit (``open_session`` always closes), and a subscriber or queryable
@@ -74,11 +79,13 @@ class Security:
 
 def make_config(mode: str = "peer", listen: Sequence[str] = (), connect: Sequence[str] = (),
                 timestamps: bool = False, lowlatency: bool = True,
-                security: Security | None = None) -> zenoh.Config:
+                security: Security | None = None,
+                lease_s: float | None = None) -> zenoh.Config:
     """A Zenoh config for one hil process; see the module docstring for why each setting.
 
     ``listen``/``connect`` are Zenoh endpoints such as ``tcp/127.0.0.1:7447``
-    (``tls/HOST:PORT`` with a ``security`` that names the certificates).
+    (``tls/HOST:PORT`` with a ``security`` that names the certificates);
+    ``lease_s`` None keeps Zenoh's default lease.
     """
     if mode not in MODES:
         raise ValueError(f"unknown Zenoh mode {mode!r}: expected one of {', '.join(MODES)}")
@@ -93,6 +100,8 @@ def make_config(mode: str = "peer", listen: Sequence[str] = (), connect: Sequenc
     }
     if timestamps:
         settings["timestamping/enabled"] = True
+    if lease_s is not None:
+        settings["transport/link/tx/lease"] = max(1, round(lease_s * 1000))
     if security is not None:
         settings.update(security.settings())
     cfg = zenoh.Config()

@@ -301,7 +301,7 @@ class Node:
         spin = self.spin_us if self.args.spin_us is None else self.args.spin_us
         pacer = Pacer(start.t0_ns, period, self.phase, round(spin * 1e3))
         stop = self.stop.is_set
-        for k in range(sc.ticks(start.duration_s)):
+        for k in range(first_tick(pacer, time.time_ns()), sc.ticks(start.duration_s)):
             late = pacer.wait(k, stop)
             if stop():
                 break
@@ -341,7 +341,8 @@ class Node:
         security = self._security()
         cfg = make_config(a.mode, connect=a.connect,
                           listen=(a.listen or default_listen(a.connect)) if peer else (),
-                          lowlatency=a.lowlatency, security=security)
+                          lowlatency=a.lowlatency, lease_s=self.sc.cfg.network.lease_s,
+                          security=security)
         try:
             return zenoh.open(cfg)
         except zenoh.ZError as exc:
@@ -387,6 +388,14 @@ class Node:
                     health_pub.put(json.dumps(self.health_doc(final=True)).encode())
                 self._decls.clear()
                 self.session.close()
+
+
+def first_tick(pacer: Pacer, now_ns: int) -> int:
+    """The first tick a node runs: 0, or for a node (re)started after t0 the first one not
+    yet due, so that a restarted plant continues the run's tick index (its y sequence) and
+    does not replay the ticks it missed back to back."""
+    missed = now_ns - pacer.deadline(0)
+    return 0 if missed <= 0 else -(-missed // pacer.period_ns)
 
 
 def _stop_on_signals(stop: threading.Event) -> None:

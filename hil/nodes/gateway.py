@@ -2,11 +2,26 @@
 
 For every plant output y_k on ``agent/i/y`` it steps the agent's EventTrigger ((aux) and
 (event_cond)); on an event it publishes ybar = y_k on ``agent/i/meas``, signed with the
-agent's HMAC key (hil.net.auth.Signer), with its own sequence number (0, 1, ...), its send
-time and the t_sim of the sample that fired. The work is a few microseconds, so it runs in
-the Zenoh callback: a thread hand-over would add latency to the sensor path for nothing.
-A y older than the last one seen (duplicate, reordered) is dropped: the trigger must see
-the plant's samples in order.
+agent's HMAC key (hil.net.auth.Signer), with its own sequence number, its send time and
+the t_sim of the sample that fired.
+
+Sequence numbers count events from the sequence number of the first y this process saw
+(the plant's tick index: 0 in a normal run), one per event. Since at most one event fires
+per y, every meas seq is at most the seq of the y that fired it; a gateway restarted
+mid-run starts above every y its predecessor saw, hence above every meas seq it sent: the
+controller's replay guard (strictly increasing seq) accepts it at once, without the
+restarted process having to learn its predecessor's last number. The jump shows as a gap
+(loss) in the recording's meas sequence at the restart.
+
+A controller restarted mid-run has no ybar until the next event, and in steady state the
+trigger may stay silent for seconds: the gateway watches its controller's liveliness token
+and, when it appears (again), fires on the next y regardless of the condition (as the
+trigger does on its very first sample). An extra event only refreshes ybar; it never
+weakens (event_cond).
+
+The work is a few microseconds, so it runs in the Zenoh callback: a thread hand-over would
+add latency to the sensor path for nothing. A y older than the last one seen (duplicate,
+reordered) is dropped: the trigger must see the plant's samples in order.
 """
 
 from __future__ import annotations
@@ -17,7 +32,9 @@ import time
 
 import numpy as np
 import zenoh
+from zenoh.handlers import Callback
 
+from hil.net import keyexpr as kx
 from hil.net.auth import Signer
 from hil.net.codec import CodecError, Kind, decode
 from hil.nodes.base import Node, NodeArgs
@@ -32,14 +49,26 @@ class GatewayNode(Node):
         super().__init__(args, sc)
         self.trigger = assemble.triggers(sc, [self.i0])
         self.signer = Signer(self.load_key(), self.run_id, self.agent)
-        self.seq = 0
+        self.seq: int | None = None  # set by the first y (see the module docstring)
         self.y_seq = -1
         self.events = 0
+        self.resyncs = 0
         self.lock = threading.Lock()
 
     def declare(self) -> None:
         self.pub_meas = self.publisher(self.key("meas"))
         self.subscribe(self.key("y"), self._on_y)
+        assert self.session is not None
+        self._decls.append(self.session.liveliness().declare_subscriber(
+            kx.node_key(self.run_id, f"controller-{self.agent}", "alive"),
+            Callback(self._on_controller, indirect=False)))
+
+    def _on_controller(self, sample: zenoh.Sample) -> None:
+        """The controller's token appeared: make the next y an event (a fresh ybar)."""
+        if sample.kind == zenoh.SampleKind.PUT:
+            with self.lock:
+                self.trigger.primed[0] = False  # unprimed: the next sample fires
+                self.resyncs += 1
 
     def warm_up(self) -> None:
         trigger = copy.deepcopy(self.trigger)
@@ -64,6 +93,8 @@ class GatewayNode(Node):
                 st.reject("replay")
                 return
             self.y_seq = msg.seq
+            if self.seq is None:
+                self.seq = msg.seq
             if not self.trigger.step(msg.values[None, :])[0]:
                 return
             payload = self.signer.sign(self.seq, time.time_ns(), msg.t_sim, self.trigger.ybar[0])
@@ -72,4 +103,5 @@ class GatewayNode(Node):
             self.pub_meas.put(payload)  # under the lock: sent in sequence order
 
     def health(self) -> dict[str, object]:
-        return {"events": self.events, "eta": float(self.trigger.eta[0])}
+        return {"events": self.events, "eta": float(self.trigger.eta[0]),
+                "resyncs": self.resyncs}

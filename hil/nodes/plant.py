@@ -10,7 +10,13 @@ hop latencies (the controller runs half a tick after the plant, see controller.p
 
 Watchdog: when no u^c has arrived for ``network.watchdog_s``, the fail-safe
 ``network.failsafe`` applies ("zero": u^c = 0 until the next actuator message; "hold":
-keep the last value); each entry into the fail-safe is counted in health.
+keep the last value); each entry into the fail-safe is counted in health. This is what
+keeps a plant safe while its controller or the attacker hop is dead or being restarted: the
+plant keeps pacing and publishing y, on u^c = 0 (or held), until u^c flows again.
+
+A plant restarted mid-run (``network.restart``) starts from the scenario's initial state
+(its state died with the process) at the run's current tick index, so its y sequence
+continues and its gateway keeps accepting it.
 """
 
 from __future__ import annotations
@@ -64,7 +70,9 @@ class PlantNode(Node):
         bank.step(self.uc)
 
     def started(self, start: StartInfo) -> None:
-        self.last_uc_ns = start.t0_ns  # the watchdog counts from t0
+        # the watchdog counts from t0, or from now for a plant restarted mid-run (it must
+        # give the actuator path a watchdog period before it declares it dead)
+        self.last_uc_ns = max(start.t0_ns, time.time_ns())
 
     def _take_uc(self) -> None:
         """Drain the actuator inbox, keeping the newest well-formed value."""

@@ -1,7 +1,9 @@
 """What nodes and the supervisor agree on: node names, the start message, health documents.
 
 Start message (JSON on ``hil/<run>/control/start``), sent by the supervisor once every node
-is live and repeated until t0 so that a late subscription still gets it::
+is live and repeated (every 0.5 s) for the whole run, so that a late subscription, and a
+node restarted mid-run, still get it; a node takes the first one it sees. A node that
+starts after t0 joins at the run's current tick index (hil.nodes.base.first_tick)::
 
     {"run_id": "r1", "t0_ns": 1765591200123456789, "duration_s": 10.0, "tick_hz": 1000.0,
      "scenario": "paper_case_a", "digest": "<sha256 of the scenario file, 16 hex>",

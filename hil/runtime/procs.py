@@ -8,8 +8,10 @@ group (``start_new_session``), so that
   order (recorder last) instead of every process dying at once mid-write;
 * stopping a child signals its whole group (``killpg``): nothing it spawned survives.
 
-Stopping is SIGTERM (a node publishes its final health and closes its session), then
-SIGKILL for whatever is still alive after a grace period. Output goes to one log file per
+Stopping is SIGTERM (a node publishes its final health and closes its session), with a
+SIGCONT after it (a frozen, SIGSTOPped child could not act on the SIGTERM), then SIGKILL
+for whatever is still alive after a grace period. A restarted child (``restart``) is a new
+process under the same name, appending to the same log. Output goes to one log file per
 child, whose last lines are shown when the child fails.
 """
 
@@ -38,10 +40,16 @@ class Child:
     argv: list[str]
     log_path: Path
     proc: subprocess.Popen | None = field(default=None, repr=False)
+    #: How many times this child was restarted, and the pid of each earlier process.
+    restarts: int = 0
+    previous_pids: list[int] = field(default_factory=list)
+    #: Wall-clock time (s) of the current process's start.
+    started_at: float = 0.0
 
-    def start(self) -> None:
+    def start(self, append: bool = False) -> None:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        with open(self.log_path, "wb") as log:
+        self.started_at = time.time()
+        with open(self.log_path, "ab" if append else "wb") as log:
             self.proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=log,
                                          stderr=subprocess.STDOUT, start_new_session=True,
                                          env={**os.environ, **CHILD_ENV})
@@ -64,6 +72,20 @@ class Child:
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(self.proc.pid, sig)
 
+    def restart(self) -> None:
+        """Start a fresh process in place of the dead one (killed first if it still runs:
+        a frozen one); its log continues after a marker line."""
+        if self.proc is not None:
+            if self.proc.poll() is None:
+                self.signal(signal.SIGKILL)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.proc.wait(timeout=5.0)
+            self.previous_pids.append(self.proc.pid)
+        self.restarts += 1
+        with open(self.log_path, "ab") as log:
+            log.write(f"--- restart {self.restarts} (previous pid {self.pid}) ---\n".encode())
+        self.start(append=True)
+
     def tail(self, lines: int = 6) -> str:
         """The last lines of the child's output (for the one-line failure report)."""
         try:
@@ -78,6 +100,7 @@ def stop_all(children: Sequence[Child], grace_s: float = 5.0) -> None:
     for c in children:
         if c.running():
             c.signal(signal.SIGTERM)
+            c.signal(signal.SIGCONT)
     deadline = time.monotonic() + grace_s
     while any(c.running() for c in children) and time.monotonic() < deadline:
         time.sleep(0.02)

@@ -4,7 +4,9 @@ It reads the nodes' health documents (about 1 Hz each), which carry the controll
 status (mode, alarm, armed, alarm count, verifier counters) and the plant's tick lateness.
 Subscribing the supervisor to every status message instead would cost it 5000 messages a
 second at 1 kHz for a display refreshed four times a second. On a terminal it is a rich
-Live table; otherwise one line every few seconds (logs, CI).
+Live table; otherwise one line every few seconds (logs, CI). Faults (a node died, froze,
+was restarted) are said at once as their own line (``say``), and the restarts so far are
+part of every view.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ class Progress:
         self.run_id, self.n, self.duration = run_id, n, duration
         self.t = 0.0
         self.health: dict[str, dict] = {}
+        self.restarts: dict[str, int] = {}
         self._live: Live | None = None
         self._last_line = 0.0
 
@@ -48,13 +51,23 @@ class Progress:
             self._live.update(self.render())
             self._live.__exit__(et, e, tb)
 
-    def update(self, t: float, health: dict[str, dict]) -> None:
+    def update(self, t: float, health: dict[str, dict],
+               restarts: dict[str, int] | None = None) -> None:
         self.t, self.health = t, health
+        self.restarts = dict(restarts or {})
         if self._live is not None:
             self._live.update(self.render())
         elif time.monotonic() - self._last_line >= LINE_PERIOD_S:
             self._last_line = time.monotonic()
             self.console.print(self.line())
+
+    def say(self, text: str) -> None:
+        """A fault line, printed now (rich prints it above a live table)."""
+        self.console.print(text, highlight=False, markup=False)
+
+    def _restart_text(self) -> str:
+        return ("restarts: " + ", ".join(f"{k} x{v}" for k, v in sorted(self.restarts.items()))
+                if self.restarts else "")
 
     def _agent(self, i: int) -> tuple[str, ...]:
         c, p = self.health.get(f"controller-{i}"), self.health.get(f"plant-{i}")
@@ -71,7 +84,7 @@ class Progress:
 
     def render(self) -> Table:
         t = Table(title=f"run {self.run_id}: t = {max(self.t, 0.0):.1f} / {self.duration:g} s",
-                  header_style="bold")
+                  header_style="bold", caption=self._restart_text() or None)
         for col in ("agent", "mode", "alarm", "armed", "detections", "meas ok", "rejected",
                     "plant p99 us", "misses"):
             t.add_column(col, justify="right")
@@ -85,4 +98,6 @@ class Progress:
             c = self.health.get(f"controller-{i}")
             parts.append(f"{i}:{'D' if _get(c, 'mode') == 1 else 'n'}"
                          f"{'!' if _get(c, 'alarm') else ''}")
-        return f"t = {max(self.t, 0.0):5.1f} / {self.duration:g} s  " + " ".join(parts)
+        extra = self._restart_text()
+        return (f"t = {max(self.t, 0.0):5.1f} / {self.duration:g} s  " + " ".join(parts)
+                + (f"  {extra}" if extra else ""))

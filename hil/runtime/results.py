@@ -8,6 +8,13 @@ Network figures, both measured, both in the summary:
   (the senders' own count, from health) against what was recorded (``missing``);
 * ``nodes``: each node's final health, whose ``rx_latency`` is the same hop as its real
   receiver saw it, and whose ``lateness``/``deadline_misses`` are the pacing figures.
+
+A node restarted mid-run (``network.restart``) has ``restarts`` (also the top-level
+``restarts``: node -> count); its counters (COUNTERS, and the per-key ``sent`` and
+``rejected``) add up the last health of every earlier process to its current one, so that
+the totals cover the whole run (up to the last second before each death: health is sent
+once a second); its other fields are the current process's. Attacks commanded with
+``hil attack`` live in the attacker process: a restarted attacker has only the scenario's.
 """
 
 from __future__ import annotations
@@ -38,6 +45,41 @@ def commanded_attacks(health: dict[str, dict]) -> list[AttackSpec]:
     return out
 
 
+#: Health fields that count from a process's start (added up across restarts).
+COUNTERS = ("ticks", "deadline_misses", "msgs_in", "msgs_out", "cpu_s", "events",
+            "failsafe_entries", "accepted", "steps", "waiting_ticks", "alarms", "lost",
+            "commands", "written", "ignored", "callback_errors")
+COUNTER_MAPS = ("sent", "rejected")
+
+
+def _add_counts(a: dict, b: dict) -> dict:
+    return {k: a.get(k, 0) + b.get(k, 0) for k in {*a, *b}}
+
+
+def merge_restarts(doc: dict, previous: list[dict]) -> dict:
+    """A restarted node's health with its counters totalled over every process."""
+    out = dict(doc)
+    for old in previous:
+        for k in COUNTERS:
+            if isinstance(old.get(k), int | float) and isinstance(out.get(k, 0), int | float):
+                out[k] = out.get(k, 0) + old[k]
+        for k in COUNTER_MAPS:
+            if isinstance(old.get(k), dict):
+                out[k] = _add_counts(out.get(k) or {}, old[k])
+    return out
+
+
+def run_health(outcome: RunOutcome) -> dict[str, dict]:
+    """node -> its health over the whole run (restarts merged, ``restarts`` added)."""
+    out = {}
+    for name in sorted({*outcome.health, *outcome.previous_health}):
+        doc = merge_restarts(outcome.health.get(name, {}), outcome.previous_health.get(name, []))
+        if outcome.restarts.get(name):
+            doc["restarts"] = outcome.restarts[name]
+        out[name] = doc
+    return out
+
+
 def node_totals(health: dict[str, dict]) -> dict[str, dict]:
     """Each node's final health document without the bulky or per-message fields."""
     drop = {"node", "seq", "t_send_ns", "final"}
@@ -52,13 +94,14 @@ def summarise(cfg: RunConfig, outcome: RunOutcome) -> dict:
     rec = read_recording(outcome.recording)
     duration = outcome.start.duration_s if outcome.start else cfg.duration
     attacks = (list(sc.attacks) if cfg.attack else []) + commanded_attacks(outcome.health)
+    health = run_health(outcome)
     agents = list(range(1, sc.n + 1))
     links = {}
     for link in LINKS:
         st = link_stats(rec.series, link, agents)
         st.pop("histogram", None)
         sent = sum(int((doc.get("sent") or {}).get(link.key, 0))
-                   for doc in outcome.health.values())
+                   for doc in health.values())
         st["sent"] = sent
         st["missing"] = max(0, sent - int(st.get("count", 0)))  # lost or cut off at the end
         links[link.key] = st
@@ -67,7 +110,8 @@ def summarise(cfg: RunConfig, outcome: RunOutcome) -> dict:
         run_id=cfg.run_id, endpoint=outcome.endpoint,
         t0_ns=outcome.start.t0_ns if outcome.start else None,
         interrupted=outcome.interrupted, recording_truncated=rec.truncated,
-        messages=rec.messages, links=links, nodes=node_totals(outcome.health))
+        messages=rec.messages, links=links, nodes=node_totals(health),
+        restarts=dict(outcome.restarts))
 
 
 def _f(v: object, fmt: str = "{:.0f}") -> str:
@@ -78,7 +122,7 @@ def timing_table(summary: dict) -> Table:
     """Per plant and controller: tick lateness and deadline misses; per node: traffic."""
     t = Table(title="pacing and traffic (node health)", header_style="bold")
     for col in ("node", "ticks", "late p50 us", "late p99 us", "late max us", "misses",
-                "in", "out", "rejected", "rx p50 us", "rx p99 us"):
+                "in", "out", "rejected", "rx p50 us", "rx p99 us", "restarts"):
         t.add_column(col, justify="right")
     for name, doc in summary.get("nodes", {}).items():
         late = doc.get("lateness") or {}
@@ -89,7 +133,8 @@ def timing_table(summary: dict) -> Table:
                   _f(doc.get("msgs_in")), _f(doc.get("msgs_out")),
                   _f(sum(rej.values()) if rej else 0),
                   " ".join(f"{k}:{_f(v.get('p50_us'))}" for k, v in rx) or "-",
-                  " ".join(f"{k}:{_f(v.get('p99_us'))}" for k, v in rx) or "-")
+                  " ".join(f"{k}:{_f(v.get('p99_us'))}" for k, v in rx) or "-",
+                  _f(doc.get("restarts", 0)))
     return t
 
 

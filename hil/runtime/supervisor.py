@@ -8,11 +8,17 @@
 3. Nodes: one fresh process each (hil.runtime.procs), logs in ``DIR/logs/<name>.log``.
 4. Live: every node declares ``node/<name>/alive`` once its subscriptions exist; the
    supervisor waits for all of them (the whole scenario's, when it leads), then sends the
-   start message with t0 = now + ``lead_s`` and repeats it until t0.
+   start message with t0 = now + ``lead_s``, repeated every ``START_REPEAT_S`` for the
+   whole run: a late route, and a node restarted mid-run, still get it.
 5. Progress from health documents; the run ends when the local nodes finish their
    duration. A node that exits non-zero or early, or whose liveliness vanishes before the
-   end, fails the run: it is named, its log tail shown, everything is stopped, exit 1.
-   SIGINT/SIGTERM stop everything cleanly (exit 130).
+   end while its process still runs (frozen: the token lapses after the scenario's
+   ``network.lease_s``), is named with its pid. If the scenario's ``network.restart``
+   lists its kind and it has restarts left (``max_restarts``), it is killed if frozen and
+   started afresh, said in the progress output and counted in summary.json; the new
+   process joins the running run from the repeated start message. Otherwise it fails the
+   run: its log tail shown, everything is stopped, exit 1. SIGINT/SIGTERM stop everything
+   cleanly (exit 130).
 6. Stop order: nodes end on their own at the run's end; then the recorder (last, so that
    it has every message) is asked to finish; then the router. Every child is reaped, and
    killed if it does not stop within a grace period: no process outlives the run.
@@ -57,6 +63,11 @@ ROUTER_READY_S = 15.0
 END_MARGIN_S = 0.5
 #: How long the recorder may take to write its backlog after the run's end.
 RECORDER_DRAIN_S = 60.0
+#: The start message is repeated this often for the whole run (restarted nodes join).
+START_REPEAT_S = 0.5
+#: A node that dies with less than this left of the run is not restarted (it would not be
+#: up before the end): its death fails the run as without a restart policy.
+RESTART_MIN_LEFT_S = 1.0
 
 
 class RunFailedError(Exception):
@@ -106,6 +117,10 @@ class RunOutcome:
     message: str = ""
     interrupted: bool = False
     pids: list[int] = field(default_factory=list)
+    #: node -> how many times it was restarted (only restarted nodes).
+    restarts: dict[str, int] = field(default_factory=dict)
+    #: node -> the last health document of each of its earlier (dead) processes.
+    previous_health: dict[str, list[dict]] = field(default_factory=dict)
 
 
 def local_endpoint(listen: str) -> str:
@@ -125,7 +140,14 @@ class Supervisor:
         self.live: set[str] = set()
         self.lost: dict[str, float] = {}
         self.health: dict[str, dict] = {}
+        self.previous_health: dict[str, list[dict]] = {}
+        self._dead_pids: set[int] = set()
+        #: restarted node -> monotonic deadline for its new process to be live
+        self.rejoining: dict[str, float] = {}
         self.start: StartInfo | None = None
+        self._start_put: tuple[zenoh.Publisher, bytes] | None = None
+        self._last_start_put = 0.0
+        self._prog: Progress | None = None
         self._stop = threading.Event()
         self._tmp_keys: str | None = None
         self._secrets: RunSecrets | None = None  # secure or TLS runs: removed at the end
@@ -233,6 +255,7 @@ class Supervisor:
             name = kx.parse(str(s.key_expr)).node or ""
             if s.kind == zenoh.SampleKind.PUT:
                 self.live.add(name)
+                self.lost.pop(name, None)
             else:
                 self.live.discard(name)
                 self.lost[name] = time.time()
@@ -242,7 +265,7 @@ class Supervisor:
                 doc = json.loads(s.payload.to_bytes())
             except ValueError:
                 return
-            if isinstance(doc, dict):
+            if isinstance(doc, dict) and doc.get("pid") not in self._dead_pids:
                 self.health[str(doc.get("node"))] = doc
 
         self._decls.append(self.session.liveliness().declare_subscriber(
@@ -277,8 +300,74 @@ class Supervisor:
             early = t_end is None or time.time() < t_end - END_MARGIN_S
             if code != 0 or (early and c.name != "recorder"):
                 when = "before the start" if t_end is None else "during the run"
-                raise RunFailedError(f"node {c.name} (pid {c.pid}) exited with status {code} "
-                                     f"{when}" + (f":\n{c.tail()}" if c.tail() else ""))
+                what = f"node {c.name} (pid {c.pid}) exited with status {code} {when}"
+                if t_end is not None and self._may_restart(c, t_end):
+                    self._restart(c, what)
+                    continue
+                raise RunFailedError(what + (f":\n{c.tail()}" if c.tail() else ""))
+
+    def _may_restart(self, c: Child, t_end: float) -> bool:
+        net = self.cfg.sc.cfg.network
+        return (c.name.split("-")[0] in net.restart and c.restarts < net.max_restarts
+                and time.time() < t_end - RESTART_MIN_LEFT_S)
+
+    def _restart(self, c: Child, what: str) -> None:
+        """Replace a dead or frozen node by a fresh process (see the module docstring)."""
+        doc = self.health.pop(c.name, None)
+        if doc is not None and doc.get("pid") == c.pid:
+            self.previous_health.setdefault(c.name, []).append(doc)
+        if c.pid is not None:
+            self._dead_pids.add(c.pid)
+        c.restart()
+        self.live.discard(c.name)
+        self.lost.pop(c.name, None)
+        self.rejoining[c.name] = time.monotonic() + self.cfg.live_timeout_s
+        self._say(f"{what}: restarted it as pid {c.pid} (restart {c.restarts} of "
+                  f"{self.cfg.sc.cfg.network.max_restarts})")
+
+    def _say(self, text: str) -> None:
+        """One line in the progress output (above the live table on a terminal)."""
+        t = (time.time_ns() - self.start.t0_ns) / 1e9 if self.start else None
+        line = (f"t = {t:.2f} s: " if t is not None else "") + text
+        if self._prog is not None:
+            self._prog.say(line)
+        else:
+            self.console.print(line, highlight=False)
+
+    def _check_frozen(self, end: float) -> None:
+        """A local node whose liveliness lapsed while its process runs is frozen (or cut off
+        from the router): restart it, or fail the run. A restarted node must become live
+        again within ``live_timeout_s``."""
+        assert self.start is not None
+        for c in self.children:
+            name = c.name
+            if name in self.rejoining:
+                if name in self.live:
+                    del self.rejoining[name]
+                    self._say(f"node {name} (pid {c.pid}) is live again, "
+                              f"{time.time() - c.started_at:.1f} s after its restart")
+                elif time.monotonic() > self.rejoining[name]:
+                    raise RunFailedError(f"node {name} (pid {c.pid}) was restarted but is "
+                                         f"not live after {self.cfg.live_timeout_s:g} s")
+                continue
+            lost = self.lost.get(name)
+            if lost is None or name in self.live or lost >= end - END_MARGIN_S \
+                    or not c.running():
+                continue
+            what = (f"node {name} (pid {c.pid}) is frozen or cut off: its liveliness lapsed "
+                    f"at t = {lost - self.start.t0_ns / 1e9:.2f} s while its process runs "
+                    f"(lease {self.cfg.sc.cfg.network.lease_s:g} s)")
+            if self._may_restart(c, end):
+                self._restart(c, what)
+                continue
+            raise RunFailedError(what)
+
+    def _repeat_start(self) -> None:
+        if self._start_put is not None and time.monotonic() - self._last_start_put >= \
+                START_REPEAT_S:
+            pub, payload = self._start_put
+            pub.put(payload)
+            self._last_start_put = time.monotonic()
 
     def _expected(self) -> list[str]:
         kinds = None if self.cfg.leader else self.cfg.kinds
@@ -308,11 +397,13 @@ class Supervisor:
         pub = self.session.declare_publisher(kx.control_start(cfg.run_id))
         self._decls.append(pub)
         payload = start.to_json()
+        self._start_put = (pub, payload)
         while time.time_ns() < start.t0_ns:  # repeated: a late route still gets it
             pub.put(payload)
             self._check_stop()
             self._check_children(None)
             time.sleep(0.1)
+        self._last_start_put = time.monotonic()
         return start
 
     def _await_start(self) -> StartInfo:
@@ -338,20 +429,27 @@ class Supervisor:
         workers = [c for c in self.children if c.name != "recorder"]
         remote = set(start.nodes) - {c.name for c in self.children}
         with Progress(self.console, self.cfg.run_id, self.cfg.sc.n, start.duration_s) as prog:
+            self._prog = prog
             while True:
                 self._check_stop()
                 self._check_children(end)
+                self._check_frozen(end)
+                self._repeat_start()
                 now = time.time()
                 dead = [n for n in remote if n in self.lost and self.lost[n] < end - END_MARGIN_S]
                 if dead:
                     raise RunFailedError(f"node {dead[0]} (on another host) lost its "
                                          f"liveliness at t = "
                                          f"{self.lost[dead[0]] - start.t0_ns / 1e9:.2f} s")
-                prog.update(now - start.t0_ns / 1e9, self.health)
+                prog.update(now - start.t0_ns / 1e9, self.health, self._restarts())
                 if all(c.poll() is not None for c in workers) and now >= end and (
                         not remote or now >= end + 1.0):
                     break
                 time.sleep(POLL_S * 2)
+        self._prog = None
+
+    def _restarts(self) -> dict[str, int]:
+        return {c.name: c.restarts for c in self.children if c.restarts}
 
     def _finish_recorder(self) -> None:
         """The recorder ends by itself once its backlog is written (quiet after the end);
@@ -393,12 +491,13 @@ class Supervisor:
         except InterruptedRunError:
             message, code, interrupted = "interrupted: stopping every node", 130, True
         finally:
-            pids = [c.pid for c in self.children if c.pid] + (
+            pids = [p for c in self.children for p in (*c.previous_pids, c.pid) if p] + (
                 [self.router.pid] if self.router and self.router.pid else [])
             self._shutdown()
             _restore_handlers(previous)
         return RunOutcome(code, endpoint, self.start, dict(self.health), self.recording,
-                          message, interrupted, pids)
+                          message, interrupted, pids, self._restarts(),
+                          {k: list(v) for k, v in self.previous_health.items()})
 
     def _shutdown(self) -> None:
         """Nodes first (the recorder flushes what it has), then our session, the router."""

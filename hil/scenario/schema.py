@@ -112,7 +112,15 @@ class InitCfg(Strict):
 
 
 class NetworkCfg(Strict):
-    """Conditions of the actuator hop (applied by the attacker node) and node safety."""
+    """Conditions of the actuator hop (applied by the attacker node) and node safety.
+
+    ``restart``: node kinds that ``hil run`` restarts when one of their processes dies or
+    freezes mid-run (default none: a death fails the run). Not the recorder: an MCAP file
+    cannot be reopened for appending, so a second recorder would overwrite the first's.
+    ``max_restarts`` bounds the restarts per node (a crash loop still fails the run).
+    ``lease_s``: the Zenoh lease every process announces; a frozen process loses its
+    liveliness, and so is reported, within about this long (Zenoh's default, 10 s).
+    """
 
     latency_ms: NonNeg = 0.0
     jitter_ms: NonNeg = 0.0
@@ -120,7 +128,9 @@ class NetworkCfg(Strict):
     watchdog_s: Pos = 0.5
     failsafe: Literal["hold", "zero"] = "zero"
     freshness_s: Pos = 1.0
-    restart: list[Literal["plant", "gateway", "controller", "attacker", "recorder"]] = []
+    restart: list[Literal["plant", "gateway", "controller", "attacker"]] = []
+    max_restarts: Annotated[int, Field(ge=0, le=100)] = 3
+    lease_s: Annotated[float, Field(ge=0.2, le=3600)] = 10.0
 
 
 class RecordCfg(Strict):

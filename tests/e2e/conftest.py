@@ -116,11 +116,11 @@ def start_run(tmp_path: Path) -> Iterator[Callable[..., LiveRun]]:
     subprocess.run([sys.executable, "-m", "hil.cli.main", "keys", "gen", "--agents", "5",
                     "--dir", str(keys)], check=True, capture_output=True, env=env)
 
-    def start(run_id: str, duration: float, *extra: str) -> LiveRun:
+    def start(run_id: str, duration: float, *extra: str, scenario: str = SCENARIO) -> LiveRun:
         out = tmp_path / run_id
         log = open(tmp_path / f"{run_id}.out", "w")  # noqa: SIM115 - closed with the process
         proc = subprocess.Popen(
-            [sys.executable, "-m", "hil.cli.main", "run", SCENARIO, "-o", str(out),
+            [sys.executable, "-m", "hil.cli.main", "run", scenario, "-o", str(out),
              "--duration", str(duration), "--tick-hz", str(TICK_HZ), "--run-id", run_id,
              "--keys", str(keys), *extra],
             stdout=log, stderr=subprocess.STDOUT, env=env, cwd=ROOT, start_new_session=True)
