@@ -14,7 +14,8 @@ local Verifier for measurements), so the receivers' counters must match exactly:
   its keys (measurements: by the verifier's reason), and every node counts each foreign
   start message; every command gets exactly one refusal;
 * the run ends with exit 0, every plant and controller ran every tick, plants' deadline
-  misses stay under a bound, controllers accepted exactly the gateways' events;
+  misses stay under a bound, controllers accepted exactly the gateways' events (but those
+  a controller starved by the machine's load took up after the freshness window: stale);
 * the recorder kept every bad payload byte for byte (evidence), and summary.json exists.
 
 The codec alone is fuzzed by hypothesis in tests/net/test_fuzz_codec.py; the fixes this test
@@ -272,7 +273,19 @@ def check_counts(sc, nodes: dict, plan: list[tuple[str, bytes]],
                                                      "start": starts}
         yhat = sum(_sent(plan, run_id, "yhat", j + 1) for j in sc.graph.neighbours(a - 1))
         want = {**meas[a], "malformed_yhat": yhat, "start": starts}
-        assert nodes[f"controller-{a}"]["rejected"] == want, a
+        got = dict(nodes[f"controller-{a}"]["rejected"])
+        late = got.get("stale", 0) - want["stale"]  # the gateway's own, see below
+        assert late >= 0 and {**got, "stale": want["stale"]} == want, (a, got, want)
+        check_accepted(nodes, a, late)
+
+
+def check_accepted(nodes: dict, agent: int, late: int) -> None:
+    """The controller accepted every measurement its gateway sent, except those it took
+    up more than the freshness window late: a controller starved by the machine's load
+    (seen at load average 30 on 2 cores, missing nearly every tick), not by the fuzzer."""
+    ctl, events = nodes[f"controller-{agent}"], nodes[f"gateway-{agent}"]["events"]
+    assert ctl["accepted"] + late == events > 0, (agent, ctl, events)
+    assert late == 0 or ctl["deadline_misses"] > ctl["ticks"] / 2, (agent, ctl)
 
 
 def check_valid_traffic(sc, nodes: dict) -> None:
@@ -282,7 +295,6 @@ def check_valid_traffic(sc, nodes: dict) -> None:
         plant, ctl = nodes[f"plant-{a}"], nodes[f"controller-{a}"]
         assert plant["ticks"] == ticks and ctl["ticks"] == ticks, (plant, ctl)
         assert plant["deadline_misses"] <= MISS_BOUND * ticks, plant
-        assert ctl["accepted"] == nodes[f"gateway-{a}"]["events"] > 0, a
 
 
 def check_recorded(path: Path, run_id: str, plan: list[tuple[str, bytes]]) -> None:
