@@ -31,10 +31,10 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from hil.bench.common import Row, Target, no_gc
+from hil.bench.common import Row, Target, load_average, no_gc
 from hil.bench.loops import PaceStats, PerAgentLoop, paced
 from hil.bench.scenarios import generated, scenario_table, to_toml
 from hil.sim.engine import Simulation
@@ -191,7 +191,14 @@ NET_TARGET = Target("ours", ">=", 5.0, "issue 3: case A's 5 agents held at 1 kHz
 
 @dataclass(frozen=True)
 class NetTrial:
-    """The plants' pacing in one ``hil run``, from its summary.json node health."""
+    """One ``hil run``: its pacing and every drop, from its summary.json.
+
+    Real time holds when plants and controllers each miss fewer than MISS_LIMIT of their
+    ticks and nothing was dropped: no sequence gap and nothing missing from the recording
+    (each link's ``lost`` and ``missing``: what the senders counted against what the
+    recorder got), no measurement refused as stale (a controller more than the freshness
+    window behind). Every drop is counted here and named in the row's note.
+    """
 
     n: int
     ticks: int
@@ -200,10 +207,66 @@ class NetTrial:
     controller_misses: int
     controller_ticks: int
     error: str = ""
+    #: the node with the largest share of missed ticks, and that share
+    worst: str = ""
+    worst_fraction: float = 0.0
+    #: link key -> (sequence gaps, sent but not recorded)
+    drops: tuple[tuple[str, int, int], ...] = ()
+    stale: int = 0
+    failsafe: int = 0
+    recorder_queue: int = 0
+
+    @property
+    def lost(self) -> int:
+        return sum(g + m for _, g, m in self.drops) + self.stale
+
+    @property
+    def on_time(self) -> bool:
+        return (self.ticks > 0 and self.misses / self.ticks < MISS_LIMIT
+                and self.controller_misses / max(1, self.controller_ticks) < MISS_LIMIT)
 
     @property
     def holds(self) -> bool:
-        return not self.error and self.ticks > 0 and self.misses / self.ticks < MISS_LIMIT
+        return not self.error and self.on_time and self.lost == 0
+
+    def why(self) -> str:
+        """Where a size saturates: the node that fell behind, and what was dropped."""
+        if self.error:
+            return self.error
+        parts = [f"N={self.n}: plants {self.misses} misses in {self.ticks} ticks (p99 "
+                 f"lateness {self.p99_us:.0f} us), controllers {self.controller_misses} in "
+                 f"{self.controller_ticks}"]
+        if self.worst:
+            parts.append(f"{self.worst} fell behind most ({self.worst_fraction:.1%} of its "
+                         "ticks missed)")
+        parts += [f"{key}: {g} gaps, {m} not recorded" for key, g, m in self.drops if g or m]
+        if self.stale:
+            parts.append(f"{self.stale} measurements refused as stale")
+        if self.failsafe:
+            parts.append(f"{self.failsafe} plant watchdog fail-safes")
+        if any(m for _, _, m in self.drops):
+            parts.append(f"recorder queue peaked at {self.recorder_queue}")
+        return "; ".join(parts)
+
+
+def trial_of(n: int, summary: dict) -> NetTrial:
+    """The NetTrial of a finished run's summary.json."""
+    nodes = summary["nodes"]
+    plants = [v for v in nodes.values() if v.get("kind") == "plant"]
+    ctrls = [v for v in nodes.values() if v.get("kind") == "controller"]
+    shares = {name: v["deadline_misses"] / v["ticks"] for name, v in nodes.items()
+              if v.get("ticks")}
+    worst = max(shares, key=shares.__getitem__, default="")
+    drops = tuple((key, int(st.get("lost") or 0), int(st.get("missing") or 0))
+                  for key, st in summary.get("links", {}).items())
+    return NetTrial(
+        n, sum(p["ticks"] for p in plants), sum(p["deadline_misses"] for p in plants),
+        max(float((p.get("lateness") or {}).get("p99_us") or 0.0) for p in plants),
+        sum(c["deadline_misses"] for c in ctrls), sum(c["ticks"] for c in ctrls),
+        worst=worst if shares.get(worst) else "", worst_fraction=shares.get(worst, 0.0),
+        drops=drops, stale=sum(int((c.get("rejected") or {}).get("stale", 0)) for c in ctrls),
+        failsafe=sum(int(p.get("failsafe_entries", 0)) for p in plants),
+        recorder_queue=int(nodes.get("recorder", {}).get("max_queue", 0)))
 
 
 def hil_run(n: int, tick_hz: float, seconds: float, workdir: Path) -> NetTrial:
@@ -223,20 +286,14 @@ def hil_run(n: int, tick_hz: float, seconds: float, workdir: Path) -> NetTrial:
         _, err = proc.communicate(timeout=90 + 3 * seconds)
     except subprocess.TimeoutExpired:
         _stop_group(proc)
-        return NetTrial(n, 0, 0, float("nan"), 0, 0, "hil run timed out")
+        return NetTrial(n, 0, 0, float("nan"), 0, 0, f"N={n}: hil run timed out")
     if proc.returncode != 0:
         return NetTrial(n, 0, 0, float("nan"), 0, 0,
-                        f"hil run exit {proc.returncode}: {err.strip()[-200:]}")
+                        f"N={n}: hil run exit {proc.returncode}: {err.strip()[-200:]}")
     try:
-        nodes = json.loads((out / "summary.json").read_text())["nodes"].values()
-        plants = [v for v in nodes if v.get("kind") == "plant"]
-        ctrls = [v for v in nodes if v.get("kind") == "controller"]
-        return NetTrial(n, sum(p["ticks"] for p in plants),
-                        sum(p["deadline_misses"] for p in plants),
-                        max(float(p["lateness"]["p99_us"] or 0.0) for p in plants),
-                        sum(c["deadline_misses"] for c in ctrls), sum(c["ticks"] for c in ctrls))
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        return NetTrial(n, 0, 0, float("nan"), 0, 0, f"summary.json unreadable: {exc!r}")
+        return trial_of(n, json.loads((out / "summary.json").read_text()))
+    except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError) as exc:
+        return NetTrial(n, 0, 0, float("nan"), 0, 0, f"N={n}: summary.json unreadable: {exc!r}")
 
 
 def _stop_group(proc: subprocess.Popen) -> None:
@@ -265,11 +322,19 @@ def networked_row(tick_hz: float, quick: bool, in_process: float) -> Row:
                    "3 N + 2 processes)")
     best: NetTrial | None = None
     failed: NetTrial | None = None
+    trials: list[dict[str, object]] = []
+
+    def run_one(n: int, d: str) -> NetTrial:
+        t = hil_run(n, tick_hz, NET_SECONDS, Path(d))
+        trials.append({**asdict(t), "holds": t.holds, "why": t.why(),
+                       "loadavg_1min": load_average()})
+        return t
+
     with tempfile.TemporaryDirectory(prefix="hil-bench-run-") as d:
         for n in LADDER:
-            t = hil_run(n, tick_hz, NET_SECONDS, Path(d))
+            t = run_one(n, d)
             if not t.holds and not t.error:
-                t = hil_run(n, tick_hz, NET_SECONDS, Path(d))
+                t = run_one(n, d)
             if not t.holds:
                 failed = t
                 break
@@ -278,11 +343,12 @@ def networked_row(tick_hz: float, quick: bool, in_process: float) -> Row:
     if best is not None:
         parts.append(f"at N: plants {best.misses} misses in {best.ticks} ticks, p99 "
                      f"lateness {best.p99_us:.0f} us; controllers {best.controller_misses} "
-                     f"misses in {best.controller_ticks}")
+                     f"misses in {best.controller_ticks}; nothing dropped")
     if failed is not None:
-        parts.append(failed.error or f"N={failed.n}: plants {failed.misses} misses in "
-                     f"{failed.ticks} ticks, p99 lateness {failed.p99_us:.0f} us")
-    parts.append("plants' health from summary.json")
+        parts.append(f"saturates at {failed.why()}")
+    else:
+        parts.append(f"held up to the ladder's top (N={LADDER[-1]})")
+    parts.append(f"load average {load_average():.1f}; node health and links of summary.json")
     return Row(SUITE, name, "agents", float(best.n if best else 0), in_process,
                "the same agents' core objects in 1 process", "higher", NET_TARGET,
-               "; ".join(parts))
+               "; ".join(parts), {"trials": trials})

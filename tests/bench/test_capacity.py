@@ -1,0 +1,51 @@
+"""The networked capacity search's verdict per size: real time and drops, from a summary.
+
+No run here: summary.json documents shaped as ``hil run`` writes them, so that what counts as
+holding, and what the row says when a size does not, is pinned.
+"""
+
+from __future__ import annotations
+
+from hil.bench.capacity import MISS_LIMIT, trial_of
+
+TICKS = 1500
+
+
+def _summary(n: int, misses: dict[str, int] | None = None, lost: int = 0, missing: int = 0,
+             stale: int = 0) -> dict:
+    misses = misses or {}
+    nodes: dict[str, dict] = {"recorder": {"kind": "recorder", "ticks": 0, "deadline_misses": 0,
+                                           "max_queue": 40}}
+    for a in range(1, n + 1):
+        for kind in ("plant", "controller"):
+            name = f"{kind}-{a}"
+            nodes[name] = {"kind": kind, "ticks": TICKS, "deadline_misses": misses.get(name, 0),
+                           "lateness": {"p99_us": 120.0}, "failsafe_entries": 0,
+                           "rejected": {"stale": stale} if kind == "controller" else {}}
+        nodes[f"gateway-{a}"] = {"kind": "gateway", "ticks": 0, "deadline_misses": 0}
+    links = {k: {"lost": 0, "missing": 0} for k in ("y", "meas", "u", "uc", "yhat")}
+    links["uc"] = {"lost": lost, "missing": missing}
+    return {"nodes": nodes, "links": links}
+
+
+def test_a_clean_run_holds_and_says_nothing_was_dropped() -> None:
+    t = trial_of(3, _summary(3))
+    assert t.holds and t.lost == 0 and not t.worst
+    assert (t.ticks, t.controller_ticks) == (3 * TICKS, 3 * TICKS)
+
+
+def test_the_node_that_fell_behind_is_named() -> None:
+    many = int(3 * TICKS * MISS_LIMIT) + 1  # over the limit for the three controllers
+    t = trial_of(3, _summary(3, {"controller-2": many, "plant-1": 1}))
+    assert not t.holds and t.misses == 1 and t.controller_misses == many
+    assert t.worst == "controller-2" and "controller-2 fell behind most" in t.why()
+
+
+def test_every_drop_fails_the_size_and_is_reported() -> None:
+    for kw, text in (({"lost": 2}, "uc: 2 gaps, 0 not recorded"),
+                     ({"missing": 5}, "uc: 0 gaps, 5 not recorded"),
+                     ({"stale": 1}, "measurements refused as stale")):
+        t = trial_of(2, _summary(2, **kw))
+        assert t.on_time and not t.holds and t.lost > 0, kw
+        assert text in t.why(), t.why()
+    assert "recorder queue peaked at 40" in trial_of(2, _summary(2, missing=1)).why()
