@@ -1,0 +1,229 @@
+"""Faults of a live run (issue 6, item 4): nodes killed with -9, a frozen node (SIGSTOP), a
+killed recorder. The supervisor names each (kind and pid), restarts what the scenario's
+``network.restart`` lists, the plants' watchdog acts while their actuator hop is gone, and
+the recording stays readable. Two live runs (the start of 17 processes and of the restarted
+ones dominates: 30-60 s each on the loaded 2-core machine); the fast tests need no network."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import secrets
+import signal
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from hil.net.codec import STATUS_FIELDS, Kind, encode
+from hil.nodes.base import first_tick
+from hil.nodes.pacing import Pacer
+from hil.recording.reader import read_recording
+from hil.runtime.results import merge_restarts
+from hil.scenario.errors import ScenarioError
+from hil.scenario.load import load_scenario
+from tests.e2e.conftest import SCENARIO, LiveRun, alive, hil, output_of, wait_for
+from tests.e2e.test_failures import _node_pids, _started
+from tests.e2e.test_parts import _node, _Sample
+
+LEASE_S = 2.0
+#: Detection of a frozen node may take the lease plus this (poll periods, a loaded machine).
+FREEZE_MARGIN_S = 3.0
+#: The recorder flushes once a second; allow this much more for its backlog under load.
+FLUSH_SLACK_S = 0.5
+STATUS = {f: k for k, f in enumerate(STATUS_FIELDS)}
+
+
+def _scenario(tmp: Path, **network: object) -> str:
+    """paper_case_a with extra ``[network]`` settings."""
+    lines = "".join(f"{k} = {json.dumps(v)}\n" for k, v in network.items())
+    text = Path(SCENARIO).read_text().replace("[network]", "[network]\n" + lines.rstrip(), 1)
+    path = tmp / "faults.toml"
+    path.write_text(text)
+    return str(path)
+
+
+# ----- fast: no network --------------------------------------------------------------------
+
+def test_restart_policy_defaults_and_one_line_errors(tmp_path: Path) -> None:
+    net = load_scenario(SCENARIO).cfg.network
+    assert (net.restart, net.max_restarts, net.lease_s) == ([], 3, 10.0)  # today's behaviour
+    net = load_scenario(_scenario(tmp_path, restart=["gateway"], lease_s=1.5)).cfg.network
+    assert (net.restart, net.lease_s) == (["gateway"], 1.5)
+    for bad, field in (({"restart": ["recorder"]}, "network.restart"),
+                       ({"lease_s": 0.01}, "network.lease_s"),
+                       ({"max_restarts": -1}, "network.max_restarts")):
+        with pytest.raises(ScenarioError) as e:
+            load_scenario(_scenario(tmp_path, **bad))
+        assert field in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_node_started_after_t0_continues_the_tick_index() -> None:
+    pacer = Pacer(t0_ns=1_000_000_000, period_ns=4_000_000, phase=0.5)
+    assert first_tick(pacer, 0) == 0  # a normal start, before t0
+    assert first_tick(pacer, pacer.deadline(0)) == 0
+    assert first_tick(pacer, pacer.deadline(750) + 1) == 751  # joined mid-run: next tick due
+    assert first_tick(pacer, pacer.deadline(750)) == 750
+
+
+def test_a_restarted_gateway_is_accepted_and_a_rejoining_controller_gets_a_fresh_ybar(
+        tmp_path: Path) -> None:
+    from hil.net.auth import Verifier
+    from hil.net.keys import load_key
+
+    sc = load_scenario(SCENARIO)
+    first_gw = _node("gateway", sc, tmp_path)  # makes the keys
+    verifier = Verifier(load_key(tmp_path / "keys", 1), "r", 1, 5.0)
+
+    def feed(gw, ks: range, value: Callable[[int], float]) -> list[bytes]:
+        sent: list[bytes] = []
+        gw.pub_meas = type("P", (), {"put": lambda _self, b: sent.append(b)})()
+        for k in ks:
+            gw._on_y(_Sample(encode(Kind.Y, 1, k, time.time_ns(), k / 250, [value(k)])))
+        return sent
+
+    first = feed(first_gw, range(200), lambda k: 10.0 * np.sin(k / 7))
+    assert len(first) > 5
+    assert all(verifier.check(m)[1] == "ok" for m in first)
+    # a fresh process (the restart) sees the plant's later ticks: every event is accepted
+    gw = _node("gateway", sc, tmp_path)
+    again = feed(gw, range(230, 330), lambda k: 10.0 * np.sin(k / 7))
+    assert again and all(verifier.check(m)[1] == "ok" for m in again)
+    # steady output: no event, until the controller's token appears (it restarted)
+    assert len(feed(gw, range(330, 400), lambda k: 0.0)) <= 1  # the jump to 0, then quiet
+    gw._on_controller(type("S", (), {"kind": zenoh.SampleKind.PUT})())
+    resynced = feed(gw, range(400, 402), lambda k: 0.0)
+    assert len(resynced) == 1 and verifier.check(resynced[0])[1] == "ok"
+    assert gw.health()["resyncs"] == 1
+
+
+def test_counters_add_up_across_restarts() -> None:
+    old = {"pid": 1, "ticks": 500, "msgs_in": 10, "sent": {"u": 500}, "rejected": {"stale": 1},
+           "mode": 0, "armed": True}
+    new = {"pid": 2, "ticks": 300, "msgs_in": 4, "sent": {"u": 290, "yhat": 290},
+           "rejected": {}, "mode": 1, "armed": False}
+    doc = merge_restarts(new, [old])
+    assert (doc["ticks"], doc["msgs_in"], doc["pid"], doc["mode"], doc["armed"]) == \
+        (800, 14, 2, 1, False)
+    assert doc["sent"] == {"u": 790, "yhat": 290} and doc["rejected"] == {"stale": 1}
+
+
+# ----- live ----------------------------------------------------------------------------------
+
+def _wait_output(run: LiveRun, pattern: str, timeout: float) -> re.Match:
+    return wait_for(lambda: re.search(pattern, output_of(run.out.parent, run.run_id)),
+                    timeout, f"{pattern!r} in the output of hil run", step=0.05)
+
+
+def _status(rec, agent: int, after_ns: int) -> np.ndarray:
+    s = rec.series[f"agent/{agent}/status"]
+    keep = s.log_time > after_ns
+    return s.values[keep], s.seq[keep], s.seq[~keep]
+
+
+@pytest.mark.net
+def test_killed_and_frozen_nodes_are_named_restarted_and_plants_fail_safe(
+        start_run: Callable[..., LiveRun]) -> None:
+    """kill -9 of a controller, a gateway and the attacker, SIGSTOP of another gateway.
+
+    A restarted process needs seconds to come up on a loaded machine (imports, compiled
+    kernels: 2-20 s measured), so the run is long and the test ends it (SIGTERM) once every
+    restarted node is live again and has run a few seconds: adaptive, not a fixed sleep.
+    """
+    sc = _scenario(start_run.tmp, restart=["controller", "gateway", "attacker"],
+                   lease_s=LEASE_S)
+    run = start_run(f"flt{secrets.token_hex(2)}", 90.0, "--no-attack", "--no-defense",
+                    scenario=sc)
+    frozen = None
+    try:
+        _started(run)
+        time.sleep(2.0)  # detectors armed (about 1.5 s at 250 Hz)
+        pids = _node_pids(run)
+        kill_ns = time.time_ns()
+        for name in ("controller-3", "gateway-2", "attacker"):
+            os.kill(pids[name], signal.SIGKILL)
+        frozen = pids["gateway-1"]
+        os.kill(frozen, signal.SIGSTOP)
+        t_stop = time.monotonic()
+        _wait_output(run, rf"node gateway-1 \(pid {frozen}\) is frozen", LEASE_S + 30)
+        detected_s = time.monotonic() - t_stop
+        for name in ("controller-3", "gateway-2", "attacker"):
+            _wait_output(run, rf"node {name} \(pid {pids[name]}\) exited with status -9 during "
+                              r"the run: restarted it as pid \d+", 30)
+        for name in ("controller-3", "gateway-2", "attacker", "gateway-1"):
+            _wait_output(run, rf"node {name} \(pid \d+\) is live again", 75)
+        live_ns = time.time_ns()
+        run.snapshot_pids()
+        time.sleep(4.0)  # the restarted controller gets a measurement and re-arms
+        run.proc.send_signal(signal.SIGTERM)
+        assert run.wait(60) == 130
+    finally:
+        if frozen is not None and alive(frozen):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(frozen, signal.SIGCONT)
+                os.kill(frozen, signal.SIGKILL)
+    out = output_of(start_run.tmp, run.run_id)
+    print(f"frozen gateway reported {detected_s:.2f} s after SIGSTOP (lease {LEASE_S:g} s)")
+    assert detected_s <= LEASE_S + FREEZE_MARGIN_S, detected_s
+    assert "restarts: " in out
+    time.sleep(0.5)
+    assert [p for p in run.pids if alive(p)] == []
+    summary = json.loads((run.out / "summary.json").read_text())
+    assert summary["restarts"] == {"attacker": 1, "controller-3": 1, "gateway-1": 1,
+                                   "gateway-2": 1}
+    nodes = summary["nodes"]
+    assert nodes["controller-3"]["restarts"] == 1 and "restarts" not in nodes["plant-1"]
+    # the plants kept pacing without the actuator hop, and their watchdog acted
+    for i in range(1, 6):
+        assert nodes[f"plant-{i}"]["failsafe_entries"] >= 1, nodes[f"plant-{i}"]
+    rec = read_recording(run.out / "run.mcap")
+    for i in range(1, 6):  # u^c reached every plant again after the attacker's restart
+        assert np.sum(rec.series[f"agent/{i}/uc"].log_time > live_ns) > 0, i
+        assert np.sum(rec.series[f"agent/{i}/y"].log_time > live_ns) > 250, i  # paced on
+    # the restarted gateway's measurements were accepted again (its sequence went on)
+    st2, _, _ = _status(rec, 2, kill_ns)
+    meas2 = rec.series["agent/2/meas"]
+    new = meas2.log_time > kill_ns + round(0.5e9)  # the killed gateway's were in flight
+    assert np.any(new) and meas2.seq[new].min() > meas2.seq[~new].max()
+    assert st2[-1, STATUS["rejected_replay"]] == 0
+    assert st2[-1, STATUS["accepted"]] >= len(meas2) - 1  # only the last may be in flight
+    # the restarted controller: a fresh detector, disarmed, that re-arms before it may flag
+    st3, seq_after, seq_before = _status(rec, 3, kill_ns)
+    armed, detected = st3[:, STATUS["armed"]], st3[:, STATUS["detected"]]
+    assert seq_after.min() > seq_before.max()  # its sequence continues (tick index)
+    assert armed[0] == 0 and armed[-1] == 1, armed
+    assert not np.any(detected[armed == 0])
+    r = hil("report", str(run.out / "run.mcap"), "-o", str(run.out / "report"), env=run.env,
+            timeout=180)
+    assert r.returncode == 0 and "read " in r.stdout, r.stdout + r.stderr
+
+
+@pytest.mark.net
+def test_a_killed_recorder_leaves_a_readable_file(start_run: Callable[..., LiveRun]) -> None:
+    run = start_run(f"rec{secrets.token_hex(2)}", 20.0, "--no-attack", "--no-defense")
+    _started(run)
+    time.sleep(3.0)
+    victim = _node_pids(run)["recorder"]
+    os.kill(victim, signal.SIGKILL)
+    kill_ns = time.time_ns()
+    assert run.wait(90) == 1
+    out = output_of(start_run.tmp, run.run_id)
+    assert f"node recorder (pid {victim}) exited with status -9" in out, out
+    time.sleep(0.5)
+    assert [p for p in run.pids if alive(p)] == []
+    rec = read_recording(run.out / "run.mcap")
+    last_ns = max(int(s.log_time.max()) for s in rec.series.values() if len(s))
+    lost_s = (kill_ns - last_ns) / 1e9
+    print(f"recorder killed: {rec.messages} messages recovered, the last {lost_s:.2f} s lost")
+    assert rec.truncated and lost_s <= 1.0 + FLUSH_SLACK_S
+    r = hil("report", str(run.out / "run.mcap"), "-o", str(run.out / "report"), "--json",
+            env=run.env, timeout=180)
+    assert r.returncode == 0, r.stderr
+    facts = json.loads(r.stdout)["recording"]
+    assert facts["truncated"] is True and facts["messages"] > 0
+    assert facts["recovered_span_s"] >= 2.0
