@@ -45,6 +45,7 @@ from hil.net.keys import load_key
 from hil.net.session import make_config
 from hil.nodes.protocol import load_for_run
 from hil.recording.reader import read_recording
+from hil.runtime.plan import plan as node_plan
 from tests.e2e.conftest import SCENARIO, TICK_HZ, LiveRun, output_of, wait_for
 
 pytestmark = pytest.mark.net
@@ -290,6 +291,7 @@ def check_accepted(nodes: dict, agent: int, late: int) -> None:
 
 def check_valid_traffic(sc, nodes: dict) -> None:
     """The run's own traffic went on as without the fuzzer."""
+    assert set(nodes) == {s.name for s in node_plan(sc.n)}  # every node's final health arrived
     ticks = sc.ticks(DURATION)
     for a in range(1, sc.n + 1):
         plant, ctl = nodes[f"plant-{a}"], nodes[f"controller-{a}"]
