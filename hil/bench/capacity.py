@@ -1,10 +1,14 @@
 """The capacity suite: the largest N that holds real time at 500 Hz and 1 kHz, < 0.1% misses.
 
 Two measurements. The networked one runs ``hil run`` (when it exists) on generated
-scenarios of 1, 2, 3, 4, 6, ... agents for a few seconds each and reads the plants' ticks,
-deadline misses and lateness from the run's summary.json (node health); it stops at the
-first size whose plants miss 0.1% of their ticks (twice: one retry), and is skipped with
---quick. The in-process one steps N agents' core objects in one process at absolute
+scenarios of 1, 2, 3, 4, 6, ... agents for a few seconds each and reads, from the run's
+summary.json, the plants' and controllers' ticks, deadline misses and lateness (node
+health) and every drop: sequence gaps and messages the recorder did not get per link
+(senders' counts against the recording), measurements refused as stale. A size holds when
+both kinds miss fewer than the limit and nothing was dropped; two limits, 0.1% and 1% (see
+networked_rows), each row naming where it saturates and why (the node that fell behind
+most, each drop). It stops at the first size failing 1% (after one retry), and is skipped
+with --quick. The in-process one steps N agents' core objects in one process at absolute
 deadlines, paced by the plant node's Pacer (hil.nodes.pacing, when present):
 
 * ``per-agent objects``: hil.bench.loops.PerAgentLoop, N single-agent plants, gateways'
@@ -42,6 +46,8 @@ from hil.sim.engine import Simulation
 SUITE = "capacity"
 RATES = (500.0, 1000.0)
 MISS_LIMIT = 1e-3
+#: The networked runs' second, soft real-time limit (see networked_rows).
+SOFT_MISS_LIMIT = 1e-2
 MIN_N = 1
 Step = Callable[[int], None]
 
@@ -178,7 +184,7 @@ def run(quick: bool) -> list[Row]:
                             float(guess), "unpaced estimate (period / hot cost)", "higher",
                             None, _note(st, fail_n, fail) + at_cap))
         per_agent = next(r for r in rows[::-1] if "per-agent" in r.case)
-        rows.append(networked_row(rate, quick, per_agent.ours))
+        rows += networked_rows(rate, quick, per_agent.ours)
     return rows
 
 
@@ -221,13 +227,21 @@ class NetTrial:
         return sum(g + m for _, g, m in self.drops) + self.stale
 
     @property
-    def on_time(self) -> bool:
-        return (self.ticks > 0 and self.misses / self.ticks < MISS_LIMIT
-                and self.controller_misses / max(1, self.controller_ticks) < MISS_LIMIT)
+    def miss_fraction(self) -> float:
+        """The larger of the plants' and the controllers' shares of missed ticks."""
+        if not self.ticks:
+            return 1.0
+        return max(self.misses / self.ticks, self.controller_misses / max(1, self.controller_ticks))
+
+    def on_time(self, limit: float = MISS_LIMIT) -> bool:
+        return self.miss_fraction < limit
+
+    def holds_at(self, limit: float) -> bool:
+        return not self.error and self.on_time(limit) and self.lost == 0
 
     @property
     def holds(self) -> bool:
-        return not self.error and self.on_time and self.lost == 0
+        return self.holds_at(MISS_LIMIT)
 
     def why(self) -> str:
         """Where a size saturates: the node that fell behind, and what was dropped."""
@@ -310,45 +324,64 @@ def _stop_group(proc: subprocess.Popen) -> None:
             continue
 
 
-def networked_row(tick_hz: float, quick: bool, in_process: float) -> Row:
-    """Largest N of the ladder whose plants hold in ``hil run`` (a failure is tried twice)."""
-    name = f"{tick_hz:g} Hz, networked (hil run)"
-    if importlib.util.find_spec("hil.cli.run") is None:
-        return Row(SUITE, name, "agents", float("nan"), None, "", "higher", NET_TARGET,
-                   "TODO: hil run does not exist yet; not measured")
-    if quick:
-        return Row(SUITE, name, "agents", float("nan"), None, "", "higher", NET_TARGET,
-                   f"not run with --quick (each size is a {NET_SECONDS:g} s hil run of "
-                   "3 N + 2 processes)")
-    best: NetTrial | None = None
-    failed: NetTrial | None = None
-    trials: list[dict[str, object]] = []
-
-    def run_one(n: int, d: str) -> NetTrial:
-        t = hil_run(n, tick_hz, NET_SECONDS, Path(d))
-        trials.append({**asdict(t), "holds": t.holds, "why": t.why(),
-                       "loadavg_1min": load_average()})
-        return t
-
+def ladder(tick_hz: float, seconds: float) -> list[NetTrial]:
+    """One ``hil run`` per size of LADDER, up to the first that misses SOFT_MISS_LIMIT or
+    drops anything (a failing size is run a second time, the better run kept: one burst
+    of another process's work on a shared machine must not end the search)."""
+    trials: list[NetTrial] = []
     with tempfile.TemporaryDirectory(prefix="hil-bench-run-") as d:
         for n in LADDER:
-            t = run_one(n, d)
+            t = hil_run(n, tick_hz, seconds, Path(d))
             if not t.holds and not t.error:
-                t = run_one(n, d)
-            if not t.holds:
-                failed = t
+                again = hil_run(n, tick_hz, seconds, Path(d))
+                t = min((t, again), key=lambda x: (x.lost, x.miss_fraction))
+            trials.append(t)
+            if not t.holds_at(SOFT_MISS_LIMIT):
                 break
-            best = t
-    parts = []
-    if best is not None:
-        parts.append(f"at N: plants {best.misses} misses in {best.ticks} ticks, p99 "
-                     f"lateness {best.p99_us:.0f} us; controllers {best.controller_misses} "
-                     f"misses in {best.controller_ticks}; nothing dropped")
-    if failed is not None:
-        parts.append(f"saturates at {failed.why()}")
-    else:
-        parts.append(f"held up to the ladder's top (N={LADDER[-1]})")
-    parts.append(f"load average {load_average():.1f}; node health and links of summary.json")
-    return Row(SUITE, name, "agents", float(best.n if best else 0), in_process,
-               "the same agents' core objects in 1 process", "higher", NET_TARGET,
-               "; ".join(parts), {"trials": trials})
+    return trials
+
+
+def largest(trials: list[NetTrial], limit: float) -> tuple[NetTrial | None, NetTrial | None]:
+    """(largest size holding ``limit`` below the first that does not, that first one)."""
+    best = None
+    for t in trials:
+        if not t.holds_at(limit):
+            return best, t
+        best = t
+    return best, None
+
+
+def networked_rows(tick_hz: float, quick: bool, in_process: float) -> list[Row]:
+    """Largest N of the ladder whose plants and controllers hold in ``hil run``, at the
+    strict limit (MISS_LIMIT, the in-process rows' criterion) and at SOFT_MISS_LIMIT: on
+    the 2-core development machine a single agent's 5 processes already miss about 0.1-0.2%
+    of their ticks (occasional wake-ups more than a period late), the machine's floor, so
+    the strict answer alone says nothing about how the runtime scales."""
+    names = [f"{tick_hz:g} Hz, networked (hil run), < {100 * lim:g}% missed"
+             for lim in (MISS_LIMIT, SOFT_MISS_LIMIT)]
+    if importlib.util.find_spec("hil.cli.run") is None or quick:
+        why = ("TODO: hil run does not exist yet; not measured" if not quick else
+               f"not run with --quick (each size is a {NET_SECONDS:g} s hil run of "
+               "3 N + 2 processes)")
+        return [Row(SUITE, name, "agents", float("nan"), None, "", "higher", NET_TARGET, why)
+                for name in names]
+    trials = ladder(tick_hz, NET_SECONDS)
+    load = load_average()
+    extra = {"trials": [{**asdict(t), "holds": t.holds, "holds_soft": t.holds_at(SOFT_MISS_LIMIT),
+                         "why": t.why()} for t in trials], "loadavg_1min": load}
+    rows = []
+    for name, limit in zip(names, (MISS_LIMIT, SOFT_MISS_LIMIT), strict=True):
+        best, failed = largest(trials, limit)
+        parts = []
+        if best is not None:
+            parts.append(f"at N: plants {best.misses} misses in {best.ticks} ticks, p99 "
+                         f"lateness {best.p99_us:.0f} us; controllers "
+                         f"{best.controller_misses} misses in {best.controller_ticks}; "
+                         "nothing dropped")
+        parts.append(f"saturates at {failed.why()}" if failed is not None
+                     else f"held up to the ladder's top (N={trials[-1].n})")
+        parts.append(f"load average {load:.1f}; node health and links of summary.json")
+        rows.append(Row(SUITE, name, "agents", float(best.n if best else 0), in_process,
+                        "the same agents' core objects in 1 process", "higher", NET_TARGET,
+                        "; ".join(parts), extra))
+    return rows

@@ -6,7 +6,7 @@ holding, and what the row says when a size does not, is pinned.
 
 from __future__ import annotations
 
-from hil.bench.capacity import MISS_LIMIT, trial_of
+from hil.bench.capacity import MISS_LIMIT, SOFT_MISS_LIMIT, largest, trial_of
 
 TICKS = 1500
 
@@ -46,6 +46,19 @@ def test_every_drop_fails_the_size_and_is_reported() -> None:
                      ({"missing": 5}, "uc: 0 gaps, 5 not recorded"),
                      ({"stale": 1}, "measurements refused as stale")):
         t = trial_of(2, _summary(2, **kw))
-        assert t.on_time and not t.holds and t.lost > 0, kw
+        assert t.on_time() and not t.holds and t.lost > 0, kw
         assert text in t.why(), t.why()
     assert "recorder queue peaked at 40" in trial_of(2, _summary(2, missing=1)).why()
+
+
+def test_strict_and_soft_limits_give_their_own_largest_size() -> None:
+    """0.5% missed by N=2's plants fails the strict limit but not the soft one."""
+    some = int(2 * TICKS * 0.005)
+    trials = [trial_of(1, _summary(1)), trial_of(2, _summary(2, {"plant-1": some})),
+              trial_of(3, _summary(3, {"plant-2": TICKS // 2}))]
+    assert trials[1].holds_at(SOFT_MISS_LIMIT) and not trials[1].holds
+    best, failed = largest(trials, MISS_LIMIT)
+    assert (best.n, failed.n) == (1, 2)
+    best, failed = largest(trials, SOFT_MISS_LIMIT)
+    assert (best.n, failed.n) == (2, 3) and "plant-2 fell behind most" in failed.why()
+    assert largest(trials[:1], MISS_LIMIT) == (trials[0], None)
