@@ -213,9 +213,13 @@ class NetTrial:
     controller_misses: int
     controller_ticks: int
     error: str = ""
-    #: the node with the largest share of missed ticks, and that share
+    #: the node with the largest share of missed ticks, that share, and its tick's work
+    #: and lateness p99 (us): work near the period is CPU-bound, lateness alone is wake-ups
     worst: str = ""
     worst_fraction: float = 0.0
+    worst_work_p99_us: float = 0.0
+    worst_late_p99_us: float = 0.0
+    period_us: float = 0.0
     #: link key -> (sequence gaps, sent but not recorded)
     drops: tuple[tuple[str, int, int], ...] = ()
     stale: int = 0
@@ -252,7 +256,9 @@ class NetTrial:
                  f"{self.controller_ticks}"]
         if self.worst:
             parts.append(f"{self.worst} fell behind most ({self.worst_fraction:.1%} of its "
-                         "ticks missed)")
+                         f"ticks missed; its tick's work p99 {self.worst_work_p99_us:.0f} us, "
+                         f"lateness p99 {self.worst_late_p99_us:.0f} us, period "
+                         f"{self.period_us:.0f} us)")
         parts += [f"{key}: {g} gaps, {m} not recorded" for key, g, m in self.drops if g or m]
         if self.stale:
             parts.append(f"{self.stale} measurements refused as stale")
@@ -261,6 +267,10 @@ class NetTrial:
         if any(m for _, _, m in self.drops):
             parts.append(f"recorder queue peaked at {self.recorder_queue}")
         return "; ".join(parts)
+
+
+def _p99(doc: dict, what: str) -> float:
+    return float((doc.get(what) or {}).get("p99_us") or 0.0)
 
 
 def trial_of(n: int, summary: dict) -> NetTrial:
@@ -275,9 +285,12 @@ def trial_of(n: int, summary: dict) -> NetTrial:
                   for key, st in summary.get("links", {}).items())
     return NetTrial(
         n, sum(p["ticks"] for p in plants), sum(p["deadline_misses"] for p in plants),
-        max(float((p.get("lateness") or {}).get("p99_us") or 0.0) for p in plants),
+        max(_p99(p, "lateness") for p in plants),
         sum(c["deadline_misses"] for c in ctrls), sum(c["ticks"] for c in ctrls),
         worst=worst if shares.get(worst) else "", worst_fraction=shares.get(worst, 0.0),
+        worst_work_p99_us=_p99(nodes.get(worst, {}), "work"),
+        worst_late_p99_us=_p99(nodes.get(worst, {}), "lateness"),
+        period_us=1e6 / float(summary.get("tick_hz") or 1e6),
         drops=drops, stale=sum(int((c.get("rejected") or {}).get("stale", 0)) for c in ctrls),
         failsafe=sum(int(p.get("failsafe_entries", 0)) for p in plants),
         recorder_queue=int(nodes.get("recorder", {}).get("max_queue", 0)))
