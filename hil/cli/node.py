@@ -47,6 +47,8 @@ from hil.nodes.protocol import KINDS
 @click.option("--spin-us", type=float, default=None,
               help="Paced nodes: busy-wait this long before each deadline (default: plant "
                    "60, controller 0).")
+@click.option("--realtime", is_flag=True,
+              help="Paced nodes: pace under SCHED_FIFO (needs CAP_SYS_NICE) instead of spinning.")
 @click.option("--credentials", type=click.Path(dir_okay=False), default=None,
               help="user:password file of this node (secure runs; the router's ACL).")
 @click.option("--tls-ca", type=click.Path(dir_okay=False), default=None,
@@ -54,8 +56,8 @@ from hil.nodes.protocol import KINDS
 def node(kind: str, scenario: str, run_id: str, agent: int | None, connect: tuple[str, ...],
          listen: tuple[str, ...], keys: str | None, out: str | None, no_attack: bool,
          no_defense: bool, start_timeout: float, tick_hz: float | None,
-         mode: str, lowlatency: bool, spin_us: float | None, credentials: str | None,
-         tls_ca: str | None) -> None:
+         mode: str, lowlatency: bool, spin_us: float | None, realtime: bool,
+         credentials: str | None, tls_ca: str | None) -> None:
     """Run one node process of a networked run until the run's end or SIGTERM."""
     from hil.net.keyexpr import check_run_id
     from hil.nodes import node_class
@@ -70,7 +72,7 @@ def node(kind: str, scenario: str, run_id: str, agent: int | None, connect: tupl
     sc.designs  # noqa: B018 - design (from the disk cache) before the session opens
     args = NodeArgs(kind, scenario, run_id, agent, connect, listen, keys, out,
                     attack=not no_attack, defense=not no_defense, start_timeout_s=start_timeout,
-                    spin_us=spin_us, lowlatency=lowlatency, mode=mode,
+                    spin_us=spin_us, realtime=realtime, lowlatency=lowlatency, mode=mode,
                     credentials=credentials, tls_ca=tls_ca)
     sys.exit(node_class(kind)(args, sc).run())
 

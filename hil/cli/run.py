@@ -56,6 +56,9 @@ def default_run_id() -> str:
               help="Run at this tick rate instead of the scenario's tick_hz.")
 @click.option("--spin-us", type=float, default=None,
               help="Plants busy-wait this long before each tick (default 60).")
+@click.option("--realtime/--no-realtime", default=False, show_default=True,
+              help="Plants and controllers pace under SCHED_FIFO (needs CAP_SYS_NICE), so that "
+                   "they keep time while the machine is busy; without it plants spin.")
 @click.option("--mode", type=click.Choice(["peer", "client"]), default=None,
               help="Nodes as Zenoh peers (direct links) or clients (every message via the "
                    "router). Default: peer; client with --secure or --tls.")
@@ -72,8 +75,8 @@ def default_run_id() -> str:
 def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
         no_defense: bool, run_id: str | None, listen: str | None, connect: tuple[str, ...],
         only: str | None, keys: str | None, lead: float, tick_hz: float | None,
-        spin_us: float | None, mode: str | None, secure: bool, tls_dir: str | None,
-        lowlatency: bool) -> None:
+        spin_us: float | None, realtime: bool, mode: str | None, secure: bool,
+        tls_dir: str | None, lowlatency: bool) -> None:
     """Run SCENARIO as separate processes over Zenoh; write DIR/run.mcap and summary.json."""
     from hil.runtime.plan import parse_only
     from hil.runtime.results import link_table, summarise, timing_table
@@ -96,7 +99,8 @@ def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
     out.mkdir(parents=True, exist_ok=True)
     cfg = RunConfig(sc, out, duration or sc.duration, rid, kinds, attack=not no_attack,
                     defense=not no_defense, listen=listen, connect=connect, keys=keys,
-                    lead_s=lead, tick_hz=tick_hz, spin_us=spin_us, lowlatency=lowlatency,
+                    lead_s=lead, tick_hz=tick_hz, spin_us=spin_us, realtime=realtime,
+                    lowlatency=lowlatency,
                     mode=mode, secure=secure, tls=tls_dir)
     con = console()
     con.print(f"[bold]{sc.name}[/]: run {rid}, {sc.n} agents, {cfg.duration:g} s at "

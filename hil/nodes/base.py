@@ -28,6 +28,7 @@ pure relays whose whole job is a few microseconds of work per message, do it in 
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import signal
@@ -48,7 +49,7 @@ from hil.net import keyexpr as kx
 from hil.net.acl import CredentialsError, read_user_file
 from hil.net.keys import KeyFileError, KeyFilePermissionWarning, load_key
 from hil.net.session import Security, make_config
-from hil.nodes.pacing import Pacer, set_timer_slack
+from hil.nodes.pacing import Pacer, realtime, set_timer_slack
 from hil.nodes.protocol import StartInfo, node_name, scenario_digest
 from hil.nodes.stats import NodeStats
 from hil.scenario.load import Scenario
@@ -78,6 +79,8 @@ class NodeArgs:
     defense: bool = True
     start_timeout_s: float = 120.0
     spin_us: float | None = None
+    #: Paced nodes' pacing thread under SCHED_FIFO (hil.nodes.pacing.realtime).
+    realtime: bool = False
     lowlatency: bool = False
     mode: str = "peer"
     #: ``user:password`` file of this node (secure runs: hil.net.acl).
@@ -121,6 +124,8 @@ class Node:
     phase: ClassVar[float] = 0.0
     #: Busy-wait this long before each deadline (see hil.nodes.pacing).
     spin_us: ClassVar[float] = 0.0
+    #: SCHED_FIFO priority of the pacing thread with ``--realtime`` (plants above controllers).
+    rt_priority: ClassVar[int] = 10
     #: An event-driven node keeps serving this long after the run's end (trailing messages).
     linger_s: ClassVar[float] = 0.2
 
@@ -145,6 +150,7 @@ class Node:
         self._start_payload = b""
         self._callback_errors = 0
         self._health_seq = 0
+        self.rt_active = False  # the pacing thread got SCHED_FIFO
         self._cpu0 = 0.0  # process CPU time at the start message (health: CPU of the run)
 
     # ----- helpers for subclasses -------------------------------------------------------
@@ -246,6 +252,7 @@ class Node:
                                   "agent": self.agent or None, "seq": self._health_seq,
                                   "t_send_ns": now, "t": t, "final": final,
                                   "cpu_s": time.process_time() - self._cpu0,
+                                  "realtime": self.rt_active,
                                   **self.stats.as_dict(), **self.health()}
         self._health_seq += 1
         if self._callback_errors:
@@ -299,6 +306,14 @@ class Node:
         sc = self.sc
         period = round(1e9 / sc.cfg.tick_hz)
         spin = self.spin_us if self.args.spin_us is None else self.args.spin_us
+        if self.args.realtime:
+            why = realtime(self.rt_priority)
+            self.rt_active = why is None
+            if why is None and self.args.spin_us is None:
+                spin = 0.0  # woken ahead of normal threads: no need to spin
+            how = (f"under SCHED_FIFO {self.rt_priority}" if why is None
+                   else f"as a normal thread: {why}")
+            print(f"{self.name}: pacing {how}", flush=True)
         pacer = Pacer(start.t0_ns, period, self.phase, round(spin * 1e3))
         stop = self.stop.is_set
         for k in range(first_tick(pacer, time.time_ns()), sc.ticks(start.duration_s)):
@@ -370,6 +385,7 @@ class Node:
             start = self._wait_start()
             if start is None:
                 return 0
+            quiet_gc()
             self._cpu0 = time.process_time()
             self.started(start)
             beat = threading.Thread(target=self._health_loop, args=(health_pub,),
@@ -388,6 +404,22 @@ class Node:
                     health_pub.put(json.dumps(self.health_doc(final=True)).encode())
                 self._decls.clear()
                 self.session.close()
+
+
+def quiet_gc() -> None:
+    """Keep Python's cyclic garbage collector off the tick path.
+
+    A node holds a few hundred thousand long-lived objects (numpy, scipy, numba, zenoh,
+    the scenario) and allocates small ones every tick and message; each collection of the
+    oldest generation walks all of them. Profiled at 1 kHz, collections were 30-90% of the
+    CPU time of plants, controllers and the attacker. Everything alive before the run is
+    moved out of the collector's sight (``gc.freeze``), and young collections happen ten
+    times less often; the loops create no reference cycles, so nothing piles up.
+    """
+    gc.collect()
+    gc.freeze()
+    _, g1, g2 = gc.get_threshold()
+    gc.set_threshold(7000, g1, g2)
 
 
 def first_tick(pacer: Pacer, now_ns: int) -> int:

@@ -66,6 +66,7 @@ def status_vector(step: ControlStep, counts: dict[str, int]) -> Array:
 class ControllerNode(Node):
     kind = "controller"
     paced = True
+    rt_priority = 20
     phase = 0.5
 
     def __init__(self, args: NodeArgs, sc: Scenario) -> None:

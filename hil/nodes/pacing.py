@@ -12,12 +12,14 @@ How the wait is done, measured on the 2-core development VM (3000 ticks at 1 kHz
 * sleeping until ``spin`` before the deadline and busy-waiting the rest brings the median
   under 1 us. A spin costs CPU (``spin / period`` of a core per paced process), and ten
   paced processes share two cores, so plants spin a short tail (default 60 us, enough to
-  cover the wake-up latency) and controllers, whose tick has a phase margin anyway, do not.
+  cover the wake-up latency) and controllers, whose tick has a phase margin anyway, do not;
+* ``--realtime`` (``realtime``): the pacing thread runs under SCHED_FIFO and does not spin.
 """
 
 from __future__ import annotations
 
 import ctypes
+import os
 import time
 from collections.abc import Callable
 
@@ -35,6 +37,24 @@ def set_timer_slack(ns: int = 1) -> bool:
         return libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0
     except (OSError, AttributeError):
         return False
+
+
+def realtime(priority: int) -> str | None:
+    """Put the calling thread under SCHED_FIFO at ``priority`` (1-99); None, or why not.
+
+    A real-time thread is woken at its deadline ahead of every normal thread, so a paced
+    tick keeps time on a loaded machine without spinning. Only the pacing thread is moved:
+    Zenoh's threads and the receive callbacks stay normal, and the kernel's real-time
+    throttling (``sched_rt_runtime_us``, 95% by default) keeps the machine usable even if a
+    tick overran. Needs CAP_SYS_NICE (root, or ``cap_add: [SYS_NICE]`` in a container).
+    """
+    if not hasattr(os, "sched_setscheduler"):
+        return "SCHED_FIFO is not available on this platform"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, ValueError) as exc:
+        return f"SCHED_FIFO refused ({exc.strerror or exc}); needs CAP_SYS_NICE"
+    return None
 
 
 class Pacer:

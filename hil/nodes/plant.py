@@ -41,6 +41,7 @@ class PlantNode(Node):
     kind = "plant"
     paced = True
     spin_us = 60.0
+    rt_priority = 30
 
     def __init__(self, args: NodeArgs, sc: Scenario) -> None:
         super().__init__(args, sc)

@@ -74,6 +74,8 @@ class NodeCommand:
     secrets: str | None = None
     #: The CA certificate of a TLS router.
     tls_ca: str | None = None
+    #: Paced nodes (plants, controllers) pace under SCHED_FIFO.
+    realtime: bool = False
 
     def argv(self, spec: NodeSpec) -> list[str]:
         a = [sys.executable, "-m", "hil.cli.node", spec.kind, "--scenario", self.scenario,
@@ -90,6 +92,8 @@ class NodeCommand:
             a += ["--credentials", str(RunSecrets(Path(self.secrets)).user_file(spec.name))]
         if self.tls_ca:
             a += ["--tls-ca", self.tls_ca]
+        if self.realtime and spec.kind in ("plant", "controller"):
+            a.append("--realtime")
         if spec.kind == "plant" and self.spin_us is not None:
             a += ["--spin-us", repr(self.spin_us)]
         if spec.kind in ("gateway", "controller") and self.keys:

@@ -94,6 +94,7 @@ class RunConfig:
     live_timeout_s: float = 90.0
     tick_hz: float | None = None
     spin_us: float | None = None
+    realtime: bool = False
     lowlatency: bool = False
     mode: str = "peer"
     #: Authenticate every process and enforce the ACL of hil.net.acl on the router.
@@ -279,7 +280,8 @@ class Supervisor:
                           str(self.recording) if self.recording else None, cfg.attack,
                           cfg.defense, cfg.tick_hz, cfg.spin_us, cfg.lowlatency, cfg.mode,
                           str(self._secrets.dir) if cfg.secure and self._secrets else None,
-                          str(self._secrets.ca) if cfg.tls and self._secrets else None)
+                          str(self._secrets.ca) if cfg.tls and self._secrets else None,
+                          cfg.realtime)
         for spec in plan(cfg.sc.n, cfg.kinds):
             child = Child(spec.name, cmd.argv(spec), self.log_dir / f"{spec.name}.log")
             child.start()

@@ -261,3 +261,40 @@ def test_a_loose_key_file_is_one_warning_line_in_the_node_log(sc, tmp_path, caps
     assert len(err) == 1 and err[0].startswith("gateway-1: warning: ") and "chmod 600" in err[0]
     _node("gateway", sc, tmp_path, agent=2)  # a private key file: nothing said
     assert capsys.readouterr().err == ""
+
+
+def test_realtime_pacing_is_granted_or_refused_with_a_reason() -> None:
+    """SCHED_FIFO for the calling thread: granted (root/CAP_SYS_NICE) and then undone, or
+    refused with one reason; an impossible priority is refused, never raised."""
+    import os
+    import threading
+
+    from hil.nodes.pacing import realtime
+
+    out: dict[str, object] = {}
+
+    def probe() -> None:  # a thread of its own: the test process keeps its policy
+        out["why"] = realtime(10)
+        out["policy"] = os.sched_getscheduler(0)
+        out["bad"] = realtime(1000)
+
+    t = threading.Thread(target=probe)
+    t.start()
+    t.join()
+    assert (out["why"] is None and out["policy"] == os.SCHED_FIFO) or (
+        isinstance(out["why"], str) and "SCHED_FIFO" in out["why"])
+    assert isinstance(out["bad"], str) and "SCHED_FIFO" in out["bad"]
+
+
+def test_node_garbage_collector_is_kept_off_the_tick_path() -> None:
+    import gc
+
+    from hil.nodes.base import quiet_gc
+
+    before = gc.get_threshold()
+    try:
+        quiet_gc()
+        assert gc.get_freeze_count() > 1000 and gc.get_threshold()[0] == 7000
+    finally:
+        gc.unfreeze()
+        gc.set_threshold(*before)
