@@ -220,6 +220,8 @@ class NetTrial:
     worst_work_p99_us: float = 0.0
     worst_late_p99_us: float = 0.0
     period_us: float = 0.0
+    #: CPU time of all the run's nodes over (duration x cores): near 1, the machine is full
+    cpu_share: float = 0.0
     #: link key -> (sequence gaps, sent but not recorded)
     drops: tuple[tuple[str, int, int], ...] = ()
     stale: int = 0
@@ -253,7 +255,8 @@ class NetTrial:
             return self.error
         parts = [f"N={self.n}: plants {self.misses} misses in {self.ticks} ticks (p99 "
                  f"lateness {self.p99_us:.0f} us), controllers {self.controller_misses} in "
-                 f"{self.controller_ticks}"]
+                 f"{self.controller_ticks}; the nodes used {self.cpu_share:.0%} of the "
+                 f"{os.cpu_count()} cores"]
         if self.worst:
             parts.append(f"{self.worst} fell behind most ({self.worst_fraction:.1%} of its "
                          f"ticks missed; its tick's work p99 {self.worst_work_p99_us:.0f} us, "
@@ -291,6 +294,8 @@ def trial_of(n: int, summary: dict) -> NetTrial:
         worst_work_p99_us=_p99(nodes.get(worst, {}), "work"),
         worst_late_p99_us=_p99(nodes.get(worst, {}), "lateness"),
         period_us=1e6 / float(summary.get("tick_hz") or 1e6),
+        cpu_share=sum(float(v.get("cpu_s") or 0.0) for v in nodes.values())
+        / (float(summary.get("duration_s") or 1.0) * (os.cpu_count() or 1)),
         drops=drops, stale=sum(int((c.get("rejected") or {}).get("stale", 0)) for c in ctrls),
         failsafe=sum(int(p.get("failsafe_entries", 0)) for p in plants),
         recorder_queue=int(nodes.get("recorder", {}).get("max_queue", 0)))
@@ -390,7 +395,7 @@ def networked_rows(tick_hz: float, quick: bool, in_process: float) -> list[Row]:
             parts.append(f"at N: plants {best.misses} misses in {best.ticks} ticks, p99 "
                          f"lateness {best.p99_us:.0f} us; controllers "
                          f"{best.controller_misses} misses in {best.controller_ticks}; "
-                         "nothing dropped")
+                         f"nothing dropped; nodes' CPU {best.cpu_share:.0%} of the machine")
         parts.append(f"saturates at {failed.why()}" if failed is not None
                      else f"held up to the ladder's top (N={trials[-1].n})")
         parts.append(f"load average {load:.1f}; node health and links of summary.json")
