@@ -6,6 +6,10 @@ holding, and what the row says when a size does not, is pinned.
 
 from __future__ import annotations
 
+import os
+
+import pytest
+
 from hil.bench.capacity import MISS_LIMIT, SOFT_MISS_LIMIT, largest, trial_of
 
 TICKS = 1500
@@ -25,13 +29,17 @@ def _summary(n: int, misses: dict[str, int] | None = None, lost: int = 0, missin
         nodes[f"gateway-{a}"] = {"kind": "gateway", "ticks": 0, "deadline_misses": 0}
     links = {k: {"lost": 0, "missing": 0} for k in ("y", "meas", "u", "uc", "yhat")}
     links["uc"] = {"lost": lost, "missing": missing}
-    return {"nodes": nodes, "links": links}
+    for doc in nodes.values():
+        doc["cpu_s"] = 0.25
+    return {"nodes": nodes, "links": links, "duration_s": 3.0, "tick_hz": 500.0}
 
 
 def test_a_clean_run_holds_and_says_nothing_was_dropped() -> None:
     t = trial_of(3, _summary(3))
     assert t.holds and t.lost == 0 and not t.worst
     assert (t.ticks, t.controller_ticks) == (3 * TICKS, 3 * TICKS)
+    assert t.cpu_share == pytest.approx(10 * 0.25 / (3.0 * os.cpu_count()))  # 3 N + 1 nodes
+    assert t.period_us == 2000.0
 
 
 def test_the_node_that_fell_behind_is_named() -> None:
