@@ -102,10 +102,15 @@ def _status_last(rec, agent: int) -> dict[str, float]:
 
 
 def _gapless(rec, topic: str) -> tuple[int, int]:
+    """First and last sequence number of a topic recorded without a gap or a duplicate.
+
+    A controller numbers u (and the attacker u^c) by its tick index and publishes from its
+    first authenticated measurement on, so those start after 0; a plant's y starts at 0.
+    """
     s = rec.series[topic]
     seq = np.sort(s.seq)
-    assert seq[0] == 0, f"{topic}: first sequence number is {seq[0]}"
-    assert np.array_equal(seq, np.arange(len(seq))), f"{topic}: gaps or duplicates"
+    assert np.array_equal(seq, np.arange(seq[0], seq[0] + len(seq))), \
+        f"{topic}: gaps or duplicates"
     return int(seq[0]), int(seq[-1])
 
 
@@ -179,9 +184,10 @@ def test_live_run_attack_forgery_and_recording(start_run: Callable[..., LiveRun]
     ticks = round(DURATION * TICK_HZ)
     for i in range(1, 6):
         assert _gapless(rec, f"agent/{i}/y") == (0, ticks - 1)
-        _, last_u = _gapless(rec, f"agent/{i}/u")
-        assert last_u + 1 == summary["nodes"][f"controller-{i}"]["steps"]
-        assert _gapless(rec, f"agent/{i}/uc")[1] == last_u  # one u^c per u, none lost
+        first_u, last_u = _gapless(rec, f"agent/{i}/u")
+        assert last_u - first_u + 1 == summary["nodes"][f"controller-{i}"]["steps"]
+        assert last_u == ticks - 1
+        assert _gapless(rec, f"agent/{i}/uc") == (first_u, last_u)  # one u^c per u, none lost
     # authentic measurements: every one the gateway sent is recorded, in sequence
     signer = Signer(load_key(start_run.keys, FORGED_AGENT), run.run_id, FORGED_AGENT)
     meas = rec.series[f"agent/{FORGED_AGENT}/meas"]
