@@ -79,7 +79,7 @@ def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
         tls_dir: str | None, lowlatency: bool) -> None:
     """Run SCENARIO as separate processes over Zenoh; write DIR/run.mcap and summary.json."""
     from hil.runtime.plan import parse_only
-    from hil.runtime.results import link_table, summarise, timing_table
+    from hil.runtime.results import link_table, summarise, timing_line, timing_table
     from hil.runtime.supervisor import RunConfig, Supervisor
 
     if duration is not None and duration <= 0:
@@ -119,6 +119,7 @@ def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
         con.print(detection_table(summary))
         con.print(timing_table(summary))
         con.print(link_table(summary))
+        con.print(timing_line(summary["timing"]), highlight=False)
         con.print(f"endpoint {outcome.endpoint}; wrote {outcome.recording} "
                   f"({summary['messages']} messages) and {out / 'summary.json'}")
     if outcome.exit_code:

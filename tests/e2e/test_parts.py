@@ -298,3 +298,21 @@ def test_node_garbage_collector_is_kept_off_the_tick_path() -> None:
     finally:
         gc.unfreeze()
         gc.set_threshold(*before)
+
+
+def test_timing_verdict_names_the_worst_node_and_every_limit() -> None:
+    from hil.runtime.results import timing, timing_line
+
+    ok = {"ticks": 1000, "deadline_misses": 0, "lateness": {"p99_us": 150.0}}
+    nodes = {"plant-1": ok, "controller-1": {**ok, "deadline_misses": 1}, "recorder": {}}
+    links = {"y": {"missing": 0}}
+    t = timing(nodes, links, 1000.0)
+    assert t["kept"] and t["worst_node"] == "controller-1" and t["worst_miss_ratio"] == 0.001
+    assert timing_line(t).startswith("timing: real time kept")
+    late = {**nodes, "plant-1": {**ok, "lateness": {"p99_us": 250.0}}}  # 25% of the period
+    assert not timing(late, links, 1000.0)["kept"]
+    lost = timing(nodes, {"y": {"missing": 3}}, 1000.0)
+    assert not lost["kept"] and "3 messages not recorded" in timing_line(lost)
+    missed = timing({"plant-1": {**ok, "deadline_misses": 20}}, links, 1000.0)
+    assert not missed["kept"] and "did NOT keep real time" in timing_line(missed)
+    assert "no paced node" in timing_line(timing({"recorder": {}}, links, 1000.0))
