@@ -56,9 +56,10 @@ def default_run_id() -> str:
               help="Run at this tick rate instead of the scenario's tick_hz.")
 @click.option("--spin-us", type=float, default=None,
               help="Plants busy-wait this long before each tick (default 60).")
-@click.option("--realtime/--no-realtime", default=False, show_default=True,
-              help="Plants and controllers pace under SCHED_FIFO (needs CAP_SYS_NICE), so that "
-                   "they keep time while the machine is busy; without it plants spin.")
+@click.option("--realtime/--no-realtime", default=True, show_default=True,
+              help="Plants and controllers pace under SCHED_FIFO so that they keep time on a "
+                   "busy machine (needs CAP_SYS_NICE; without it a node says so in its log "
+                   "and paces as a normal process, plants spinning before each tick).")
 @click.option("--mode", type=click.Choice(["peer", "client"]), default=None,
               help="Nodes as Zenoh peers (direct links) or clients (every message via the "
                    "router). Default: peer; client with --secure or --tls.")
