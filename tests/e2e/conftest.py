@@ -88,6 +88,16 @@ class LiveRun:
         except (OSError, ValueError, KeyError):
             return None
 
+    def wait_attacker_started(self) -> None:
+        """Wait until the attacker answers ``hil attack list`` after t0 (the run started),
+        then note the run's processes."""
+        def started() -> bool:
+            r = self.attack("list", "--json", timeout=30)
+            return r.returncode == 0 and json.loads(r.stdout).get("started", False)
+        wait_for(lambda: self.proc.poll() is not None or started(), 120, "the run to start")
+        assert self.proc.poll() is None, output_of(self.out.parent, self.run_id)
+        self.snapshot_pids()
+
     def snapshot_pids(self) -> None:
         self.pids |= children_of(self.proc.pid)
 

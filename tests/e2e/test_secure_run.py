@@ -22,7 +22,7 @@ from hil.net import keyexpr as kx
 from hil.net.acl import RunSecrets
 from hil.net.session import Security, make_config
 from hil.recording.reader import read_recording
-from tests.e2e.conftest import SCENARIO, LiveRun, alive, hil, output_of, wait_for
+from tests.e2e.conftest import SCENARIO, LiveRun, alive, hil, output_of
 
 pytestmark = pytest.mark.net
 
@@ -30,16 +30,6 @@ DURATION = 6.0
 #: keys the foreign client puts "measurements" on, and how many times each
 FOREIGN_KEYS = ("agent/1/meas", "agent/*/meas", "agent/**", "**")
 FOREIGN_PUTS = 20
-
-
-def _started(run: LiveRun) -> None:
-    """Wait until the attacker answers ``hil attack list`` (as the cli user) after t0."""
-    def started() -> bool:
-        r = run.attack("list", "--json", timeout=30)
-        return r.returncode == 0 and json.loads(r.stdout).get("started", False)
-    wait_for(lambda: run.proc.poll() is not None or started(), 120, "the run to start")
-    assert run.proc.poll() is None, output_of(run.out.parent, run.run_id)
-    run.snapshot_pids()
 
 
 def _open(endpoint: str, security: Security | None) -> zenoh.Session:
@@ -78,7 +68,7 @@ def test_secure_mode_needs_clients() -> None:
 def test_only_gateways_reach_the_controllers(start_run: Callable[..., LiveRun]) -> None:
     run = start_run(f"sec{secrets.token_hex(2)}", DURATION, "--secure", "--no-attack",
                     "--no-defense")
-    _started(run)
+    run.wait_attacker_started()
     store = RunSecrets(Path(run.env["HIL_RUNTIME_DIR"]) / "runs" / f"{run.run_id}.secrets")
     assert store.dir.stat().st_mode & 0o777 == 0o700
     assert {p.stat().st_mode & 0o777 for p in store.dir.iterdir()} == {0o600}

@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 import pytest
 
-from tests.e2e.conftest import LiveRun, alive, output_of, wait_for
+from tests.e2e.conftest import LiveRun, alive, output_of
 
 pytestmark = pytest.mark.net
 
@@ -18,19 +18,9 @@ FORGED = {1: ("forge", "tag"), 2: ("tamper", "tag"), 3: ("replay", "replay"),
           4: ("misroute", "agent")}
 
 
-def _live(run: LiveRun) -> None:
-    """Wait until the attacker answers and the run has started (t0 passed)."""
-    def started() -> bool:
-        r = run.attack("list", "--json", timeout=30)
-        return r.returncode == 0 and json.loads(r.stdout).get("started", False)
-    wait_for(lambda: run.proc.poll() is not None or started(), 120, "the run to start")
-    assert run.proc.poll() is None, output_of(run.out.parent, run.run_id)
-    run.snapshot_pids()
-
-
 def test_forged_sensor_messages_are_refused_by_reason(start_run: Callable[..., LiveRun]) -> None:
     run = start_run(f"forge{secrets.token_hex(2)}", 8.0, "--no-attack", "--no-defense")
-    _live(run)
+    run.wait_attacker_started()
     r = run.attack("forge", "--agent", "1", "--mode", "stale")
     assert r.returncode == 2 and "is not one of" in r.stderr, r.stderr
     for agent, (mode, _) in FORGED.items():
