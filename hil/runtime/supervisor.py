@@ -36,6 +36,7 @@ import tempfile
 import threading
 import time
 import warnings
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -140,6 +141,8 @@ class Supervisor:
         self.session: zenoh.Session | None = None
         self.live: set[str] = set()
         self.lost: dict[str, float] = {}
+        #: health documents and liveliness tokens under the run that no node of it sent
+        self.foreign: Counter[str] = Counter()
         self.health: dict[str, dict] = {}
         self.previous_health: dict[str, list[dict]] = {}
         self._dead_pids: set[int] = set()
@@ -253,7 +256,11 @@ class Supervisor:
         run = self.cfg.run_id
 
         def on_alive(s: zenoh.Sample) -> None:
-            name = kx.parse(str(s.key_expr)).node or ""
+            try:
+                name = kx.parse(str(s.key_expr)).node or ""
+            except ValueError:  # a token under the run that no node declares: not ours
+                self.foreign["alive"] += 1
+                return
             if s.kind == zenoh.SampleKind.PUT:
                 self.live.add(name)
                 self.lost.pop(name, None)
@@ -262,12 +269,11 @@ class Supervisor:
                 self.lost[name] = time.time()
 
         def on_health(s: zenoh.Sample) -> None:
-            try:
-                doc = json.loads(s.payload.to_bytes())
-            except ValueError:
-                return
-            if isinstance(doc, dict) and doc.get("pid") not in self._dead_pids:
-                self.health[str(doc.get("node"))] = doc
+            doc = _health_doc(str(s.key_expr), s.payload.to_bytes())
+            if doc is None:
+                self.foreign["health"] += 1
+            elif doc.get("pid") not in self._dead_pids:
+                self.health[doc["node"]] = doc
 
         self._decls.append(self.session.liveliness().declare_subscriber(
             kx.nodes_pattern(run, "alive"), on_alive, history=True))
@@ -488,6 +494,10 @@ class Supervisor:
             self.start = self._send_start(nodes) if cfg.leader else self._await_start()
             self._monitor(self.start)
             self._finish_recorder()
+            if self.foreign:
+                self.console.print("[yellow]warning:[/] ignored " + ", ".join(
+                    f"{n} {what} message(s) that no node of the run sent"
+                    for what, n in sorted(self.foreign.items())), highlight=False)
         except RunFailedError as exc:
             message, code = str(exc), 1
         except InterruptedRunError:
@@ -515,6 +525,20 @@ class Supervisor:
             shutil.rmtree(self._secrets.dir, ignore_errors=True)
         if self._tmp_keys is not None:
             shutil.rmtree(self._tmp_keys, ignore_errors=True)
+
+
+def _health_doc(key: str, payload: bytes) -> dict | None:
+    """A node's health document, or None unless it is a JSON object that names the node
+    of the key it came on (``node/<name>/health``). Outside ``--secure`` anyone on the bus
+    can still put a well-formed document for a node: only the ACL stops that."""
+    try:
+        node = kx.parse(key).node
+        doc = json.loads(payload)
+    except (ValueError, RecursionError):
+        return None
+    if not isinstance(doc, dict) or node is None or doc.get("node") != node:
+        return None
+    return doc
 
 
 def _install_stop_handlers(stop: threading.Event) -> dict[int, object]:
