@@ -67,7 +67,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "1"]
+    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "1", "--realtime"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -76,6 +76,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
   plant-2:
     image: "hil:latest"
     init: true
@@ -88,7 +90,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "2"]
+    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "2", "--realtime"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -97,6 +99,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
   plant-3:
     image: "hil:latest"
     init: true
@@ -109,7 +113,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "3"]
+    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "3", "--realtime"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -118,6 +122,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
   plant-4:
     image: "hil:latest"
     init: true
@@ -130,7 +136,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "4"]
+    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "4", "--realtime"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -139,6 +145,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
   plant-5:
     image: "hil:latest"
     init: true
@@ -151,7 +159,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "5"]
+    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "5", "--realtime"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -160,6 +168,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
   gateway-1:
     image: "hil:latest"
     init: true
@@ -282,7 +292,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "1", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "1", "--realtime", "--keys", "/run/secrets"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -292,6 +302,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
   controller-2:
     image: "hil:latest"
     init: true
@@ -304,7 +316,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "2", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "2", "--realtime", "--keys", "/run/secrets"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -314,6 +326,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
   controller-3:
     image: "hil:latest"
     init: true
@@ -326,7 +340,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "3", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "3", "--realtime", "--keys", "/run/secrets"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -336,6 +350,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
   controller-4:
     image: "hil:latest"
     init: true
@@ -348,7 +364,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "4", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "4", "--realtime", "--keys", "/run/secrets"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -358,6 +374,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
   controller-5:
     image: "hil:latest"
     init: true
@@ -370,7 +388,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "5", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "5", "--realtime", "--keys", "/run/secrets"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -380,6 +398,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
   attacker:
     image: "hil:latest"
     init: true

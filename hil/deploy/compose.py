@@ -78,6 +78,12 @@ def relative_source(path: str | os.PathLike[str], compose_file: str | os.PathLik
     return rel if rel.startswith("..") else f"./{rel}"
 
 
+#: Node kinds that pace their ticks (hil.nodes.pacing.realtime) and the highest priority
+#: they ask for (plants 30, controllers 20).
+PACED = ("plant", "controller")
+RTPRIO = 30
+
+
 def _service(opts: ComposeOptions, name: str, command: list[str], *, wait_router: bool = True,
              secrets: list[str] | None = None) -> dict:
     """The parts every service shares; ``HIL_NODE`` names the node whose liveliness the
@@ -116,10 +122,15 @@ def node_service(opts: ComposeOptions, spec: NodeSpec) -> dict:
     keyed = spec.kind in ("gateway", "controller")
     cmd = NodeCommand(opts.scenario_target, opts.run_id_ref, ROUTER_ENDPOINT,
                       SECRETS_DIR if keyed else None, None, attack=True, defense=True,
-                      tick_hz=opts.tick_hz)
+                      tick_hz=opts.tick_hz, realtime=True)
     argv = ["python", *cmd.argv(spec)[1:]]  # the image's python, not this interpreter
     secrets = [key_path("", spec.agent).name] if keyed and spec.agent else None
-    return _service(opts, spec.name, argv, secrets=secrets)
+    svc = _service(opts, spec.name, argv, secrets=secrets)
+    if spec.kind in PACED:
+        # SCHED_FIFO for the image's non-root user: RLIMIT_RTPRIO allows it without
+        # CAP_SYS_NICE (sched(7)); refused anyway, the node says so and paces normally.
+        svc["ulimits"] = {"rtprio": RTPRIO}
+    return svc
 
 
 def leader_service(opts: ComposeOptions) -> dict:

@@ -46,14 +46,17 @@ def realtime(priority: int) -> str | None:
     tick keeps time on a loaded machine without spinning. Only the pacing thread is moved:
     Zenoh's threads and the receive callbacks stay normal, and the kernel's real-time
     throttling (``sched_rt_runtime_us``, 95% by default) keeps the machine usable even if a
-    tick overran. Needs CAP_SYS_NICE (root, or ``cap_add: [SYS_NICE]`` in a container).
+    tick overran. Needs CAP_SYS_NICE (root) or an RLIMIT_RTPRIO of at least ``priority``
+    (``ulimit -r``; ``ulimits: {rtprio: N}`` in a compose file), which lets an
+    unprivileged user do it (sched(7)).
     """
     if not hasattr(os, "sched_setscheduler"):
         return "SCHED_FIFO is not available on this platform"
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (OSError, ValueError) as exc:
-        return f"SCHED_FIFO refused ({exc.strerror or exc}); needs CAP_SYS_NICE"
+        return (f"SCHED_FIFO refused ({exc.strerror or exc}); needs CAP_SYS_NICE or an "
+                f"RLIMIT_RTPRIO of at least {priority} (ulimit -r)")
     return None
 
 
