@@ -50,7 +50,7 @@ from tests.e2e.conftest import SCENARIO, TICK_HZ, LiveRun, output_of, wait_for
 
 pytestmark = pytest.mark.net
 
-DURATION = 6.0
+DURATION = 8.0
 FUZZ_FROM_S = 0.8  # scenario s: every node is in its loop
 FUZZ_UNTIL_S = DURATION - 1.5  # the plants' last ticks still drain their inboxes after it
 PER_KEY = 24  # generated payloads per agent key
@@ -207,6 +207,11 @@ def _commands(session: zenoh.Session, run_id: str) -> list[tuple[bytes, list[dic
             for payload in (CMD_GARBAGE * 2)[:N_CMD]]
 
 
+#: health documents on plant-1's key that do not come from plant-1
+FOREIGN_HEALTH = (b"\xff not json", json.dumps({"node": "plant-2", "ticks": 1}).encode(),
+                  b"[1, 2]", b"[" * 50_000 + b"]" * 50_000)
+
+
 def test_hostile_payloads_on_every_key_are_counted_and_harmless(
         start_run: Callable[..., LiveRun]) -> None:
     sc = load_for_run(SCENARIO, TICK_HZ)
@@ -231,6 +236,9 @@ def test_hostile_payloads_on_every_key_are_counted_and_harmless(
             for k, b in plan[k0: k0 + BURST]:
                 pubs[k].put(b)
             time.sleep(0.02)
+        health = session.declare_publisher(kx.node_key(run.run_id, "plant-1", "health"))
+        for b in FOREIGN_HEALTH:  # the supervisor must not take these for plant-1's health
+            health.put(b)
         puts_done = (time.time_ns() - t0) / 1e9
         queries.join(60)
         late = (time.time_ns() - t0) / 1e9
@@ -246,6 +254,9 @@ def test_hostile_payloads_on_every_key_are_counted_and_harmless(
     check_counts(sc, summary["nodes"], plan, meas_reasons)
     check_valid_traffic(sc, summary["nodes"])
     check_recorded(run.out / "run.mcap", run.run_id, plan)
+    assert summary["nodes"]["plant-1"]["ticks"] == round(DURATION * TICK_HZ)  # its own
+    assert (f"ignored {len(FOREIGN_HEALTH)} health message(s)"
+            in output_of(start_run.tmp, run.run_id))
 
 
 def _sent(plan: list[tuple[str, bytes]], run_id: str, leaf: str, agent: int) -> int:
