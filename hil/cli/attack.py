@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import click
@@ -34,7 +35,37 @@ def _target(f: Callable[..., None]) -> Callable[..., None]:
                      help="Endpoint of the run (default: from the live run's file).")(f)
     f = click.option("--timeout", type=float, default=5.0, show_default=True,
                      help="Seconds to wait for the attacker's answer.")(f)
+    f = click.option("--credentials", type=click.Path(dir_okay=False), default=None,
+                     expose_value=False, callback=_remember,
+                     help="user:password file of the run's cli user (a secure run on "
+                          "another host; default: the run's secrets on this host).")(f)
+    f = click.option("--tls-ca", type=click.Path(dir_okay=False), default=None,
+                     expose_value=False, callback=_remember,
+                     help="CA certificate of a TLS run's router (another host).")(f)
     return click.option("--json", "as_json", is_flag=True, help="Print the raw JSON reply.")(f)
+
+
+def _remember(ctx: click.Context, param: click.Parameter, value: str | None) -> None:
+    """Keep --credentials / --tls-ca for _security, without a parameter in every command."""
+    ctx.meta[f"hil.attack.{param.name}"] = value
+
+
+def _given_security() -> Security | None:
+    """The client side from --credentials / --tls-ca, None when neither was given."""
+    from hil.net.acl import CredentialsError, read_user_file
+    from hil.net.session import Security
+
+    meta = click.get_current_context().meta
+    cred, ca = meta.get("hil.attack.credentials"), meta.get("hil.attack.tls_ca")
+    if cred is None and ca is None:
+        return None
+    try:
+        user, password = read_user_file(cred) if cred else (None, None)
+    except CredentialsError as exc:
+        raise UserError(str(exc)) from None
+    if ca is not None and not Path(ca).is_file():
+        raise UserError(f"--tls-ca {ca}: no such file")
+    return Security(user=user, password=password, root_ca=ca)
 
 
 def _send(cmd: dict, run_id: str | None, connect: tuple[str, ...], timeout: float,
@@ -42,7 +73,7 @@ def _send(cmd: dict, run_id: str | None, connect: tuple[str, ...], timeout: floa
     from hil.runtime.control import command, locate
 
     rid, endpoint = locate(run_id, connect)
-    rid, reply = command(rid, endpoint, cmd, timeout, _security(rid))
+    rid, reply = command(rid, endpoint, cmd, timeout, _given_security() or _security(rid))
     if as_json:
         click.echo(json.dumps(reply, indent=2))
     if not reply.get("ok"):

@@ -82,6 +82,15 @@ def test_only_gateways_reach_the_controllers(start_run: Callable[..., LiveRun]) 
                    "--rate", "20")
     assert r.returncode == 0 and "replay on agent 2" in r.stdout, r.stderr
     assert _refused(endpoint, None)  # no credentials
+    # hil attack from "another host": its credentials given, not found in the run's secrets
+    cli = run.out.parent / "cli.cred"
+    cli.write_text(store.user_file("cli").read_text())
+    r = run.attack("list", "--credentials", str(cli), "--connect", endpoint)
+    assert r.returncode == 0 and "attacks at t" in r.stdout, r.stderr
+    cli.write_text("cli:guessed\n")
+    r = run.attack("list", "--credentials", str(cli), "--connect", endpoint, timeout=60)
+    assert r.returncode != 0 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, \
+        r.stderr
     assert _refused(endpoint, Security(user="gateway-1", password="guessed"))
 
     run.snapshot_pids()
