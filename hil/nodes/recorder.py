@@ -19,6 +19,7 @@ hil.sim.record.write_mcap.
 from __future__ import annotations
 
 import json
+import sys
 import threading
 import time
 from collections import deque
@@ -40,6 +41,79 @@ FLUSH_NS = 1_000_000_000
 IDLE_S = 0.002
 #: After the run's end the recorder stops once nothing has arrived for this long.
 QUIET_NS = 300_000_000
+#: A live run sends thousands of messages a second (every plant and controller at the tick
+#: rate), so a recorder that receives nothing for this long has stalled, not idled.
+STALL_NS = 500_000_000
+#: Stalls said in the recorder's log (all are counted in its health).
+STALLS_SAID = 5
+
+
+class StallWatch:
+    """Gaps in the recorder's reception during the run, so that a stall is said, not silent.
+
+    A frozen attacker hop combined with nodes restarting has stopped the recorder's Zenoh
+    receive threads for seconds at a time (README "Faults"); the publishers then drop or
+    hold what the recorder should have written. Pure bookkeeping over receive times (ns):
+    a gap of at least ``threshold_ns`` between two messages inside [t0, end] is a stall
+    (start, length), and so is the silence from the last message to ``close``'s time.
+    """
+
+    def __init__(self, threshold_ns: int = STALL_NS) -> None:
+        self.threshold_ns = threshold_ns
+        self.t0_ns = 0
+        self.end_ns = 0
+        self.last_ns = 0
+        self.stalls: list[tuple[int, int]] = []
+
+    def start(self, t0_ns: int, end_ns: int) -> None:
+        self.t0_ns, self.end_ns = t0_ns, end_ns
+        self.last_ns = max(self.last_ns, t0_ns)
+
+    def seen(self, rx_ns: int) -> tuple[int, int] | None:
+        """Note a message received at ``rx_ns``; the stall it ends, if any."""
+        if not self.t0_ns:
+            self.last_ns = max(self.last_ns, rx_ns)
+            return None
+        stall = self._gap(min(rx_ns, self.end_ns))
+        self.last_ns = max(self.last_ns, rx_ns)
+        return stall
+
+    def close(self, now_ns: int) -> tuple[int, int] | None:
+        """The run is over (or the recorder stops at ``now_ns``): a silence up to then."""
+        if not self.t0_ns:
+            return None
+        until = min(now_ns, self.end_ns)
+        stall = self._gap(until)
+        self.last_ns = max(self.last_ns, until)  # counted once, whatever arrives later
+        return stall
+
+    def ongoing_ns(self, now_ns: int) -> int:
+        """How long the current silence has lasted, 0 unless it is a stall already."""
+        if not self.t0_ns or now_ns > self.end_ns:
+            return 0
+        gap = now_ns - self.last_ns
+        return gap if gap >= self.threshold_ns else 0
+
+    def _gap(self, until_ns: int) -> tuple[int, int] | None:
+        gap = until_ns - self.last_ns
+        if gap < self.threshold_ns:
+            return None
+        stall = (self.last_ns, gap)
+        self.stalls.append(stall)
+        return stall
+
+    def summary(self, now_ns: int) -> dict[str, object]:
+        """Health fields: count, total seconds, first start (scenario s), ongoing stall."""
+        ongoing = self.ongoing_ns(now_ns)
+        doc: dict[str, object] = {
+            "stalls": len(self.stalls) + (1 if ongoing else 0),
+            "stalled_s": round((sum(g for _, g in self.stalls) + ongoing) / 1e9, 3)}
+        starts = [s for s, _ in self.stalls] + ([self.last_ns] if ongoing else [])
+        if starts:
+            doc["first_stall_t"] = round((min(starts) - self.t0_ns) / 1e9, 3)
+        if ongoing:
+            doc["stalled_since_t"] = round((self.last_ns - self.t0_ns) / 1e9, 3)
+        return doc
 
 
 class RecorderNode(Node):
@@ -63,6 +137,8 @@ class RecorderNode(Node):
         self.ignored = 0
         self.max_queue = 0
         self.last_rx = 0
+        self.stall = StallWatch()
+        self._stall_lock = threading.Lock()  # writer thread and health thread
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._write_loop, name="writer", daemon=True)
 
@@ -75,6 +151,8 @@ class RecorderNode(Node):
 
     def started(self, start: StartInfo) -> None:
         """Queue the ``run`` metadata: only the writer thread touches the writer."""
+        with self._stall_lock:
+            self.stall.start(start.t0_ns, start.end_ns)
         self.queue.append((RUN_META, start.to_json(), 0))
 
     def _write_loop(self) -> None:
@@ -110,6 +188,10 @@ class RecorderNode(Node):
             return
         self.stats.msgs_in += 1
         self.last_rx = rx
+        with self._stall_lock:
+            stall = self.stall.seen(rx)
+        if stall is not None:
+            self._say_stall(stall)
         chan = self._channels.get(key)
         if chan is None:
             chan = self._channels[key] = self._channel(key)
@@ -140,10 +222,23 @@ class RecorderNode(Node):
                 "nodes": ",".join(start.get("nodes", []))}
         self.writer.metadata("run", {k: str(v) for k, v in meta.items()})
 
+    def _say_stall(self, stall: tuple[int, int], ongoing: str = "") -> None:
+        """One log line per stall (the first few): when it began and how long it lasted."""
+        if len(self.stall.stalls) <= STALLS_SAID:
+            start, gap = stall
+            print(f"{self.name}: stalled: received nothing for {gap / 1e9:.2f} s from "
+                  f"t = {(start - self.stall.t0_ns) / 1e9:.2f} s{ongoing} (the run's "
+                  f"messages of that time are missing from the recording)",
+                  file=sys.stderr, flush=True)
+
     def finish(self) -> None:
         self._done.set()
         if self._thread.is_alive():
             self._thread.join(10.0)
+        with self._stall_lock:
+            stall = self.stall.close(time.time_ns())
+        if stall is not None:
+            self._say_stall(stall, " to the run's end")
         self.writer.metadata("health", dict(self.health_docs))
         self.writer.close()
 
@@ -151,5 +246,7 @@ class RecorderNode(Node):
         return bool(self.queue) or time.time_ns() - self.last_rx < QUIET_NS
 
     def health(self) -> dict[str, object]:
+        with self._stall_lock:
+            stalls = self.stall.summary(time.time_ns())
         return {"written": self.writer.count, "queue": len(self.queue),
-                "max_queue": self.max_queue, "ignored": self.ignored}
+                "max_queue": self.max_queue, "ignored": self.ignored, **stalls}

@@ -23,6 +23,7 @@ import zenoh
 from hil.net.codec import STATUS_FIELDS, Kind, encode
 from hil.nodes.base import first_tick
 from hil.nodes.pacing import Pacer
+from hil.nodes.recorder import StallWatch
 from hil.recording.reader import read_recording
 from hil.runtime.results import merge_restarts
 from hil.scenario.errors import ScenarioError
@@ -111,6 +112,25 @@ def test_counters_add_up_across_restarts() -> None:
     assert (doc["ticks"], doc["msgs_in"], doc["pid"], doc["mode"], doc["armed"]) == \
         (800, 14, 2, 1, False)
     assert doc["sent"] == {"u": 790, "yhat": 290} and doc["rejected"] == {"stale": 1}
+
+
+def test_a_recorder_stall_is_counted_with_its_start() -> None:
+    ms = 1_000_000
+    w = StallWatch(threshold_ns=500 * ms)
+    assert w.seen(10 * ms) is None  # before the start message: not the run's traffic
+    w.start(t0_ns=1000 * ms, end_ns=9000 * ms)
+    for t in range(1000, 3000, 4):  # a healthy 250 Hz stream
+        assert w.seen(t * ms) is None
+    assert w.summary(3100 * ms) == {"stalls": 0, "stalled_s": 0.0}
+    live = w.summary(3800 * ms)  # silent for 0.8 s, still silent: an ongoing stall
+    assert live["stalls"] == 1 and live["stalled_since_t"] == pytest.approx(1.996)
+    assert w.seen(4200 * ms) == (2996 * ms, 1204 * ms)  # the stall ends: start, length
+    assert w.seen(4600 * ms) is None  # 0.4 s: below the threshold
+    assert w.close(7000 * ms) == (4600 * ms, 2400 * ms)  # silent to the end: counted too
+    doc = w.summary(9500 * ms)
+    assert doc == {"stalls": 2, "stalled_s": pytest.approx(3.604),
+                   "first_stall_t": pytest.approx(1.996)}
+    assert w.seen(9800 * ms) is None  # trailing messages after the run's end are no stall
 
 
 # ----- live ----------------------------------------------------------------------------------
