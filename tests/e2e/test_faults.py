@@ -126,9 +126,10 @@ def test_a_recorder_stall_is_counted_with_its_start() -> None:
     assert live["stalls"] == 1 and live["stalled_since_t"] == pytest.approx(1.996)
     assert w.seen(4200 * ms) == (2996 * ms, 1204 * ms)  # the stall ends: start, length
     assert w.seen(4600 * ms) is None  # 0.4 s: below the threshold
-    assert w.close(7000 * ms) == (4600 * ms, 2400 * ms)  # silent to the end: counted too
+    # silent to the run's end (9 s; the recorder lingers after it): counted up to the end
+    assert w.close(9300 * ms) == (4600 * ms, 4400 * ms)
     doc = w.summary(9500 * ms)
-    assert doc == {"stalls": 2, "stalled_s": pytest.approx(3.604),
+    assert doc == {"stalls": 2, "stalled_s": pytest.approx(5.604),
                    "first_stall_t": pytest.approx(1.996)}
     assert w.seen(9800 * ms) is None  # trailing messages after the run's end are no stall
 
