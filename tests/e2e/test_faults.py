@@ -250,3 +250,50 @@ def test_a_killed_recorder_leaves_a_readable_file(start_run: Callable[..., LiveR
     facts = json.loads(r.stdout)["recording"]
     assert facts["truncated"] is True and facts["messages"] > 0
     assert facts["recovered_span_s"] >= 2.0
+
+
+@pytest.mark.net
+def test_a_frozen_attacker_is_restarted_and_the_recorder_keeps_recording(
+        start_run: Callable[..., LiveRun]) -> None:
+    """SIGSTOP of the actuator hop alone: found within the lease, restarted, and meanwhile
+    the recorder keeps every plant and controller message (no sequence gap, no stall).
+
+    Frozen together with other nodes restarting, the attacker has stalled the recorder for
+    seconds (README "Faults"); the recorder's health then counts the stall (``stalls``,
+    ``first_stall_t``) and this test would name it.
+    """
+    sc = _scenario(start_run.tmp, restart=["attacker"], lease_s=LEASE_S)
+    run = start_run(f"fra{secrets.token_hex(2)}", 60.0, "--no-attack", "--no-defense",
+                    scenario=sc)
+    frozen = None
+    try:
+        _started(run)
+        time.sleep(1.0)
+        frozen = _node_pids(run)["attacker"]
+        os.kill(frozen, signal.SIGSTOP)
+        t_stop = time.monotonic()
+        _wait_output(run, rf"node attacker \(pid {frozen}\) is frozen", LEASE_S + 30)
+        detected_s = time.monotonic() - t_stop
+        _wait_output(run, r"node attacker \(pid \d+\) is live again", 75)
+        live_ns = time.time_ns()
+        run.snapshot_pids()
+        time.sleep(2.0)
+        run.proc.send_signal(signal.SIGTERM)
+        assert run.wait(60) == 130
+    finally:
+        if frozen is not None and alive(frozen):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(frozen, signal.SIGCONT)
+                os.kill(frozen, signal.SIGKILL)
+    print(f"frozen attacker reported {detected_s:.2f} s after SIGSTOP (lease {LEASE_S:g} s)")
+    assert detected_s <= LEASE_S + FREEZE_MARGIN_S, detected_s
+    time.sleep(0.5)
+    assert [p for p in run.pids if alive(p)] == []
+    recorder = json.loads((run.out / "summary.json").read_text())["nodes"]["recorder"]
+    assert recorder["stalls"] == 0, recorder  # first_stall_t says from when
+    rec = read_recording(run.out / "run.mcap")
+    for i in range(1, 6):
+        for leaf in ("y", "u", "yhat"):
+            seq = rec.series[f"agent/{i}/{leaf}"].seq
+            assert np.all(np.diff(np.sort(seq)) == 1), (i, leaf)  # nothing lost meanwhile
+        assert np.sum(rec.series[f"agent/{i}/uc"].log_time > live_ns) > 0, i
