@@ -110,14 +110,16 @@ def timing(nodes: dict[str, dict], links: dict[str, dict], tick_hz: float) -> di
     late = lambda d: _late_p99_us(d) / period_us  # noqa: E731
     worst = max(paced, key=lambda n: (miss(paced[n]), late(paced[n])), default=None)
     missing = sum(int(v.get("missing", 0)) for v in links.values())
+    stalls = int((nodes.get("recorder") or {}).get("stalls", 0) or 0)
     out = {"kept": False, "period_us": period_us, "miss_limit": MISS_LIMIT,
-           "late_p99_limit": LATE_P99, "missing_messages": missing, "worst_node": worst}
+           "late_p99_limit": LATE_P99, "missing_messages": missing,
+           "recorder_stalls": stalls, "worst_node": worst}
     if worst is None:
         return out
     d = paced[worst]
     out.update(worst_miss_ratio=miss(d), worst_late_p99_periods=late(d),
                kept=miss(d) <= MISS_LIMIT and all(late(v) <= LATE_P99 for v in paced.values())
-               and missing == 0)
+               and missing == 0 and stalls == 0)
     return out
 
 
@@ -127,7 +129,9 @@ def timing_line(t: dict) -> str:
         return "timing: no paced node reported its ticks"
     head = (f"worst {t['worst_node']}: {t['worst_miss_ratio']:.2%} of deadlines missed, "
             f"p99 lateness {t['worst_late_p99_periods']:.0%} of the {t['period_us']:g} us "
-            f"period; {t['missing_messages']} messages not recorded")
+            f"period; {t['missing_messages']} messages not recorded"
+            + (f"; the recorder stalled {t['recorder_stalls']} time(s)"
+               if t.get("recorder_stalls") else ""))
     if t["kept"]:
         return f"timing: real time kept ({head})"
     return (f"warning: the run did NOT keep real time ({head}); its detection figures are "

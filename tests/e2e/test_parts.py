@@ -316,6 +316,8 @@ def test_timing_verdict_names_the_worst_node_and_every_limit() -> None:
     missed = timing({"plant-1": {**ok, "deadline_misses": 20}}, links, 1000.0)
     assert not missed["kept"] and "did NOT keep real time" in timing_line(missed)
     assert "no paced node" in timing_line(timing({"recorder": {}}, links, 1000.0))
+    stalled = timing({**nodes, "recorder": {"stalls": 2}}, links, 1000.0)
+    assert not stalled["kept"] and "the recorder stalled 2 time(s)" in timing_line(stalled)
 
 
 def test_supervisor_takes_health_only_from_the_node_it_names() -> None:
