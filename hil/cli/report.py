@@ -23,6 +23,7 @@ from hil.report.document import document, num
 from hil.report.figures import Rendered, render
 from hil.report.html import page
 from hil.report.tables import TEXT_COLUMNS, TableData
+from hil.report.timing import timing_line
 
 _STATUS_STYLE = {"ok": "green", "bad": "bold red", "na": "yellow"}
 
@@ -81,6 +82,8 @@ def print_summary(con: Console, a: Analysis, cmp: dict | None) -> None:
             con.print(rich_table(offset))
     if a.jitter["nodes"]:
         con.print(rich_table(tables.jitter(a)))
+    if a.jitter.get("real_time"):
+        con.print(timing_line(a.jitter["real_time"]), highlight=False)
     plant = tables.plant_lateness(a)
     if plant is not None:
         con.print(rich_table(plant))

@@ -79,8 +79,9 @@ def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
         spin_us: float | None, realtime: bool, mode: str | None, secure: bool,
         tls_dir: str | None, lowlatency: bool) -> None:
     """Run SCENARIO as separate processes over Zenoh; write DIR/run.mcap and summary.json."""
+    from hil.report.timing import timing_line
     from hil.runtime.plan import parse_only
-    from hil.runtime.results import link_table, summarise, timing_line, timing_table
+    from hil.runtime.results import link_table, summarise, timing_table
     from hil.runtime.supervisor import RunConfig, Supervisor
 
     if duration is not None and duration <= 0:

@@ -18,10 +18,11 @@ from hil.errors import UserError
 from hil.net.codec import STATUS_FIELDS
 from hil.recording.reader import Recording, RecordingError, Series, read_recording
 from hil.report.auth import authentication
-from hil.report.clock import clock_report
+from hil.report.clock import clock_report, last_health
 from hil.report.jitter import HealthRecord, jitter_report, parse_t0_ns, read_health
-from hil.report.latency import latency_report
+from hil.report.latency import LINKS, latency_report, link_stats
 from hil.report.summary import decaying_agents, summarise
+from hil.report.timing import timing, timing_line
 from hil.scenario.load import Scenario, build, parse_text
 
 
@@ -167,6 +168,17 @@ def _header(sc: Scenario | None, rec: Recording, run: dict[str, str], duration: 
     }
 
 
+def real_time(rec: Recording, agents: list[int], tick_s: float) -> dict | None:
+    """hil.report.timing's verdict from the nodes' last health and the links' sequence
+    gaps; None for a recording without paced nodes' health (a simulated run)."""
+    health = last_health(rec)
+    if not any(d.get("ticks") for d in health.values()):
+        return None
+    links = {link.key: {"missing": link_stats(rec.series, link, agents).get("lost", 0)}
+             for link in LINKS}
+    return timing(health, links, 1.0 / tick_s)
+
+
 def analyse(path: str | Path) -> Analysis:
     """Read a recording and compute every section of its report."""
     rec = load(path)
@@ -192,6 +204,9 @@ def analyse(path: str | Path) -> Analysis:
         notes.append(layout)
     if rec.truncated:
         notes.append(_truncation_note(rec.messages + len(health), span, expected))
+    verdict = real_time(rec, agents, tick_s)
+    if verdict is not None and not verdict["kept"]:
+        notes.append(timing_line(verdict).removeprefix("warning: "))
     t0 = parse_t0_ns(run)
     origin = t0 if t0 is not None else min(
         (int(s.log_time.min()) for s in rec.series.values() if len(s)), default=0)
@@ -200,7 +215,8 @@ def analyse(path: str | Path) -> Analysis:
         summary=summary,
         latency={**latency_report(rec.series, agents, tick_s),
                  "clock": clock_report(rec, agents)},
-        jitter=jitter_report(health, bad_health, rec.series, agents, t0, origin, tick_s),
+        jitter={**jitter_report(health, bad_health, rec.series, agents, t0, origin, tick_s),
+                "real_time": verdict},
         health=health,
         recording=recording_facts(rec, len(health), bad_health, span, expected),
         auth=authentication(rec.series, agents),

@@ -16,6 +16,7 @@ from hil.report.analysis import Analysis
 from hil.report.document import num
 from hil.report.figures import Rendered
 from hil.report.tables import TEXT_COLUMNS, TableData
+from hil.report.timing import timing_line
 
 CSS = """
 :root { --ink:#1b1f24; --mute:#5b6470; --line:#d8dde3; --bg:#ffffff; --band:#f5f7f9;
@@ -161,6 +162,8 @@ def _jitter_body(a: Analysis, figs: dict[str, str]) -> str:
                 "messages and no run t0 (a simulated run has neither: its clock is virtual)."
                 "</p>" + table_html(tables.health_fields()))
     parts = [table_html(tables.jitter(a))] if a.jitter["nodes"] else []
+    if a.jitter.get("real_time"):
+        parts.insert(0, f'<p class="note">{escape(timing_line(a.jitter["real_time"]))}</p>')
     if plant is not None:
         parts.append(table_html(plant))
     parts += [figs.get("jitter", ""), table_html(tables.health_fields())]

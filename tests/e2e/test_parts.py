@@ -301,7 +301,7 @@ def test_node_garbage_collector_is_kept_off_the_tick_path() -> None:
 
 
 def test_timing_verdict_names_the_worst_node_and_every_limit() -> None:
-    from hil.runtime.results import timing, timing_line
+    from hil.report.timing import timing, timing_line
 
     ok = {"ticks": 1000, "deadline_misses": 0, "lateness": {"p99_us": 150.0}}
     nodes = {"plant-1": ok, "controller-1": {**ok, "deadline_misses": 1}, "recorder": {}}

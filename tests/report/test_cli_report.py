@@ -105,7 +105,8 @@ def test_unparsable_scenario_gives_a_report_without_designs(tmp_path: Path) -> N
     synth.write(path, scenario_text="name = [broken")
     run_report(str(path), "-o", str(tmp_path / "rep"))
     doc = json.loads((tmp_path / "rep" / "report.json").read_text())
-    assert len(doc["notes"]) == 1 and "scenario" in doc["notes"][0]
+    notes = [n for n in doc["notes"] if "real time" not in n]  # its health: see test_clock
+    assert len(notes) == 1 and "scenario" in notes[0]
     assert all(a["miet_bound_s"] is None for a in doc["summary"]["agents"])
     assert doc["summary"]["agents"][0]["detected_at_s"] == pytest.approx(0.47)
 

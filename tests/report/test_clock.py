@@ -42,3 +42,13 @@ def test_histogram_minimum_and_mean_are_exact_and_signed() -> None:
     s = h.summary()
     assert s["min_us"] == -7.0 and s["mean_us"] == -0.25 and s["max_us"] == 9.0 and s["n"] == 4
     assert Histogram().summary()["min_us"] is None
+
+
+def test_the_report_says_whether_a_run_kept_real_time() -> None:
+    """The same verdict as hil run, from a recording's final health and sequence gaps."""
+    from hil.report.timing import timing, timing_line
+
+    plant = {"ticks": 2000, "deadline_misses": 40, "lateness": {"p99_us": 900.0}}
+    v = timing({"plant-1": plant}, {"y": {"missing": 0}}, 1000.0)
+    assert not v["kept"] and v["worst_node"] == "plant-1" and v["worst_miss_ratio"] == 0.02
+    assert "2.00% of deadlines missed" in timing_line(v)

@@ -35,7 +35,10 @@ def test_claims_and_designs_come_from_the_recorded_scenario(synthetic: Synthetic
     assert ids["no_false_alarms"]["holds"] is False
     assert ids["detection"]["holds"] is True
     assert all(a["miet_bound_s"] for a in s["agents"])
-    assert synthetic.analysis.notes == []
+    # the synthetic run's health has deadline misses and gaps: only the real-time verdict
+    notes = synthetic.analysis.notes
+    assert len(notes) == 1 and notes[0].startswith("the run did NOT keep real time"), notes
+    assert synthetic.analysis.jitter["real_time"]["worst_node"] == "plant_1"
 
 
 def test_recording_facts(synthetic: Synthetic) -> None:

@@ -1,0 +1,61 @@
+"""Did a networked run keep real time? One verdict for ``hil run`` and ``hil report``.
+
+Read from the nodes' final health (node/<name>/health): a run kept real time when no paced
+node (plant, controller) missed more than MISS_LIMIT of its deadlines or woke later than
+LATE_P99 of a period at the 99th percentile (the targets of the networked runtime), no
+message went unrecorded and the recorder never stalled. A run that did not keep real time
+is not wrong, but its detection figures are those of a late loop, not of the scenario.
+"""
+
+from __future__ import annotations
+
+#: Real time is kept when no paced node misses more than this share of its deadlines and
+#: none wakes later than LATE_P99 of a period at the 99th percentile (issue 3's targets).
+MISS_LIMIT = 0.001
+LATE_P99 = 0.2
+
+
+def _miss_ratio(doc: dict) -> float:
+    return doc.get("deadline_misses", 0) / doc["ticks"]
+
+
+def _late_p99_us(doc: dict) -> float:
+    return (doc.get("lateness") or {}).get("p99_us") or 0.0
+
+
+def timing(nodes: dict[str, dict], links: dict[str, dict], tick_hz: float) -> dict:
+    """Did the run keep real time? The worst paced node, its misses and lateness, and the
+    messages the recorder did not get; ``kept`` is False when any limit is exceeded."""
+    period_us = 1e6 / tick_hz
+    paced = {n: d for n, d in nodes.items() if d.get("ticks")}
+    miss = _miss_ratio
+    late = lambda d: _late_p99_us(d) / period_us  # noqa: E731
+    worst = max(paced, key=lambda n: (miss(paced[n]), late(paced[n])), default=None)
+    missing = sum(int(v.get("missing", 0)) for v in links.values())
+    stalls = int((nodes.get("recorder") or {}).get("stalls", 0) or 0)
+    out = {"kept": False, "period_us": period_us, "miss_limit": MISS_LIMIT,
+           "late_p99_limit": LATE_P99, "missing_messages": missing,
+           "recorder_stalls": stalls, "worst_node": worst}
+    if worst is None:
+        return out
+    d = paced[worst]
+    out.update(worst_miss_ratio=miss(d), worst_late_p99_periods=late(d),
+               kept=miss(d) <= MISS_LIMIT and all(late(v) <= LATE_P99 for v in paced.values())
+               and missing == 0 and stalls == 0)
+    return out
+
+
+def timing_line(t: dict) -> str:
+    """One line for the end of ``hil run``: kept, or what broke real time."""
+    if t.get("worst_node") is None:
+        return "timing: no paced node reported its ticks"
+    head = (f"worst {t['worst_node']}: {t['worst_miss_ratio']:.2%} of deadlines missed, "
+            f"p99 lateness {t['worst_late_p99_periods']:.0%} of the {t['period_us']:g} us "
+            f"period; {t['missing_messages']} messages not recorded"
+            + (f"; the recorder stalled {t['recorder_stalls']} time(s)"
+               if t.get("recorder_stalls") else ""))
+    if t["kept"]:
+        return f"timing: real time kept ({head})"
+    return (f"warning: the run did NOT keep real time ({head}); its detection figures are "
+            "those of a late loop, not of the scenario: see README 'Timing on a small "
+            "machine' (--tick-hz, --realtime, more cores or hosts)")
