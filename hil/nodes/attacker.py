@@ -30,6 +30,7 @@ import json
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import zenoh
@@ -41,6 +42,7 @@ from hil.nodes.base import Node, NodeArgs
 from hil.nodes.commands import AttackBook
 from hil.nodes.forgery import ForgeError, Forger
 from hil.nodes.protocol import StartInfo
+from hil.runtime import runfile
 from hil.scenario.load import Scenario
 
 Array = np.ndarray
@@ -96,6 +98,9 @@ class AttackerNode(Node):
         self.lost = 0
         self.commands = 0
         self.t0_ns = 0
+        self.end_ns = 0
+        self.journal: Path | None = None  # accepted start/stop commands (hil.runtime.runfile)
+        self.restored = 0
         needs_y = any(e.spec.when != "time" for e in self.book.entries)
         self.y_last: Array | None = np.zeros((sc.n, sc.p)) if needs_y else None
         self.delay: DelayLine | None = None
@@ -126,7 +131,43 @@ class AttackerNode(Node):
 
     def started(self, start: StartInfo) -> None:
         self.t0_ns = start.t0_ns
+        self.end_ns = start.end_ns
+        self.journal = runfile.attack_journal(self.run_id, start.t0_ns)
+        self._replay_journal()
         self.forger.start()
+
+    def _replay_journal(self) -> None:
+        """A restarted attacker takes up the attacks commanded before its crash: each
+        accepted start/stop again, at its original scenario time, so every window and
+        phase is the same. A line that does not parse is skipped (said once)."""
+        try:
+            lines = self.journal.read_text().splitlines()
+        except OSError:
+            return  # the first attacker of the run: nothing to take up
+        bad = 0
+        with self.lock:
+            for line in lines:
+                try:
+                    entry = json.loads(line)
+                    reply = self.book.handle(entry["cmd"].encode(), float(entry["t"]))
+                except (ValueError, KeyError, TypeError, AttributeError):
+                    reply = {"ok": False}
+                bad += not reply.get("ok")
+        self.restored = len(lines) - bad
+        print(f"{self.name}: took up {self.restored} commanded attack change(s) from "
+              f"{self.journal}" + (f"; {bad} unreadable line(s) skipped" if bad else ""),
+              flush=True)
+
+    def _log_command(self, payload: bytes, t: float) -> None:
+        """Append an accepted start/stop to the journal (one JSON line, flushed)."""
+        if self.journal is None:
+            return
+        try:
+            with self.journal.open("a") as f:
+                f.write(json.dumps({"t": t, "cmd": payload.decode()}) + "\n")
+        except OSError as exc:
+            print(f"{self.name}: warning: attack journal {self.journal}: {exc.strerror}",
+                  flush=True)
 
     def _decode(self, sample: zenoh.Sample, kind: Kind, leaf: str) -> Message | None:
         """The message of a sample on ``agent/<i>/<leaf>``, None (counted) if malformed.
@@ -195,6 +236,8 @@ class AttackerNode(Node):
                      else self.book.handle(payload, max(t, 0.0)))
             if not reply.get("ok"):
                 self.stats.reject("command")  # refused, with its reason in the reply
+            elif op in ("start", "stop"):
+                self._log_command(payload, max(t, 0.0))
         if op == "list" and reply.get("ok"):
             reply["forgeries"] = self.forger.health()["forge_jobs"]
         reply["started"] = t >= 0.0
@@ -210,6 +253,8 @@ class AttackerNode(Node):
             return {"ok": False, "error": str(exc), "t": max(t, 0.0)}
 
     def finish(self) -> None:
+        if self.journal is not None and time.time_ns() >= self.end_ns:
+            self.journal.unlink(missing_ok=True)  # the run is over: nobody will take it up
         self.forger.close()
         if self.delay is not None:
             self.delay.close()
@@ -219,6 +264,7 @@ class AttackerNode(Node):
         with self.lock:
             attacks = [self.book.describe(e, t) for e in self.book.entries]
         return {"lost": self.lost, "commands": self.commands, "attacks": attacks,
+                "restored_commands": self.restored,
                 **self.forger.health()}
 
 

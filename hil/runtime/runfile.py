@@ -44,6 +44,21 @@ def secrets_dir(run_id: str) -> Path:
     return _runs() / f"{run_id}.secrets"
 
 
+def attack_journal(run_id: str, t0_ns: int) -> Path:
+    """The attacker's journal of the commands it accepted in the run that started at t0:
+    a restarted attacker replays it, so attacks started with ``hil attack`` survive a
+    crash of the actuator hop (hil.nodes.attacker)."""
+    return _runs() / f"{run_id}-{t0_ns}.attacks.jsonl"
+
+
+def remove_journals(run_id: str) -> None:
+    """Every attack journal of ``run_id`` (the run is over)."""
+    d = _runs()
+    if d.is_dir():
+        for p in d.glob(f"{run_id}-*.attacks.jsonl"):
+            p.unlink(missing_ok=True)
+
+
 def write(run_id: str, endpoint: str, scenario: str) -> Path:
     """Announce a live run of this process; returns the file to remove at the end."""
     d = _runs()

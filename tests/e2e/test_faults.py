@@ -64,6 +64,49 @@ def test_restart_policy_defaults_and_one_line_errors(tmp_path: Path) -> None:
         assert field in str(e.value) and "\n" not in str(e.value)
 
 
+class _Query:
+    """Just enough of a zenoh.Query for the attacker's command handler."""
+
+    def __init__(self, cmd: dict) -> None:
+        self.payload = type("Z", (), {"to_bytes": lambda _self: json.dumps(cmd).encode()})()
+        self.replies: list[dict] = []
+
+    def reply(self, _key: str, payload: bytes) -> None:
+        self.replies.append(json.loads(payload))
+
+
+def test_a_restarted_attacker_takes_up_the_commanded_attacks(tmp_path, monkeypatch) -> None:
+    """Accepted start/stop commands go to a journal; the next attacker of the same run
+    (same t0) replays them at their original times: same windows, same injection."""
+    from hil.nodes.protocol import StartInfo
+    from hil.runtime import runfile
+
+    monkeypatch.setenv("HIL_RUNTIME_DIR", str(tmp_path / "rt"))
+    (tmp_path / "rt" / "runs").mkdir(parents=True)
+    sc = load_scenario(SCENARIO)
+    t0 = time.time_ns() - 3 * 10**9  # the run started 3 s ago
+    start = StartInfo("r", t0, 60.0, sc.cfg.tick_hz, sc.name, "d")
+    first = _node("attacker", sc, tmp_path, agent=None)
+    first.started(start)
+    for cmd in ({"op": "start", "agent": 3, "amplitude": 7, "frequency": 2, "duration": 20},
+                {"op": "start", "agent": 9},  # refused: not journalled
+                {"op": "stop", "agent": 1}):
+        q = _Query(cmd)
+        first._on_cmd(q)
+    assert [q.replies[0]["ok"]] == [True]
+    journal = runfile.attack_journal("r", t0)
+    assert len(journal.read_text().splitlines()) == 2
+    again = _node("attacker", sc, tmp_path, agent=None)
+    again.started(start)  # a restart: the same run, the same t0
+    assert again.restored == 2
+    assert [e.id for e in again.book.entries] == [e.id for e in first.book.entries]
+    t = 5.0
+    assert np.array_equal(again.book.inject(t), first.book.inject(t))
+    assert again.book.inject(t)[2, 0] != 0.0 and again.book.inject(t)[0, 0] == 0.0
+    runfile.remove_journals("r")
+    assert not journal.exists()
+
+
 def test_a_node_started_after_t0_continues_the_tick_index() -> None:
     pacer = Pacer(t0_ns=1_000_000_000, period_ns=4_000_000, phase=0.5)
     assert first_tick(pacer, 0) == 0  # a normal start, before t0
