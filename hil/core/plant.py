@@ -31,6 +31,16 @@ def plant_step(Ad, Bd, x, uc):
             x[k, i] = tmp[i]
 
 
+def propagate(model: AgentModel, x: Array, u: Array, duration: float) -> Array:
+    """x(t + duration) of one agent from x(t) with u held over the whole interval: the
+    exact solution of (model_complete) for a piecewise-constant input (ZOH over one long
+    step). Used to carry a plant's state across a gap in its emulation."""
+    if duration <= 0.0:
+        return np.asarray(x, dtype=float).copy()
+    Ad, Bd = zoh(model.A, model.B, duration)
+    return Ad @ np.asarray(x, dtype=float) + Bd @ np.asarray(u, dtype=float)
+
+
 class PlantBank:
     """N plants stepped together; u^c is held constant over each tick (ZOH, exact)."""
 

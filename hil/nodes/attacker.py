@@ -255,6 +255,7 @@ class AttackerNode(Node):
     def finish(self) -> None:
         if self.journal is not None and time.time_ns() >= self.end_ns:
             self.journal.unlink(missing_ok=True)  # the run is over: nobody will take it up
+            self.journal = None
         self.forger.close()
         if self.delay is not None:
             self.delay.close()

@@ -14,23 +14,33 @@ keep the last value); each entry into the fail-safe is counted in health. This i
 keeps a plant safe while its controller or the attacker hop is dead or being restarted: the
 plant keeps pacing and publishing y, on u^c = 0 (or held), until u^c flows again.
 
-A plant restarted mid-run (``network.restart``) starts from the scenario's initial state
-(its state died with the process) at the run's current tick index, so its y sequence
-continues and its gateway keeps accepting it.
+A plant restarted mid-run (``network.restart``) joins at the run's current tick index, so
+its y sequence continues and its gateway keeps accepting it. Its state carries on: every
+plant keeps a checkpoint (tick, x, u^c; taken every 0.1 s, written with its health once a
+second, hil.runtime.runfile.plant_checkpoint), and a restarted one propagates the last
+checkpoint exactly over the gap (hil.core.plant.propagate) under the fail-safe input, what
+the physical plant would have received with its actuator path down ("zero": u^c = 0;
+"hold": the checkpoint's u^c). Without a checkpoint it starts from the scenario's initial
+state. The state is then at most about a second of normal operation off.
 """
 
 from __future__ import annotations
 
 import copy
+import json
+import os
 import time
 from collections import deque
+from pathlib import Path
 
 import numpy as np
 
+from hil.core.plant import propagate
 from hil.net import keyexpr as kx
 from hil.net.codec import CodecError, Kind, decode, encode
 from hil.nodes.base import Node, NodeArgs
 from hil.nodes.protocol import StartInfo
+from hil.runtime import runfile
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
 
@@ -57,6 +67,12 @@ class PlantNode(Node):
         self.failsafe_entries = 0
         self.last_uc_ns = 0
         self.truth_every = sc.cfg.record.truth_every
+        self.ckpt_every = max(1, round(0.1 * sc.cfg.tick_hz))
+        self.ckpt_path: Path | None = None
+        self._ckpt: dict | None = None  # the newest checkpoint, written by the health thread
+        self._resume: dict | None = None  # a restarted plant's checkpoint, taken up at tick 1
+        self.resumed_gap_s: float | None = None
+        self.end_ns = 0
 
     def declare(self) -> None:
         self.pub_y = self.publisher(self.key("y"))
@@ -74,6 +90,28 @@ class PlantNode(Node):
         # the watchdog counts from t0, or from now for a plant restarted mid-run (it must
         # give the actuator path a watchdog period before it declares it dead)
         self.last_uc_ns = max(start.t0_ns, time.time_ns())
+        self.end_ns = start.end_ns
+        self.ckpt_path = runfile.plant_checkpoint(self.run_id, start.t0_ns, self.agent)
+        try:
+            self._resume = json.loads(self.ckpt_path.read_text())
+        except (OSError, ValueError):
+            self._resume = None  # the run's first plant process (or an unreadable file)
+
+    def resume(self, k: int) -> None:
+        """Carry the checkpoint's state over to tick k (see the module docstring)."""
+        c, self._resume = self._resume, None
+        try:
+            kc, x, uc = int(c["k"]), np.asarray(c["x"], float), np.asarray(c["uc"], float)
+        except (KeyError, TypeError, ValueError):
+            return
+        if kc > k or x.shape != (self.m,) or uc.shape != (self.sc.p,):
+            return
+        u = uc if self.failsafe == "hold" else np.zeros(self.sc.p)
+        gap = (k - kc) / self.sc.cfg.tick_hz
+        self.bank.x[0, : self.m] = propagate(self.sc.models[self.i0], x, u, gap)
+        self.resumed_gap_s = gap
+        print(f"{self.name}: carried its state on from tick {kc} over {gap:.3f} s "
+              f"(fail-safe {self.failsafe})", flush=True)
 
     def _take_uc(self) -> None:
         """Drain the actuator inbox, keeping the newest well-formed value."""
@@ -105,6 +143,11 @@ class PlantNode(Node):
                 self.uc[:] = 0.0
 
     def tick(self, k: int, t: float) -> None:
+        if self._resume is not None:
+            self.resume(k)
+        if k % self.ckpt_every == 0:
+            self._ckpt = {"k": k, "x": self.bank.x[0, : self.m].tolist(),
+                          "uc": self.uc[0].tolist()}
         self._take_uc()
         now = time.time_ns()
         self._watchdog(now)
@@ -115,6 +158,23 @@ class PlantNode(Node):
                                   bank.x[0, : self.m]))
         bank.step(self.uc)
 
+    def _write_checkpoint(self) -> None:
+        c, path = self._ckpt, self.ckpt_path
+        if c is None or path is None:
+            return
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        try:
+            tmp.write_text(json.dumps(c))
+            os.replace(tmp, path)
+        except OSError:
+            pass  # no runtime dir (a hand-made layout): a restart starts from x0
+
+    def finish(self) -> None:
+        if self.ckpt_path is not None and time.time_ns() >= self.end_ns:
+            self.ckpt_path.unlink(missing_ok=True)  # the run is over
+            self.ckpt_path = None  # and the final health must not write it again
+
     def health(self) -> dict[str, object]:
+        self._write_checkpoint()  # the health thread, once a second: off the tick path
         return {"failsafe": self.failsafe, "failsafe_entries": self.failsafe_entries,
-                "in_failsafe": self.in_failsafe}
+                "in_failsafe": self.in_failsafe, "resumed_gap_s": self.resumed_gap_s}

@@ -51,12 +51,19 @@ def attack_journal(run_id: str, t0_ns: int) -> Path:
     return _runs() / f"{run_id}-{t0_ns}.attacks.jsonl"
 
 
-def remove_journals(run_id: str) -> None:
-    """Every attack journal of ``run_id`` (the run is over)."""
+def plant_checkpoint(run_id: str, t0_ns: int, agent: int) -> Path:
+    """Plant ``agent``'s last checkpoint in the run that started at t0 (hil.nodes.plant):
+    a restarted plant carries its state on from it instead of starting over."""
+    return _runs() / f"{run_id}-{t0_ns}.plant-{agent}.json"
+
+
+def remove_run_state(run_id: str) -> None:
+    """Every attack journal and plant checkpoint of ``run_id`` (the run is over)."""
     d = _runs()
     if d.is_dir():
-        for p in d.glob(f"{run_id}-*.attacks.jsonl"):
-            p.unlink(missing_ok=True)
+        for pattern in (f"{run_id}-*.attacks.jsonl", f"{run_id}-*.plant-*.json"):
+            for p in d.glob(pattern):
+                p.unlink(missing_ok=True)
 
 
 def write(run_id: str, endpoint: str, scenario: str) -> Path:

@@ -521,7 +521,7 @@ class Supervisor:
             stop_all([self.router])
         if self._runfile is not None:
             self._runfile.unlink(missing_ok=True)
-        runfile.remove_journals(self.cfg.run_id)
+        runfile.remove_run_state(self.cfg.run_id)
         if self._secrets is not None:
             shutil.rmtree(self._secrets.dir, ignore_errors=True)
         if self._tmp_keys is not None:

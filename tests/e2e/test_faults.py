@@ -103,8 +103,44 @@ def test_a_restarted_attacker_takes_up_the_commanded_attacks(tmp_path, monkeypat
     t = 5.0
     assert np.array_equal(again.book.inject(t), first.book.inject(t))
     assert again.book.inject(t)[2, 0] != 0.0 and again.book.inject(t)[0, 0] == 0.0
-    runfile.remove_journals("r")
+    runfile.remove_run_state("r")
     assert not journal.exists()
+
+
+def test_a_restarted_plant_carries_its_state_on_over_the_gap(tmp_path, monkeypatch) -> None:
+    """The checkpoint (tick, x, u^c) of the dead plant, propagated exactly over the gap
+    under the fail-safe input, is where the restarted plant goes on."""
+    from hil.core.plant import propagate
+    from hil.nodes.protocol import StartInfo
+    from hil.runtime import runfile
+
+    monkeypatch.setenv("HIL_RUNTIME_DIR", str(tmp_path / "rt"))
+    (tmp_path / "rt" / "runs").mkdir(parents=True)
+    sc = load_scenario(SCENARIO)
+    start = StartInfo("r", time.time_ns(), 60.0, sc.cfg.tick_hz, sc.name, "d")
+    sink = type("P", (), {"put": lambda _self, b: None})()
+    first = _node("plant", sc, tmp_path, agent=2)
+    first.started(start)
+    first.pub_y = first.pub_x = sink
+    for k in range(250):
+        first.tick(k, k * sc.dt)
+    first.health()  # writes the checkpoint of tick 200 (every 0.1 s)
+    ckpt = json.loads(runfile.plant_checkpoint("r", start.t0_ns, 2).read_text())
+    assert ckpt["k"] == 200
+    again = _node("plant", sc, tmp_path, agent=2)
+    again.started(start)
+    again.pub_y = again.pub_x = sink
+    x_before = again.bank.x.copy()  # the scenario's initial state
+    again.resume(1200)  # restarted one second after the checkpoint
+    expect = propagate(sc.models[1], np.array(ckpt["x"]), np.zeros(sc.p), 1.0)  # "zero"
+    assert np.allclose(again.bank.x[0, : again.m], expect) and again.resumed_gap_s == 1.0
+    assert not np.allclose(again.bank.x, x_before)
+    # carried over zero gap it is the checkpoint itself; a later tick goes on from there
+    assert np.allclose(propagate(sc.models[1], np.array(ckpt["x"]), np.zeros(sc.p), 0.0),
+                       ckpt["x"])
+    again.end_ns = 0
+    again.finish()
+    assert not runfile.plant_checkpoint("r", start.t0_ns, 2).exists()
 
 
 def test_a_node_started_after_t0_continues_the_tick_index() -> None:
