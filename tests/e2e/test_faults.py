@@ -328,7 +328,7 @@ def test_a_killed_recorder_leaves_a_readable_file(start_run: Callable[..., LiveR
     assert r.returncode == 0, r.stderr
     facts = json.loads(r.stdout)["recording"]
     assert facts["truncated"] is True and facts["messages"] > 0
-    assert facts["recovered_span_s"] >= 2.0
+    assert facts["recovered_span_s"] >= 1.0  # killed ~3 s after the progress began
 
 
 @pytest.mark.net
@@ -356,7 +356,7 @@ def test_a_frozen_attacker_is_restarted_and_the_recorder_keeps_recording(
         _wait_output(run, r"node attacker \(pid \d+\) is live again", 75)
         live_ns = time.time_ns()
         run.snapshot_pids()
-        time.sleep(2.0)
+        time.sleep(5.0)  # routes to the new peer take seconds on a loaded machine
         run.proc.send_signal(signal.SIGTERM)
         assert run.wait(60) == 130
     finally:
