@@ -26,7 +26,6 @@ achieved / estimated is what sleeping between ticks costs (wake-up latency, cold
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import signal
@@ -377,9 +376,8 @@ def networked_rows(tick_hz: float, quick: bool, in_process: float) -> list[Row]:
     the strict answer alone says nothing about how the runtime scales."""
     names = [f"{tick_hz:g} Hz, networked (hil run), < {100 * lim:g}% missed"
              for lim in (MISS_LIMIT, SOFT_MISS_LIMIT)]
-    if importlib.util.find_spec("hil.cli.run") is None or quick:
-        why = ("TODO: hil run does not exist yet; not measured" if not quick else
-               f"not run with --quick (each size is a {NET_SECONDS:g} s hil run of "
+    if quick:
+        why = (f"not run with --quick (each size is a {NET_SECONDS:g} s hil run of "
                "3 N + 2 processes)")
         return [Row(SUITE, name, "agents", float("nan"), None, "", "higher", NET_TARGET, why)
                 for name in names]

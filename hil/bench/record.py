@@ -15,7 +15,6 @@ receive-to-disk path is timed too: its Zenoh callback, its queue and its writer 
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import tempfile
 import time
@@ -179,11 +178,7 @@ def _recorder_rate(msgs: list[Message], directory: str) -> tuple[float, int]:
 
 def _recorder_rows(msgs: list[Message], directory: str, rounds: int,
                    raw_rate: float) -> list[Row]:
-    """The recorder node's write path, once the node exists (it was being built)."""
-    if importlib.util.find_spec("hil.nodes.recorder") is None:
-        return [Row(SUITE, "recorder node (callback + writer thread)", "msg/s", float("nan"),
-                    None, "raw mcap Writer.add_message", "higher", RATE_TARGET,
-                    "TODO: hil/nodes/recorder.py does not exist yet; not measured")]
+    """The recorder node's write path (its callback and writer thread, no network)."""
     results = sorted((_recorder_rate(msgs, directory) for _ in range(rounds)),
                      key=lambda r: r[0])
     rate, lost = results[len(results) // 2]
