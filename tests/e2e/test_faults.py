@@ -226,16 +226,21 @@ def _status(rec, agent: int, after_ns: int) -> np.ndarray:
     return s.values[keep], s.seq[keep], s.seq[~keep]
 
 
+#: the nodes the restart test kills with -9
+KILLED = ("controller-3", "gateway-2", "plant-4", "attacker")
+
+
 @pytest.mark.net
 def test_killed_and_frozen_nodes_are_named_restarted_and_plants_fail_safe(
         start_run: Callable[..., LiveRun]) -> None:
-    """kill -9 of a controller, a gateway and the attacker, SIGSTOP of another gateway.
+    """kill -9 of a controller, a gateway, a plant and the attacker, SIGSTOP of another
+    gateway.
 
     A restarted process needs seconds to come up on a loaded machine (imports, compiled
     kernels: 2-20 s measured), so the run is long and the test ends it (SIGTERM) once every
     restarted node is live again and has run a few seconds: adaptive, not a fixed sleep.
     """
-    sc = _scenario(start_run.tmp, restart=["controller", "gateway", "attacker"],
+    sc = _scenario(start_run.tmp, restart=["controller", "gateway", "attacker", "plant"],
                    lease_s=LEASE_S)
     run = start_run(f"flt{secrets.token_hex(2)}", 90.0, "--no-attack", "--no-defense",
                     scenario=sc)
@@ -245,17 +250,17 @@ def test_killed_and_frozen_nodes_are_named_restarted_and_plants_fail_safe(
         time.sleep(2.0)  # detectors armed (about 1.5 s at 250 Hz)
         pids = _node_pids(run)
         kill_ns = time.time_ns()
-        for name in ("controller-3", "gateway-2", "attacker"):
+        for name in KILLED:
             os.kill(pids[name], signal.SIGKILL)
         frozen = pids["gateway-1"]
         os.kill(frozen, signal.SIGSTOP)
         t_stop = time.monotonic()
         _wait_output(run, rf"node gateway-1 \(pid {frozen}\) is frozen", LEASE_S + 30)
         detected_s = time.monotonic() - t_stop
-        for name in ("controller-3", "gateway-2", "attacker"):
+        for name in KILLED:
             _wait_output(run, rf"node {name} \(pid {pids[name]}\) exited with status -9 during "
                               r"the run: restarted it as pid \d+", 30)
-        for name in ("controller-3", "gateway-2", "attacker", "gateway-1"):
+        for name in (*KILLED, "gateway-1"):
             _wait_output(run, rf"node {name} \(pid \d+\) is live again", 75)
         live_ns = time.time_ns()
         run.snapshot_pids()
@@ -275,12 +280,14 @@ def test_killed_and_frozen_nodes_are_named_restarted_and_plants_fail_safe(
     assert [p for p in run.pids if alive(p)] == []
     summary = json.loads((run.out / "summary.json").read_text())
     assert summary["restarts"] == {"attacker": 1, "controller-3": 1, "gateway-1": 1,
-                                   "gateway-2": 1}
+                                   "gateway-2": 1, "plant-4": 1}
     nodes = summary["nodes"]
     assert nodes["controller-3"]["restarts"] == 1 and "restarts" not in nodes["plant-1"]
     # the plants kept pacing without the actuator hop, and their watchdog acted
-    for i in range(1, 6):
+    for i in (1, 2, 3, 5):  # (plant-4 was restarted itself, maybe after the attacker)
         assert nodes[f"plant-{i}"]["failsafe_entries"] >= 1, nodes[f"plant-{i}"]
+    # the restarted plant carried its state on from its last checkpoint, not from x0
+    assert 0.0 < nodes["plant-4"]["resumed_gap_s"] < 60.0, nodes["plant-4"]
     rec = read_recording(run.out / "run.mcap")
     for i in range(1, 6):  # u^c reached every plant again after the attacker's restart
         assert np.sum(rec.series[f"agent/{i}/uc"].log_time > live_ns) > 0, i
