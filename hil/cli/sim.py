@@ -10,7 +10,7 @@ import click
 
 from hil.cli.console import console
 from hil.cli.tables import detection_table
-from hil.scenario import load_scenario
+from hil.nodes.protocol import load_for_run
 from hil.sim.run import simulate
 
 
@@ -22,14 +22,18 @@ from hil.sim.run import simulate
 @click.option("--duration", type=float, default=None, help="Seconds to simulate.")
 @click.option("--no-attack", is_flag=True, help="Run without the scenario's attacks.")
 @click.option("--no-defense", is_flag=True, help="Never switch to defense mode.")
+@click.option("--tick-hz", type=float, default=None,
+              help="Simulate at this tick rate instead of the scenario's tick_hz (as hil run "
+                   "--tick-hz: gains and trigger constants re-derived), e.g. to compare "
+                   "with a networked run at that tick.")
 @click.option("--no-twin", is_flag=True,
               help="Skip the no-defense twin run used for the 'defense_helps' claim.")
 def sim(scenario: str, out_dir: str, seed: int | None, duration: float | None,
-        no_attack: bool, no_defense: bool, no_twin: bool) -> None:
+        no_attack: bool, no_defense: bool, tick_hz: float | None, no_twin: bool) -> None:
     """Simulate SCENARIO on a virtual clock; write DIR/run.mcap and DIR/summary.json."""
     if duration is not None and duration <= 0:
         raise click.BadParameter(f"must be positive, got {duration}", param_hint="--duration")
-    sc = load_scenario(scenario, seed)
+    sc = load_for_run(scenario, tick_hz, seed)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     con = console()

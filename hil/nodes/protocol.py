@@ -115,17 +115,17 @@ def with_tick_hz(text: str, tick_hz: float) -> str:
     return f"{line}\n{text}"
 
 
-def load_for_run(path: str, tick_hz: float | None = None) -> Scenario:
+def load_for_run(path: str, tick_hz: float | None = None, seed: int | None = None) -> Scenario:
     """The scenario of a run, optionally at another tick rate (``--tick-hz``).
 
     The gains, trigger constants and estimator period are derived for the new tick by the
     same code as for the file's own (hil.scenario.load); ``hil check`` on the effective
     scenario says whether its assumptions still hold there.
     """
-    sc = load_scenario(path)
+    sc = load_scenario(path, seed)
     if tick_hz is None or tick_hz == sc.cfg.tick_hz:
         return sc
     if not (math.isfinite(tick_hz) and tick_hz > 0):
         raise ScenarioError(path, "tick_hz", f"--tick-hz must be positive, got {tick_hz:g}")
     text = with_tick_hz(sc.text, float(tick_hz))
-    return build(parse_text(text, path), path, text)
+    return build(parse_text(text, path), path, text, seed)

@@ -37,6 +37,21 @@ def test_same_inputs_same_bytes(tmp_path):
     assert (tmp_path / "c" / "run.mcap").read_bytes() != (tmp_path / "a" / "run.mcap").read_bytes()
 
 
+def test_another_tick_is_the_scenario_a_networked_run_would_use(tmp_path):
+    """hil sim --tick-hz simulates exactly the effective scenario of hil run --tick-hz
+    (the recording stores it, so a report against a networked run compares like with
+    like), with the seed override kept."""
+    from hil.nodes.protocol import load_for_run
+
+    _sim_cli(tmp_path / "t", "--tick-hz", "200", "--seed", "3")
+    s = json.loads((tmp_path / "t" / "summary.json").read_text())
+    assert s["tick_hz"] == 200.0 and s["seed"] == 3
+    rec = read_recording(tmp_path / "t" / "run.mcap")
+    expected = load_for_run(str(scenario_path("paper_case_a")), 200.0, 3)
+    assert rec.metadata["scenario"]["toml"] == expected.text
+    assert np.allclose(np.diff(rec.series["agent/1/y"].t_sim[:3]), 1 / 200.0)
+
+
 def test_recording_holds_what_was_simulated(tmp_path):
     sc = load_scenario(scenario_path("paper_case_a"))
     tr = Simulation(sc).run(1.0)
