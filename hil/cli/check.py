@@ -11,7 +11,7 @@ from rich.table import Table
 
 from hil.cli.console import console
 from hil.core.checks import Finding, agent_findings, design_constants, network_findings
-from hil.scenario import load_scenario
+from hil.nodes.protocol import load_for_run
 
 STYLE = {"ok": "green", "warn": "yellow", "fail": "bold red"}
 
@@ -26,9 +26,11 @@ def findings_of(sc) -> list[Finding]:
 @click.command()
 @click.argument("scenario", type=click.Path(dir_okay=False))
 @click.option("--json", "as_json", is_flag=True, help="Print the findings and constants as JSON.")
-def check(scenario: str, as_json: bool) -> None:
+@click.option("--tick-hz", type=float, default=None,
+              help="Check the scenario at this tick rate (what hil run/sim --tick-hz use).")
+def check(scenario: str, as_json: bool, tick_hz: float | None) -> None:
     """Check SCENARIO against the paper's assumptions; exit 1 if one the run relies on fails."""
-    sc = load_scenario(scenario)
+    sc = load_for_run(scenario, tick_hz)
     findings = findings_of(sc)
     failed = [f for f in findings if f.level == "fail"]
     consts = {str(i + 1): design_constants(d) for i, d in enumerate(sc.designs)}

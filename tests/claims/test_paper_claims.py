@@ -4,6 +4,7 @@ Where a claim does not hold here, the test pins the observed behaviour and check
 summary.json says ``"holds": false``; the numbers are never bent to match the paper.
 """
 
+import json
 import subprocess
 import sys
 
@@ -119,3 +120,10 @@ def test_check_fails_on_case_b_as_printed_and_passes_the_others():
     assert "0.5+0.866j" in r.stdout and "0.5-0.866j" in r.stdout
     for name in ("paper_case_a", "paper_case_b_damped", "paper_case_c", "paper_undetectable"):
         assert check(name).returncode == 0, name
+    # at the tick of the README's networked quick start: checked on its own constants
+    r = subprocess.run([sys.executable, "-m", "hil.cli.main", "check",
+                        str(scenario_path("paper_case_a")), "--json", "--tick-hz", "200"],
+                       capture_output=True, text=True)
+    at200 = json.loads(r.stdout)["constants"]
+    at1k = json.loads(check("paper_case_a").stdout)["constants"]
+    assert r.returncode == 0 and at200 != at1k
