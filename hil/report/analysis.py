@@ -18,9 +18,10 @@ from hil.errors import UserError
 from hil.net.codec import STATUS_FIELDS
 from hil.recording.reader import Recording, RecordingError, Series, read_recording
 from hil.report.auth import authentication
-from hil.report.clock import clock_report, last_health
+from hil.report.clock import estimate as clock_estimate
+from hil.report.clock import last_health
 from hil.report.jitter import HealthRecord, jitter_report, parse_t0_ns, read_health
-from hil.report.latency import LINKS, latency_report, link_stats
+from hil.report.latency import latency_report
 from hil.report.summary import decaying_agents, summarise
 from hil.report.timing import timing, timing_line
 from hil.scenario.load import Scenario, build, parse_text
@@ -168,15 +169,12 @@ def _header(sc: Scenario | None, rec: Recording, run: dict[str, str], duration: 
     }
 
 
-def real_time(rec: Recording, agents: list[int], tick_s: float) -> dict | None:
+def real_time(last: dict[str, dict], links: list[dict], tick_s: float) -> dict | None:
     """hil.report.timing's verdict from the nodes' last health and the links' sequence
-    gaps; None for a recording without paced nodes' health (a simulated run)."""
-    health = last_health(rec)
-    if not any(d.get("ticks") for d in health.values()):
+    gaps (latency_report's rows); None without paced nodes' health (a simulated run)."""
+    if not any(d.get("ticks") for d in last.values()):
         return None
-    links = {link.key: {"missing": link_stats(rec.series, link, agents).get("lost", 0)}
-             for link in LINKS}
-    return timing(health, links, 1.0 / tick_s)
+    return timing(last, {r["key"]: {"missing": r.get("lost", 0)} for r in links}, 1.0 / tick_s)
 
 
 def analyse(path: str | Path) -> Analysis:
@@ -204,7 +202,9 @@ def analyse(path: str | Path) -> Analysis:
         notes.append(layout)
     if rec.truncated:
         notes.append(_truncation_note(rec.messages + len(health), span, expected))
-    verdict = real_time(rec, agents, tick_s)
+    latency = latency_report(rec.series, agents, tick_s)
+    last = last_health(rec)
+    verdict = real_time(last, latency["links"], tick_s)
     if verdict is not None and not verdict["kept"]:
         notes.append(timing_line(verdict).removeprefix("warning: "))
     t0 = parse_t0_ns(run)
@@ -213,8 +213,7 @@ def analyse(path: str | Path) -> Analysis:
     return Analysis(
         path=rec.path, rec=rec, scenario=sc, run=run, tick_s=tick_s, duration_s=span,
         summary=summary,
-        latency={**latency_report(rec.series, agents, tick_s),
-                 "clock": clock_report(rec, agents)},
+        latency={**latency, "clock": clock_estimate(last, agents)},
         jitter={**jitter_report(health, bad_health, rec.series, agents, t0, origin, tick_s),
                 "real_time": verdict},
         health=health,

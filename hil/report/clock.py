@@ -81,8 +81,3 @@ def estimate(health: dict[str, dict], agents: list[int]) -> dict:
                   "from the receivers' health; assumes plants and gateways on one host, "
                   "controllers and the attacker on the other, and symmetric paths",
     }
-
-
-def clock_report(rec: Recording, agents: list[int]) -> dict:
-    """The offset estimate of a recording (``available`` is False for a simulated run)."""
-    return estimate(last_health(rec), agents)

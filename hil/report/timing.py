@@ -19,8 +19,9 @@ def _miss_ratio(doc: dict) -> float:
     return doc.get("deadline_misses", 0) / doc["ticks"]
 
 
-def _late_p99_us(doc: dict) -> float:
-    return (doc.get("lateness") or {}).get("p99_us") or 0.0
+def _late_periods(doc: dict, period_us: float) -> float:
+    """p99 wake-up lateness in periods."""
+    return ((doc.get("lateness") or {}).get("p99_us") or 0.0) / period_us
 
 
 def timing(nodes: dict[str, dict], links: dict[str, dict], tick_hz: float) -> dict:
@@ -28,9 +29,8 @@ def timing(nodes: dict[str, dict], links: dict[str, dict], tick_hz: float) -> di
     messages the recorder did not get; ``kept`` is False when any limit is exceeded."""
     period_us = 1e6 / tick_hz
     paced = {n: d for n, d in nodes.items() if d.get("ticks")}
-    miss = _miss_ratio
-    late = lambda d: _late_p99_us(d) / period_us  # noqa: E731
-    worst = max(paced, key=lambda n: (miss(paced[n]), late(paced[n])), default=None)
+    worst = max(paced, key=lambda n: (_miss_ratio(paced[n]),
+                                      _late_periods(paced[n], period_us)), default=None)
     missing = sum(int(v.get("missing", 0)) for v in links.values())
     stalls = int((nodes.get("recorder") or {}).get("stalls", 0) or 0)
     out = {"kept": False, "period_us": period_us, "miss_limit": MISS_LIMIT,
@@ -39,9 +39,10 @@ def timing(nodes: dict[str, dict], links: dict[str, dict], tick_hz: float) -> di
     if worst is None:
         return out
     d = paced[worst]
-    out.update(worst_miss_ratio=miss(d), worst_late_p99_periods=late(d),
-               kept=miss(d) <= MISS_LIMIT and all(late(v) <= LATE_P99 for v in paced.values())
-               and missing == 0 and stalls == 0)
+    on_time = all(_late_periods(v, period_us) <= LATE_P99 for v in paced.values())
+    out.update(worst_miss_ratio=_miss_ratio(d),
+               worst_late_p99_periods=_late_periods(d, period_us),
+               kept=_miss_ratio(d) <= MISS_LIMIT and on_time and missing == 0 and stalls == 0)
     return out
 
 
