@@ -52,20 +52,17 @@ def _remember(ctx: click.Context, param: click.Parameter, value: str | None) -> 
 
 def _given_security() -> Security | None:
     """The client side from --credentials / --tls-ca, None when neither was given."""
-    from hil.net.acl import CredentialsError, read_user_file
-    from hil.net.session import Security
+    from hil.net.acl import CredentialsError, client_security
 
     meta = click.get_current_context().meta
     cred, ca = meta.get("hil.attack.credentials"), meta.get("hil.attack.tls_ca")
-    if cred is None and ca is None:
-        return None
     try:
-        user, password = read_user_file(cred) if cred else (None, None)
+        security = client_security(cred, ca)
     except CredentialsError as exc:
         raise UserError(str(exc)) from None
     if ca is not None and not Path(ca).is_file():
         raise UserError(f"--tls-ca {ca}: no such file")
-    return Security(user=user, password=password, root_ca=ca)
+    return security
 
 
 def _send(cmd: dict, run_id: str | None, connect: tuple[str, ...], timeout: float,

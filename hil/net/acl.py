@@ -227,6 +227,16 @@ def read_user_file(path: str | Path) -> tuple[str, str]:
     return user, pw
 
 
+def client_security(credentials: str | Path | None,
+                    tls_ca: str | None) -> Security | None:
+    """A client's side of a secure and/or TLS run from a ``user:password`` file and the
+    router's CA certificate (None when neither is given); a bad file is CredentialsError."""
+    if credentials is None and tls_ca is None:
+        return None
+    user, password = read_user_file(credentials) if credentials else (None, None)
+    return Security(user=user, password=password, root_ca=tls_ca)
+
+
 def usrpwd(user: str, password: str, dictionary: str | Path | None = None) -> dict:
     """The ``transport/auth/usrpwd`` section of a node (or, with a dictionary, the router)."""
     d: dict[str, str] = {"user": user, "password": password}

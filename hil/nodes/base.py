@@ -46,7 +46,7 @@ from zenoh.handlers import Callback
 
 from hil.errors import UserError
 from hil.net import keyexpr as kx
-from hil.net.acl import CredentialsError, read_user_file
+from hil.net.acl import CredentialsError, client_security
 from hil.net.keys import KeyFileError, KeyFilePermissionWarning, load_key
 from hil.net.session import Security, make_config
 from hil.nodes.pacing import Pacer, realtime, set_timer_slack
@@ -337,16 +337,10 @@ class Node:
 
     def _security(self) -> Security | None:
         """Credentials and/or the TLS CA of a secure run (None: a plain run)."""
-        a = self.args
-        if not (a.credentials or a.tls_ca):
-            return None
-        user = password = None
-        if a.credentials:
-            try:
-                user, password = read_user_file(a.credentials)
-            except CredentialsError as exc:
-                raise NodeError(str(exc)) from None
-        return Security(user=user, password=password, root_ca=a.tls_ca)
+        try:
+            return client_security(self.args.credentials or None, self.args.tls_ca or None)
+        except CredentialsError as exc:
+            raise NodeError(str(exc)) from None
 
     def _open_session(self) -> zenoh.Session:
         """A peer with its own listener, or a client of the router; in a secure run a
