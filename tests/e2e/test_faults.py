@@ -226,6 +226,21 @@ def _status(rec, agent: int, after_ns: int) -> np.ndarray:
     return s.values[keep], s.seq[keep], s.seq[~keep]
 
 
+def _end_run(run: LiveRun, linger_s: float) -> None:
+    """Let the run go on ``linger_s`` more, then stop it with SIGTERM (exit 130)."""
+    time.sleep(linger_s)
+    run.proc.send_signal(signal.SIGTERM)
+    assert run.wait(60) == 130
+
+
+def _thaw_and_kill(pid: int | None) -> None:
+    """The SIGSTOP'd original of a restarted node: continue it so that it can die."""
+    if pid is not None and alive(pid):
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGCONT)
+            os.kill(pid, signal.SIGKILL)
+
+
 #: the nodes the restart test kills with -9
 KILLED = ("controller-3", "gateway-2", "plant-4", "attacker")
 
@@ -264,14 +279,9 @@ def test_killed_and_frozen_nodes_are_named_restarted_and_plants_fail_safe(
             _wait_output(run, rf"node {name} \(pid \d+\) is live again", 75)
         live_ns = time.time_ns()
         run.snapshot_pids()
-        time.sleep(4.0)  # the restarted controller gets a measurement and re-arms
-        run.proc.send_signal(signal.SIGTERM)
-        assert run.wait(60) == 130
+        _end_run(run, 4.0)  # the restarted controller gets a measurement and re-arms
     finally:
-        if frozen is not None and alive(frozen):
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(frozen, signal.SIGCONT)
-                os.kill(frozen, signal.SIGKILL)
+        _thaw_and_kill(frozen)
     out = output_of(start_run.tmp, run.run_id)
     print(f"frozen gateway reported {detected_s:.2f} s after SIGSTOP (lease {LEASE_S:g} s)")
     assert detected_s <= LEASE_S + FREEZE_MARGIN_S, detected_s
@@ -363,14 +373,9 @@ def test_a_frozen_attacker_is_restarted_and_the_recorder_keeps_recording(
         _wait_output(run, r"node attacker \(pid \d+\) is live again", 75)
         live_ns = time.time_ns()
         run.snapshot_pids()
-        time.sleep(5.0)  # routes to the new peer take seconds on a loaded machine
-        run.proc.send_signal(signal.SIGTERM)
-        assert run.wait(60) == 130
+        _end_run(run, 5.0)  # routes to the new peer take seconds on a loaded machine
     finally:
-        if frozen is not None and alive(frozen):
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(frozen, signal.SIGCONT)
-                os.kill(frozen, signal.SIGKILL)
+        _thaw_and_kill(frozen)
     print(f"frozen attacker reported {detected_s:.2f} s after SIGSTOP (lease {LEASE_S:g} s)")
     assert detected_s <= LEASE_S + FREEZE_MARGIN_S, detected_s
     time.sleep(0.5)
