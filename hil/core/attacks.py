@@ -7,7 +7,7 @@ times. Kinds:
 * ``sine``: a sin(w t + phase) + offset, the paper's family (Section Sim: a in [10, 20],
   w in [0, 10 pi] drawn at random for agents 1, 2, 4, 5 over t in [2, 5] s);
 * ``step``: a; ``ramp``: slope (t - onset), clipped at |a| when a > 0;
-* ``random``: bounded random, uniform in [-a, a], held for ``hold`` seconds (counter-based
+* ``random``: bounded random, uniform in [-|a|, |a|], held for ``hold`` seconds (counter-based
   draws from ``seed``, so any process computes the same value);
 * ``decaying``: a exp(-rate (t - onset)) sin(w t + phase), the decaying attack of the
   conclusion that keeps passivity and stays undetected.
@@ -69,9 +69,7 @@ class AttackSpec:
             v = self.slope * (t - onset)
             return float(np.clip(v, -abs(a), abs(a))) if a > 0 else v
         if self.kind == "random":
-            slot = int(np.floor((t - onset) / self.hold))
-            rng = np.random.default_rng([self.seed, self.agent, max(slot, 0)])
-            return float(rng.uniform(-a, a))
+            return self._random_level(max(int(np.floor((t - onset) / self.hold)), 0))
         return a * np.exp(-self.rate * (t - onset)) * np.sin(self.omega * t + self.phase)
 
     def signals(self, t: Array, onset: float) -> Array:
@@ -87,10 +85,16 @@ class AttackSpec:
             return np.clip(v, -abs(a), abs(a)) if a > 0 else v
         if self.kind == "random":
             slots = np.maximum(np.floor((t - onset) / self.hold).astype(np.int64), 0)
-            vals = {int(s): float(np.random.default_rng([self.seed, self.agent, int(s)]).uniform(
-                -a, a)) for s in np.unique(slots)}
+            vals = {int(s): self._random_level(int(s)) for s in np.unique(slots)}
             return np.array([vals[int(s)] for s in slots])
         return a * np.exp(-self.rate * (t - onset)) * np.sin(self.omega * t + self.phase)
+
+    def _random_level(self, slot: int) -> float:
+        """The level of a random attack in hold slot ``slot``: uniform in [-|a|, |a|] from a
+        counter-based draw (seed, agent, slot), the same in every process; the sign of the
+        amplitude does not matter for a symmetric interval."""
+        a = abs(self.amplitude)
+        return float(np.random.default_rng([self.seed, self.agent, slot]).uniform(-a, a))
 
     def vector(self, t: float, onset: float, p: int) -> Array:
         """The injection on the agent's p actuator channels (all, unless ``channels``)."""

@@ -129,3 +129,16 @@ def test_attack_schedule_windows_and_condition_triggers():
     assert r.signal(0.05, 0.0) == r.signal(0.09, 0.0) != r.signal(0.15, 0.0)
     d = AttackSpec(agent=0, kind="decaying", amplitude=1.0, rate=2.0, omega=1.0)
     assert abs(d.signal(5.0, 0.0)) <= np.exp(-10.0)
+
+
+def test_random_attack_with_a_negative_amplitude_is_bounded_by_its_size() -> None:
+    """uniform in [-|a|, |a|] (numpy refuses a reversed interval): found by hypothesis
+    through the attacker's command path; the scalar and vectorised paths agree."""
+    from hil.core.attacks import AttackSpec
+
+    t = np.linspace(0.0, 2.0, 41)
+    up, down = (AttackSpec(agent=0, kind="random", amplitude=a, hold=0.1, seed=7, start=0.0,
+                           stop=10.0) for a in (4.0, -4.0))
+    assert np.array_equal(up.signals(t, 0.0), down.signals(t, 0.0))
+    assert np.abs(down.signals(t, 0.0)).max() <= 4.0
+    assert [down.signal(x, 0.0) for x in t] == down.signals(t, 0.0).tolist()
