@@ -22,15 +22,13 @@ def _m(M) -> str:
                            for row in np.atleast_2d(M)) + "]"
 
 
-def common(observer: str, detector_form: str = "instantaneous", margin: float = 0.5,
-           window: float = 0.05, epsilon: float = 1.0) -> str:
+def common(observer: str, detector_form: str = "instantaneous", window: float = 0.05,
+           min_attack: float = 1.0, storage: str = "kyp") -> str:
     return f"""
 [control]
 K = 1.0
-policy = "hysteresis"      # back to normal after release_s without violation and |uahat| small
-release_s = 0.5
-release_level = 5.0
-defense = true
+policy = "hysteresis"      # back to normal once, for release_s, the detector is silent and
+release_s = 0.5            # |uahat| is below the agent's derived release level
 
 [observer]
 {observer}
@@ -41,17 +39,15 @@ c = 0.25
 c1 = 1.0
 c2 = 1.0
 d = 1.0
-epsilon = {epsilon}
-psi = 100.0                # Lipschitz bound of uahat in (lipsch); Phi = psi t_d ||B||
+psi = 100.0                # Lipschitz bound of uahat in (lipsch); Phi = psi t_d ||B||, t_d = tick
+                           # epsilon is derived from the detector's resolution (hil check)
 
 [detector]
 form = "{detector_form}"   # or "windowed" (dissipation over window_s)
 window_s = {window}
-margin = {margin}
-arm_tol = 0.5              # arm once ||ybar - yhat|| <= arm_tol + |e| at event and the
-                           # inequality held ...
-arm_hold_s = 1.0           # ... for this long (Assumption assum_obs)
-confirm_s = 0.0
+storage = "{storage}"          # S = x'Px/2 from the KYP lemma / dissipation LMI ("identity": the paper's)
+min_attack = {min_attack}         # the detector must see an actuator step of this size ...
+detect_within_s = 0.025    # ... within this long: sets the event trigger's resolution
 
 [init]                     # initial states drawn uniformly (Section Sim: [-20, 25])
 x_low = -20.0
@@ -112,12 +108,10 @@ def oscillators(a22: float):
     return [(A, np.array([[0.0], [1.0]]), np.array([[0.0, 1.0]]))] * 5
 
 
-SEARCH = """method = "paper-search"    # H minimises the spectral abscissa of the estimator error
-t_d = 0.001                # matrix (DESIGN note 2) + penalty * log10(1 + ||H||)
-penalty = 2.0"""
-PLACE = """method = "place"           # eig(A - HC) = poles; the estimator keeps an eigenvalue at 0
-t_d = 0.001                # (transmission zero at s = 0 of a velocity output)
-poles = [-5.0, -6.0]"""
+SEARCH = """method = "paper-search"    # H minimises the step-attack estimate error of the exact
+kappa = 1.0                # sampled loop, with ||C|| ||Gd H|| <= kappa (hil check)"""
+VELOCITY = """method = "paper-search"    # the estimator keeps an eigenvalue at 1: a velocity
+kappa = 1.0                # output's zero at s = 0 hides a constant attack"""
 
 
 def write(name: str, text: str) -> None:
@@ -152,7 +146,7 @@ tick_hz = 1000.0
 
 [graph]                    # edges [j, i]: agent i listens to agent j
 edges = {edge_text}
-''' + common(SEARCH, epsilon=5.0) + agents_toml(models)
+''' + common(SEARCH) + agents_toml(models)
             + paper_attacks(attacked, 6.0, 9.0))
 
 
@@ -163,14 +157,14 @@ def main() -> None:
     write("paper_case_b", header("paper_case_b", "Section Sim, case B exactly as printed: "
           "A = [[0, 1], [-1, 1]] has eigenvalues 0.5 +/- 0.866j (unstable, not passive). "
           "hil check fails on it; see paper_case_b_damped.")
-          + common(PLACE) + agents_toml(oscillators(1.0)) + paper_attacks())
+          + common(VELOCITY) + agents_toml(oscillators(1.0)) + paper_attacks())
     write("paper_case_b_damped", header("paper_case_b_damped", "Case B corrected: A22 = -1 "
           "(damped oscillators, passive), probably what the paper meant.")
-          + common(PLACE, "windowed", 2.0, 0.2) + agents_toml(oscillators(-1.0))
+          + common(VELOCITY) + agents_toml(oscillators(-1.0))
           + paper_attacks())
     write("paper_case_c", header("paper_case_c", "Section Sim, case C: lossless harmonic "
           "oscillators A = [[0, 1], [-1, 0]] (imaginary poles).")
-          + common(PLACE, "windowed", 5.0, 0.2) + agents_toml(oscillators(0.0))
+          + common(VELOCITY) + agents_toml(oscillators(0.0))
           + paper_attacks())
     write("paper_undetectable", header("paper_undetectable", "Conclusion, Fig. Attackud: the "
           "agents of case A; agent 2 under a decaying attack a exp(-rate t) sin(w t) over "

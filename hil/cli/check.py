@@ -6,21 +6,14 @@ import json
 import sys
 
 import click
-import numpy as np
 from rich.table import Table
 
 from hil.cli.console import console
-from hil.core.checks import Finding, agent_findings, design_constants, network_findings
+from hil.core.checks import Finding, design_constants
 from hil.nodes.protocol import load_for_run
+from hil.scenario.verdict import describe, findings
 
 STYLE = {"ok": "green", "warn": "yellow", "fail": "bold red"}
-
-
-def findings_of(sc) -> list[Finding]:
-    out = network_findings(sc.models, sc.graph, sc.cfg.control.K)
-    for i, (m, d) in enumerate(zip(sc.models, sc.designs, strict=True)):
-        out += agent_findings(i + 1, m, d)
-    return out
 
 
 @click.command()
@@ -31,15 +24,15 @@ def findings_of(sc) -> list[Finding]:
 def check(scenario: str, as_json: bool, tick_hz: float | None) -> None:
     """Check SCENARIO against the paper's assumptions; exit 1 if one the run relies on fails."""
     sc = load_for_run(scenario, tick_hz)
-    findings = findings_of(sc)
-    failed = [f for f in findings if f.level == "fail"]
+    found = findings(sc)
+    failed = [f for f in found if f.level == "fail"]
     consts = {str(i + 1): design_constants(d) for i, d in enumerate(sc.designs)}
     if as_json:
         click.echo(json.dumps({"scenario": sc.name, "ok": not failed,
-                               "findings": [f.__dict__ for f in findings],
+                               "findings": [f.__dict__ for f in found],
                                "constants": consts}, indent=2))
     else:
-        _print(sc, findings, consts)
+        _print(sc, found, consts)
     sys.exit(1 if failed else 0)
 
 
@@ -53,21 +46,21 @@ def _print(sc, findings: list[Finding], consts: dict) -> None:
         t.add_row("-" if f.agent is None else str(f.agent), f.check,
                   f"[{STYLE[f.level]}]{f.level}[/]", f.message)
     con.print(t)
-    c = Table(title="derived constants", show_header=True, header_style="bold")
-    for col in ("agent", "method", "||H||", "alpha", "beta", "gamma", "Phi", "Omega",
-                "|e| at event", "tau*sigma", "est. abscissa", "est. radius"):
+    c = Table(title="derived constants (exact sampled loop at this tick)", show_header=True,
+              header_style="bold")
+    for col in ("agent", "||H||", "rho F", "rho M", "rho def", "ISE ms", "e_max", "noise",
+                "arm s", "release"):
         c.add_column(col, justify="right")
     for i, k in consts.items():
-        c.add_row(i, k["method"], f"{np.linalg.norm(k['H']):.4g}", f"{k['alpha']:.4g}",
-                  f"{k['beta']:.4g}", f"{k['gamma']:.4g}", f"{k['Phi']:.4g}",
-                  f"{k['Omega']:.4g}", f"{k['e_threshold']:.4g}", f"{k['tau_times_sigma']:.4g}",
-                  f"{k['estimator_abscissa']:.4g}", f"{k['estimator_discrete_radius']:.6f}")
+        c.add_row(i, f"{k['H_norm']:.4g}", f"{k['observer_radius']:.5f}",
+                  f"{k['estimation_radius']:.5f}", f"{k['defense_radius']:.5f}",
+                  f"{k['estimate_ise_s'] * 1e3:.3g}", f"{k['e_max']:.3g}",
+                  f"{k['noise_bound']:.3g}", f"{k['arm_s']:.3f}", f"{k['release_level']:.3g}")
     con.print(c)
     failed = [f for f in findings if f.level == "fail"]
     if failed:
         con.print(f"[bold red]FAIL[/]: {len(failed)} assumption(s) the run relies on do not "
-                  "hold: " + "; ".join(f"{'agent ' + str(f.agent) + ' ' if f.agent else ''}"
-                                       f"{f.check}" for f in failed[:8]))
+                  "hold: " + describe(failed))
     else:
         warns = sum(f.level == "warn" for f in findings)
         con.print(f"[green]OK[/]: the run's assumptions hold ({warns} warning(s))")

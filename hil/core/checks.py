@@ -14,7 +14,14 @@ import scipy.linalg as sla
 
 from hil.core.design import AgentDesign
 from hil.core.graph import Graph
-from hil.core.model import AgentModel, controllable, fmt_complex, observable, passivity
+from hil.core.model import (
+    AgentModel,
+    controllable,
+    fmt_complex,
+    observable,
+    passivity,
+    zoh_gramian,
+)
 
 Array = np.ndarray
 TOL = 1e-7
@@ -28,8 +35,12 @@ class Finding:
     message: str
 
 
-def agent_findings(i: int, m: AgentModel, d: AgentDesign) -> list[Finding]:
-    """A1, A2, passivity, observer, estimator and trigger constants of agent i (1-based)."""
+def agent_findings(i: int, m: AgentModel, d: AgentDesign, t_d: float | None = None,
+                   storage_error: str | None = None,
+                   first_onset: float | None = None) -> list[Finding]:
+    """A1, A2, passivity, storage, the exact loop's radii and the trigger and detector
+    constants of agent i (1-based). ``t_d`` is the scenario's own reaction time, if any;
+    ``first_onset`` the earliest attack on this agent (for the arming check)."""
     out: list[Finding] = []
 
     def add(level: str, check: str, msg: str) -> None:
@@ -49,45 +60,105 @@ def agent_findings(i: int, m: AgentModel, d: AgentDesign) -> list[Finding]:
         add("fail", "passivity", f"not passive: {pr.reason}")
     else:
         add("warn", "passivity", f"not positive real: {pr.reason}; the stability theorem "
-            "assumes passive agents, so its guarantee does not apply (see closed loop)")
-    if d.observer_abscissa < 0:
-        add("ok", "observer", f"A - HC Hurwitz (abscissa {d.observer_abscissa:.4g})")
+            "assumes passive agents, so its guarantee does not apply (see storage)")
+    out += _storage_findings(i, d, storage_error)
+    dt = d.dt
+    if t_d is not None and abs(t_d - dt) > 1e-12 * max(t_d, dt):
+        add("warn", "t_d", f"the scenario's t_d = {t_d * 1e3:g} ms is not the tick "
+            f"({dt * 1e3:g} ms): the estimator steps at the tick, so it is designed and run "
+            f"with t_d = {dt * 1e3:g} ms")
+    lp = d.loop
+    h = float(np.linalg.norm(d.gains.H, 2))
+    bound = "" if not np.isfinite(d.gains.h_bound) else f" (bound {d.gains.h_bound:.4g})"
+    if d.observer_radius < 1:
+        add("ok", "observer", f"normal-mode error loop F = Ad - Hd C: radius "
+            f"{d.observer_radius:.6f}; ||H|| = {h:.4g}{bound}")
     else:
-        add("fail", "observer", f"A - HC not Hurwitz (abscissa {d.observer_abscissa:.4g})")
+        add("fail", "observer", f"normal-mode error loop F = Ad - Hd C: radius "
+            f"{d.observer_radius:.6f} >= 1: the observer diverges at this tick")
     kind = "paper (attack_estimate)" if d.gains.paper_form else "ESO extension"
-    sa, rad = d.estimator_abscissa, d.estimator_radius
-    if sa < -TOL and rad < 1 - 1e-9:
-        add("ok", "estimator", f"{kind}: error matrix stable (abscissa {sa:.4g}, discrete "
-            f"spectral radius {rad:.6f})")
-    elif sa <= 1e-6 and rad <= 1 + 1e-6:
-        add("warn", "estimator", f"{kind}: error matrix marginal (abscissa {sa:.3g}, discrete "
-            f"radius {rad:.6f}): an eigenvalue at 0 from a transmission zero at s = 0; the "
-            "constant part of an attack is not estimated")
+    est = d.estimation_radius
+    if est >= 1:
+        add("fail", "estimator", f"{kind}: estimation-error loop M radius {est:.6f} >= 1: the "
+            "estimate diverges in defense mode at this tick")
+    elif lp.invisible:
+        add("warn", "estimator", f"{kind}: estimation-error loop M radius {est:.6f} over the "
+            "visible modes, and an eigenvalue at 1: the agent has a transmission zero at "
+            "s = 0, so the constant part of an attack is invisible at the output and is not "
+            "estimated (it does not move the output either)")
     else:
-        add("fail", "estimator", f"{kind}: error matrix unstable (abscissa {sa:.4g}, discrete "
-            f"radius {rad:.6f}); the estimate diverges in defense mode")
+        add("ok", "estimator", f"{kind}: estimation-error loop M radius {est:.6f}; estimate "
+            f"error after a unit step: ISE {d.estimate_ise * 1e3:.3g} ms, slowest time "
+            f"constant {lp.slowest_time_constant() * 1e3:.3g} ms")
+    if d.defense_radius < 1 or (lp.invisible and d.defense_radius <= 1 + 1e-9):
+        add("ok", "defense", f"defense loop radius {d.defense_radius:.6f} (own consensus "
+            "feedback and estimation error, exact at this tick)")
+    else:
+        add("fail", "defense", f"defense loop radius {d.defense_radius:.6f} >= 1: defense "
+            "mode diverges at this tick")
+    tc = d.trigger
     lam_q = float(np.linalg.eigvalsh(d.Q).min())
-    if not 0 < d.trigger.c < lam_q / 2:
-        add("fail", "c", f"c = {d.trigger.c} not in (0, lambda_min(Q)/2 = {lam_q / 2:g})")
+    if not 0 < tc.c < lam_q / 2:
+        add("fail", "c", f"c = {tc.c} not in (0, lambda_min(Q)/2 = {lam_q / 2:g})")
+    how = (f"derived: epsilon = gamma e_max^2 + beta Phi^2 = {d.epsilon:.4g}"
+           if d.epsilon_derived else f"epsilon = {d.epsilon:g} from the scenario")
     if d.Omega > 0:
-        add("ok", "Omega", f"Omega = epsilon - beta Phi^2 = {d.Omega:.4g} > 0")
+        add("ok", "Omega", f"Omega = epsilon - beta Phi^2 = {d.Omega:.4g} > 0 ({how})")
     else:
         add("fail", "Omega", f"Omega = epsilon - beta Phi^2 = {d.Omega:.4g} <= 0: the event "
-            "condition fires at every tick (raise epsilon or lower psi or t_d)")
+            "condition fires at every tick (raise epsilon or lower psi)")
+    res = d.resolution
+    add("ok", "resolution", f"an actuator step of {res.min_attack:g} leaves at least "
+        f"{d.footprint:.3g} x {res.min_attack:g} of innovation within "
+        f"{res.within_s * 1e3:g} ms; the trigger keeps |e| < e_max = {d.e_max:.3g}, the "
+        f"attack-free innovation bound is e_max (1 + l1) = {d.noise_bound:.3g} (l1 = "
+        f"{d.l1:.3g})" if d.epsilon_derived else
+        f"the trigger keeps |e| < e_max = {d.e_max:.3g}; attack-free innovation bound "
+        f"{d.noise_bound:.3g}; a step of {res.min_attack:g} leaves "
+        f"{d.footprint * res.min_attack:.3g} within {res.within_s * 1e3:g} ms")
+    arm = d.arm_s
+    late = first_onset is not None and arm >= first_onset
+    msg = (f"armed at t = {arm:.3f} s: the initial error's share of the innovation bound "
+           f"(R0 = {d.r0:.3g}) has decayed below its noise share")
+    if late:
+        add("warn", "arming", msg + f", after the attack on this agent at {first_onset:g} s: "
+            "Assumption assum_obs fails, that attack cannot be flagged at its onset")
+    elif arm > 1.5:
+        add("warn", "arming", msg + " (later than 1.5 s)")
+    else:
+        add("ok", "arming", msg)
+    add("ok", "release", f"back to normal once ||uahat|| <= {d.release_level:.3g} with the "
+        "detector silent (removing that much compensation leaves at most half the noise "
+        "bound of innovation)")
     return out
 
 
-def closed_loop_matrix(models: list[AgentModel], graph: Graph, K: float) -> Array:
-    """Normal-mode closed loop with exact outputs: x' = (A - K B (L (x) I_p) C) x."""
-    A = sla.block_diag(*[m.A for m in models])
-    B = sla.block_diag(*[m.B for m in models])
+def _storage_findings(i: int, d: AgentDesign, error: str | None) -> list[Finding]:
+    st = d.storage
+    if error is not None or st.mode == "none":
+        return [Finding("fail", "storage", i, f"no storage function: {error}")]
+    if st.mode == "identity":
+        return [Finding("ok" if st.identity_ok else "warn", "storage", i, st.describe())]
+    return [Finding("ok" if st.passive else "warn", "storage", i, st.describe() + (
+        "" if st.passive else "; the paper's passivity guarantee is replaced by this "
+        "dissipativity"))]
+
+
+def consensus_matrix(models: list[AgentModel], graph: Graph, K: float, dt: float) -> Array:
+    """The sampled normal-mode loop with exact outputs, as it runs at tick dt:
+    x_{k+1} = (Ad - K Bd (L (x) I_p) C) x_k (the observers' errors enter it only as inputs:
+    hil.core.loop)."""
+    pairs = [zoh_gramian(m.A, dt) for m in models]
+    Ad = sla.block_diag(*[a for a, _ in pairs])
+    Bd = sla.block_diag(*[g @ m.B for (_, g), m in zip(pairs, models, strict=True)])
     C = sla.block_diag(*[m.C for m in models])
     Lx = np.kron(graph.laplacian, np.eye(models[0].p))
-    return A - K * B @ Lx @ C
+    return Ad - K * Bd @ Lx @ C
 
 
-def network_findings(models: list[AgentModel], graph: Graph, K: float) -> list[Finding]:
-    """A3, balance (which guarantees apply), and closed-loop stability."""
+def network_findings(models: list[AgentModel], graph: Graph, K: float,
+                     dt: float) -> list[Finding]:
+    """A3, balance (which guarantees apply), and the sampled consensus loop's stability."""
     out = [Finding("ok" if graph.strongly_connected() else "fail", "A3", None,
                    "graph strongly connected" if graph.strongly_connected()
                    else "graph NOT strongly connected")]
@@ -99,33 +170,48 @@ def network_findings(models: list[AgentModel], graph: Graph, K: float) -> list[F
                            "consensus statement of the stability theorem applies, not its "
                            "eps_o = sqrt(w/K) bound"))
     if len(models) * models[0].m <= 4000:
-        eig = np.linalg.eigvals(closed_loop_matrix(models, graph, K))
-        worst = eig[np.argmax(eig.real)]
-        if worst.real > 1e-7:
-            bad = eig[eig.real > 1e-7]
+        eig = np.linalg.eigvals(consensus_matrix(models, graph, K, dt))
+        worst = eig[np.argmax(np.abs(eig))]
+        r = float(np.abs(worst))
+        if r > 1 + 1e-9:
+            bad = eig[np.abs(eig) > 1 + 1e-9]
             out.append(Finding("fail", "closed_loop", None,
-                               "normal-mode closed loop unstable: eigenvalues "
-                               + ", ".join(fmt_complex(z) for z in bad[:6])))
-        elif worst.real > -1e-7:
-            out.append(Finding("warn", "closed_loop", None, "normal-mode closed loop marginal "
-                               f"(eigenvalue {fmt_complex(worst)}): outputs synchronise on an "
-                               "undamped motion"))
+                               f"sampled normal-mode loop unstable at {dt * 1e3:g} ms: radius "
+                               f"{r:.6f}; eigenvalues " + ", ".join(fmt_complex(z)
+                                                                    for z in bad[:6])))
+        elif r > 1 - 1e-9:
+            out.append(Finding("warn", "closed_loop", None, "sampled normal-mode loop marginal "
+                               f"(eigenvalue {fmt_complex(worst)} on the unit circle): "
+                               "outputs synchronise on an undamped motion"))
         else:
-            out.append(Finding("ok", "closed_loop", None, "normal-mode closed loop stable "
-                               f"(abscissa {worst.real:.4g})"))
+            out.append(Finding("ok", "closed_loop", None, "sampled normal-mode loop stable "
+                               f"(radius {r:.6f} at {dt * 1e3:g} ms)"))
     return out
 
 
 def design_constants(d: AgentDesign) -> dict[str, object]:
     """Every derived constant of one agent, JSON-ready."""
-    P = d.P
+    P = d.P_o
     lamP = np.linalg.eigvalsh(P) if np.all(np.isfinite(P)) else np.array([np.nan])
+    st = d.storage
+    lamS = np.linalg.eigvalsh(st.P)
+    trig = dict(d.trigger.__dict__)
+    trig["epsilon"] = d.epsilon
     return {
-        "method": d.gains.method, "t_d": d.gains.t_d, "H": d.gains.H.tolist(),
-        "G_a": d.gains.G_a.tolist(), "lambda_P": [float(lamP.min()), float(lamP.max())],
-        "alpha": d.alpha, "beta": d.beta, "gamma": d.gamma, "Phi": d.Phi, "Omega": d.Omega,
-        "e_threshold": d.e_threshold, "tau_times_sigma": d.e_threshold / 2.0,
-        "observer_abscissa": d.observer_abscissa, "estimator_abscissa": d.estimator_abscissa,
-        "estimator_discrete_radius": d.estimator_radius,
-        "trigger": dict(d.trigger.__dict__),
+        "method": d.gains.method, "dt": d.dt, "H": d.gains.H.tolist(),
+        "H_norm": float(np.linalg.norm(d.gains.H, 2)), "H_bound": d.gains.h_bound,
+        "G": d.gains.G.tolist(),
+        "observer_radius": d.observer_radius, "estimation_radius": d.estimation_radius,
+        "defense_radius": d.defense_radius, "estimate_ise_s": d.estimate_ise,
+        "invisible_constant_attack": d.loop.invisible,
+        "storage": {"mode": st.mode, "nu": st.nu, "nu_max": st.nu_max, "passive": st.passive,
+                    "identity_is_storage": st.identity_ok, "residual": st.residual,
+                    "lambda_P": [float(lamS.min()), float(lamS.max())]},
+        "lambda_P_o": [float(lamP.min()), float(lamP.max())],
+        "alpha": d.alpha, "beta": d.beta, "gamma": d.gamma, "Phi": d.Phi,
+        "epsilon": d.epsilon, "epsilon_derived": d.epsilon_derived, "Omega": d.Omega,
+        "e_max": d.e_max, "e_threshold": d.e_threshold, "tau_times_sigma": d.e_threshold / 2.0,
+        "l1": d.l1, "footprint": d.footprint, "noise_bound": d.noise_bound, "R0": d.r0,
+        "arm_s": d.arm_s, "release_level": d.release_level,
+        "trigger": trig,
     }

@@ -4,8 +4,10 @@ u = (1 - delta) u^n + delta u^d with u^n = -K L yhat and u^d = u^n - uahat. The 
 delta is the part the paper leaves open; two policies:
 
 * ``latched``: once an attack is detected the agent stays in defense mode;
-* ``hysteresis``: back to normal once the detector has been silent for ``release`` ticks and
-  ||uahat|| <= release_level; the estimator is then switched off and the detector re-arms.
+* ``hysteresis``: back to normal once, for ``release`` ticks in a row, the detector has been
+  silent and ||uahat|| <= release_level (the agent's derived level, hil.core.design: removing
+  that much compensation is never itself flagged); the estimator is then switched off. The
+  detector stays armed: its threshold does not depend on the mode.
 
 ``ControllerBank`` composes the observer, the estimator, the detector and the switching law
 of N agents; a network node runs the same class with N = 1.
@@ -17,10 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.core.detector import DetectorTerms, PassivityDetector, detector_disarm, detector_step
+from hil.core.detector import DetectorTerms, PassivityDetector, detector_step
 from hil.core.estimator import AttackEstimator, estimator_reset, estimator_step
 from hil.core.jit import jit, mv, norm_rows
-from hil.core.observer import Observer, observer_derivative, observer_step
+from hil.core.observer import Observer, observer_step
 
 Array = np.ndarray
 
@@ -88,14 +90,15 @@ class ControlStep:
 
 
 @jit
-def law_update(flag, violation, uahat_norm, alarm, quiet, params, raised, released):
-    """One tick of the mode logic, in place; params = (hysteresis, release_ticks, level)."""
-    hysteresis, release_ticks, release_level = params
+def law_update(flag, violation, uahat_norm, alarm, quiet, params, level, raised, released):
+    """One tick of the mode logic, in place; params = (hysteresis, release_ticks), level the
+    per-agent release level."""
+    hysteresis, release_ticks = params
     for k in range(alarm.shape[0]):
         r = flag[k] and not alarm[k]
-        quiet[k] = 0 if violation[k] else quiet[k] + 1
-        rel = (hysteresis and alarm[k] and quiet[k] >= release_ticks
-               and uahat_norm[k] <= release_level)
+        calm = not violation[k] and uahat_norm[k] <= level[k]
+        quiet[k] = quiet[k] + 1 if calm else 0
+        rel = hysteresis and alarm[k] and quiet[k] >= release_ticks
         alarm[k] = (alarm[k] or r) and not rel
         if r:
             quiet[k] = 0
@@ -111,12 +114,13 @@ class SwitchingLaw:
     run without defense still reports when it would have switched.
     """
 
-    def __init__(self, n: int, policy: str, release_ticks: int, release_level: float,
+    def __init__(self, n: int, policy: str, release_ticks: int, release_level: Array,
                  defense_enabled: bool = True) -> None:
         if policy not in POLICIES:
             raise ValueError(f"unknown switching policy {policy!r}; use one of {POLICIES}")
         self.policy = policy
-        self.params = (policy == "hysteresis", max(1, int(release_ticks)), float(release_level))
+        self.params = (policy == "hysteresis", max(1, int(release_ticks)))
+        self.level = np.ascontiguousarray(np.broadcast_to(release_level, (n,)), dtype=float)
         self.defense_enabled = bool(defense_enabled)
         self.alarm = np.zeros(n, dtype=np.bool_)
         self.quiet = np.zeros(n, dtype=np.int64)
@@ -132,24 +136,22 @@ class SwitchingLaw:
         raised, released = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
         law_update(np.asarray(flag, dtype=np.bool_), np.asarray(violation, dtype=np.bool_),
                    np.ascontiguousarray(uahat_norm, dtype=float), self.alarm, self.quiet,
-                   self.params, raised, released)
+                   self.params, self.level, raised, released)
         return raised, released
 
 
 @jit
-def controller_step(ybar, un, obs, xhat, est, est_state, det_params, det_state, law_params,
+def controller_step(ybar, un, obs, xhat, G, uahat, det_params, det_state, law_params,
                     law_state, defense_enabled, out):
     """One controller tick of every agent (the order of ControllerBank.step), in place.
 
-    obs = (A, B, H, C, Ad, Bu, By); est = (G_step, period); est_state = (uahat, ticks);
-    law_state = (alarm, quiet); out = (u, yhat, uahat_used, mode, S, dS, supply, statistic,
-    violation, flag, raised, released, armed).
+    obs = (Ad, Bd, Hd, C); law_state = (alarm, quiet, level); out = (u, yhat, uahat_used,
+    mode, S, dS, supply, statistic, threshold, violation, flag, raised, released, armed).
     """
-    A, B, H, C, Ad, Bu, By = obs
-    G_step, period = est
-    uahat, est_ticks = est_state
-    alarm, quiet = law_state
-    u, yhat, uahat_used, mode, S, dS, supply, stat, viol, flag, raised, released, armed = out
+    Ad, Bd, Hd, C = obs
+    alarm, quiet, level = law_state
+    (u, yhat, uahat_used, mode, S, dS, supply, stat, thr, viol, flag, raised, released,
+     armed) = out
     n, p = un.shape
     mv(C, xhat, yhat)
     innovation = ybar - yhat
@@ -159,23 +161,19 @@ def controller_step(ybar, un, obs, xhat, est, est_state, det_params, det_state, 
         for j in range(p):
             uahat_used[k, j] = uahat[k, j]
             u[k, j] = un[k, j] - uahat[k, j] if defense[k] else un[k, j]
-    xdot = np.empty_like(xhat)
-    observer_derivative(A, B, H, xhat, un, innovation, xdot)
-    detector_step(un, yhat, xhat, xdot, innovation, det_params, det_state,
-                  (S, dS, supply, stat, viol, flag))
-    estimator_step(G_step, period, uahat, est_ticks, innovation, defense)
+    detector_step(un, yhat, xhat, innovation, det_params, det_state,
+                  (S, dS, supply, stat, thr, viol, flag, armed))
+    estimator_step(G, uahat, innovation, defense)
     nrm = np.empty(n)
     norm_rows(uahat, nrm)
-    law_update(flag, viol, nrm, alarm, quiet, law_params, raised, released)
+    law_update(flag, viol, nrm, alarm, quiet, law_params, level, raised, released)
     changed = np.empty(n, dtype=np.bool_)
     for k in range(n):
         changed[k] = raised[k] or released[k]
-    estimator_reset(uahat, est_ticks, changed)
-    detector_disarm(det_state, released)
+    estimator_reset(uahat, changed)
     for k in range(n):
         mode[k] = DEFENSE if (alarm[k] and defense_enabled) else NORMAL
-        armed[k] = det_state[0][k]
-    observer_step(Ad, Bu, By, xhat, un, ybar)
+    observer_step(Ad, Bd, Hd, xhat, un, innovation)
 
 
 class ControllerBank:
@@ -192,24 +190,25 @@ class ControllerBank:
 
     def kernel_args(self) -> tuple:
         """The arguments of controller_step after (ybar, un), without ``out``."""
-        e = self.estimator
-        return (self.observer.params(), self.observer.xhat, (e.G_step, e.period),
-                (e.uahat, e.ticks), self.detector.params, self.detector.state,
-                self.law.params, (self.law.alarm, self.law.quiet), self.law.defense_enabled)
+        law = self.law
+        return (self.observer.params(), self.observer.xhat, self.estimator.G,
+                self.estimator.uahat, self.detector.params, self.detector.state, law.params,
+                (law.alarm, law.quiet, law.level), law.defense_enabled)
 
     def new_out(self) -> tuple:
         n, p = self.n, self.p
         b = lambda: np.empty(n, dtype=np.bool_)  # noqa: E731
         f = lambda: np.empty(n)  # noqa: E731
         return (np.empty((n, p)), np.empty((n, p)), np.empty((n, p)),
-                np.empty(n, dtype=np.int64), f(), f(), f(), f(), b(), b(), b(), b(), b())
+                np.empty(n, dtype=np.int64), f(), f(), f(), f(), f(), b(), b(), b(), b(), b())
 
     def step(self, ybar: Array, un: Array) -> ControlStep:
         """One controller tick given the latest authenticated ybar and u^n of every agent.
 
         Order: the control uses the previous estimate (u = u^n - delta uahat_{k-1}); the
-        observer is driven by u + uahat = u^n; the estimator then steps on ybar - yhat; the
-        detector tests the tick's passivity balance and the law sets delta for the next tick.
+        detector tests the tick's passivity balance; the estimator steps on ybar - yhat; the
+        law sets delta for the next tick; the observer, driven by u + uahat = u^n and the
+        held innovation, steps last.
         """
         out = self.new_out()
         controller_step(np.ascontiguousarray(ybar, dtype=float),
@@ -218,6 +217,8 @@ class ControllerBank:
 
 
 def step_of(out: tuple, alarm: Array) -> ControlStep:
-    u, yhat, uahat, mode, S, dS, supply, stat, viol, flag, raised, released, armed = out
+    (u, yhat, uahat, mode, S, dS, supply, stat, thr, viol, flag, raised, released,
+     armed) = out
     return ControlStep(u, yhat, uahat, mode, alarm.copy(),
-                       DetectorTerms(S, dS, supply, stat, viol, flag, armed), raised, released)
+                       DetectorTerms(S, dS, supply, stat, thr, viol, flag, armed), raised,
+                       released)

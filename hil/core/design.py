@@ -1,9 +1,33 @@
-"""Design: observer and estimator gains, Lyapunov constants, event-trigger constants, MIET.
+"""Design of one agent at the tick a run uses: gains, storage, trigger and detector constants.
 
-Implements the constants of Section "Event Condition and Zeno Behavior": P and Q of the
-Lyapunov equation (A - HC)^T P + P (A - HC) = -Q, alpha, beta, gamma, Phi (Proposition),
-Omega (event_cond) and the MIET bound tau (MIET_thm). The paper gives none of H, Q, c, c1,
-c2, d, epsilon, t_d; they come from the scenario file.
+Everything here is derived against the exact sampled loop of hil.core.loop (note 8), at the
+run's tick ``dt``, and every derivation is returned so that ``hil check`` can print it.
+
+* **Gains.** The observer gain H and the per-tick estimator gain G (G = B^+ H in the paper's
+  (attack_estimate), one step per tick: t_d = dt). ``paper-search`` (default) minimises the
+  estimate error after a unit step attack, ISE + the slowest time constant of the
+  estimation loop M (both in seconds), subject to rho(F) < 1 and the norm bound
+  ||C|| ||Gd H|| <= kappa (kappa = 1: one tick's correction never moves the output estimate
+  by more than the innovation it corrects; this is the bound that binds, unlike a penalty).
+* **Trigger** (aux, event_cond): P_o, alpha, beta, gamma of the paper from
+  (A - HC)^T P_o + P_o (A - HC) = -q I; Phi = psi dt ||B|| (Proposition, t_d = dt);
+  Omega = epsilon - beta Phi^2. The trigger keeps |e| < e_max = sqrt(Omega / gamma) at every
+  tick (eta <= (c2 / c1) sup |e|^2; with eta0 = 0 the condition then caps
+  (gamma + d c2) |e|^2 < d c2 sup|e|^2 + Omega). When the scenario does not fix epsilon it is
+  derived from the detector's resolution: an actuator step of ``min_attack`` must leave,
+  within ``detect_within_s``, an innovation at least twice the detector's noise bound
+  e_max (1 + l1); hence e_max = min_attack * footprint / (2 (1 + l1)) and
+  epsilon = gamma e_max^2 + beta Phi^2.
+* **Detector** (passivity_inequality across the observer, hil.core.detector): the storage
+  of hil.core.storage and the attack-free innovation bound
+  r_bar_k = R0 sup_{j>=k} ||C F^j|| + e_max (1 + l1), R0 the largest initial state error
+  (the scenario's initial-state range; the observer starts at 0). The detector arms at the
+  first tick where the initial error's share is below the noise share (Assumption assum_obs:
+  the observer has converged to its noise floor).
+* **Release level** of the switching law: the compensation that may still be in place when
+  the agent returns to normal; removing it leaves at most half the noise bound of
+  innovation (release_level = e_max (1 + l1) / (2 * peak step innovation)), so the return is
+  never itself flagged.
 """
 
 from __future__ import annotations
@@ -13,36 +37,34 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
-from hil.core.model import AgentModel, observable, spectral_abscissa, spectral_radius, zoh
+from hil.core.loop import LoopResponses, SampledLoop
+from hil.core.model import AgentModel, observable, spectral_abscissa, zoh_gramian
+from hil.core.storage import Storage
 
 Array = np.ndarray
 
 METHODS = ("place", "paper-search", "eso", "given")
-OBSERVER_MARGIN = 0.5
 #: Bump when a change to the design code changes its results (keys the on-disk cache).
-DESIGN_VERSION = 2
+DESIGN_VERSION = 3
 
 
 @dataclass(frozen=True)
 class GainSpec:
-    """How to choose the observer gain H and the attack-estimator gain of one agent.
+    """How to choose the observer gain H and the estimator gain G of one agent.
 
     method:
-      * ``place``: H places the eigenvalues of A - HC at ``poles``; the estimator is the
-        paper's (attack_estimate) with reaction time ``t_d``.
-      * ``paper-search``: the paper's estimator with reaction time ``t_d``; H minimises the
-        spectral abscissa of the estimation-error matrix (DESIGN note 2) plus
-        ``penalty * log10(1 + ||H||)`` (large H inflate gamma and shrink the MIET).
-      * ``eso``: extension, not in the paper. H and an independent integral gain L_a place the
-        eigenvalues of the extended-state observer [[A - HC, B], [-L_a C, 0]] at ``poles``
-        (m + p of them). The estimator then runs at every tick with its own gain.
-      * ``given``: H (m x p) is taken from the scenario; the paper's estimator with ``t_d``.
+      * ``paper-search``: the paper's estimator (G = B^+ H); H minimises the step-attack
+        estimate error of the exact loop under the norm bound ``kappa`` (module docstring).
+      * ``place``: H places the eigenvalues of A - HC at ``poles``; G = B^+ H.
+      * ``eso``: extension, not in the paper. [Hd; G] place the eigenvalues of the exact
+        estimation loop M at exp(poles dt) (m + p of them): an extended-state observer with
+        its own estimator gain.
+      * ``given``: H (m x p) from the scenario; G = B^+ H.
     """
 
     method: str = "paper-search"
-    t_d: float = 1e-3
+    kappa: float = 1.0
     poles: tuple[float, ...] = ()
-    penalty: float = 2.0
     H: Array | None = None
     starts: int = 4
     seed: int = 0
@@ -50,73 +72,41 @@ class GainSpec:
 
 @dataclass(frozen=True)
 class Gains:
-    """Observer gain H and the attack estimator as a continuous-rate gain G_a (p x p).
-
-    The estimator integrates the innovation: d/dt uahat = G_a (ybar - yhat). For the paper's
-    reading G_a = pinv(B) H / t_d and the integration is one step every t_d; for the ESO
-    extension G_a = L_a and the step is every tick.
-    """
+    """Observer gain H (m x p) and per-tick estimator gain G (p x p), designed at ``dt``."""
 
     H: Array
-    G_a: Array
-    t_d: float
+    G: Array
+    dt: float
     method: str
+    #: the norm bound the search ran under (||C|| ||Gd H|| <= kappa); nan when not searched
+    h_bound: float = float("nan")
 
     @property
     def paper_form(self) -> bool:
         return self.method != "eso"
 
 
-def estimator_error_matrix(model: AgentModel, H: Array, G_a: Array) -> Array:
-    """Continuous estimation-error dynamics of (state_error) with the causal estimator.
-
-    With xi = x - xhat and epsilon = u^a - uahat (u^a constant):
-    d/dt [xi; epsilon] = [[A - HC, B], [-G_a C, 0]] [xi; epsilon] (e = 0).
-    """
-    p = model.p
-    top = np.hstack([model.A - H @ model.C, model.B])
-    bottom = np.hstack([-G_a @ model.C, np.zeros((p, p))])
-    return np.vstack([top, bottom])
+def norm_bound(model: AgentModel, dt: float, kappa: float) -> float:
+    """The largest ||H|| with ||C|| ||Gd H|| <= kappa (conservatively: kappa / (||C|| ||Gd||))."""
+    _, Gd = zoh_gramian(model.A, dt)
+    return kappa / (float(np.linalg.norm(model.C, 2)) * float(np.linalg.norm(Gd, 2)))
 
 
-def discrete_estimator_error_matrix(model: AgentModel, gains: Gains, dt: float) -> Array:
-    """The same dynamics sampled at the estimator period T (t_d for the paper form, dt else).
-
-    State (xi_k, epsilon_{k-1}) with epsilon = u^a - uahat: the control of step k uses the
-    previous estimate (DESIGN note 2), so xi_{k+1} = Phi xi_k + Gamma epsilon_{k-1}, where
-    (Phi, Gamma) is the exact ZOH pair of (A - HC, B) over T, and then the estimator step
-    epsilon_k = epsilon_{k-1} - G_a T C xi_k.
-    """
-    T = estimator_period_ticks(gains, dt) * dt
-    Phi, Gam = zoh(model.A - gains.H @ model.C, model.B, T)
-    G = gains.G_a * T
-    top = np.hstack([Phi, Gam])
-    bottom = np.hstack([-G @ model.C, np.eye(model.p)])
-    return np.vstack([top, bottom])
-
-
-def estimator_period_ticks(gains: Gains, dt: float) -> int:
-    """Ticks between two estimator steps: round(t_d / dt) (at least 1) in the paper form."""
-    if not gains.paper_form:
-        return 1
-    return max(1, round(gains.t_d / dt))
-
-
-def design_gains(model: AgentModel, spec: GainSpec) -> Gains:
-    """Choose H and G_a for one agent according to ``spec`` (see GainSpec)."""
+def design_gains(model: AgentModel, spec: GainSpec, dt: float) -> Gains:
+    """Choose H and G for one agent at tick ``dt`` according to ``spec``."""
     Bp = np.linalg.pinv(model.B)
     if spec.method == "given":
         if spec.H is None:
             raise ValueError("method 'given' needs H")
         H = np.asarray(spec.H, dtype=float).reshape(model.m, model.p)
-        return Gains(H, Bp @ H / spec.t_d, spec.t_d, "given")
+        return Gains(H, Bp @ H, dt, "given")
     if spec.method == "place":
         H = place_observer(model.A, model.C, spec.poles)
-        return Gains(H, Bp @ H / spec.t_d, spec.t_d, "place")
+        return Gains(H, Bp @ H, dt, "place")
     if spec.method == "eso":
-        return _eso(model, spec.poles)
+        return _eso(model, spec.poles, dt)
     if spec.method == "paper-search":
-        return _paper_search(model, spec)
+        return _paper_search(model, spec, dt)
     raise ValueError(f"unknown observer design method {spec.method!r}; use one of {METHODS}")
 
 
@@ -124,95 +114,147 @@ def place_observer(A: Array, C: Array, poles: tuple[float, ...] | list[float]) -
     """H with eig(A - HC) = poles (pole placement on the dual pair)."""
     import scipy.signal as ssig  # imported here: 0.5 s that most runs (cached designs) skip
 
-    poles = np.asarray(poles, dtype=float)
+    poles = np.asarray(poles)
     if poles.size != A.shape[0]:
         raise ValueError(f"need {A.shape[0]} observer poles, got {poles.size}")
     return ssig.place_poles(A.T, C.T, poles).gain_matrix.T
 
 
-def _eso(model: AgentModel, poles: tuple[float, ...]) -> Gains:
+def _eso(model: AgentModel, poles: tuple[float, ...], dt: float) -> Gains:
+    import scipy.signal as ssig
+
     m, p = model.m, model.p
-    Aa = np.block([[model.A, model.B], [np.zeros((p, m + p))]])
-    Ca = np.hstack([model.C, np.zeros((p, p))])
     if len(poles) != m + p:
         raise ValueError(f"the ESO needs m + p = {m + p} poles, got {len(poles)}")
+    Aa = np.block([[model.A, model.B], [np.zeros((p, m + p))]])
+    Ca = np.hstack([model.C, np.zeros((p, p))])
     if not observable(Aa, Ca):
         raise ValueError("the extended state [x; u^a] is unobservable from y: the agent has a "
                          "transmission zero at s = 0, so a constant attack cannot be seen")
-    L = place_observer(Aa, Ca, poles)
-    return Gains(L[:m], L[m:], 0.0, "eso")
+    Ad, Gd = zoh_gramian(model.A, dt)
+    Ad_a = np.block([[Ad, Gd @ model.B], [np.zeros((p, m)), np.eye(p)]])
+    z = np.exp(np.asarray(poles, dtype=float) * dt)
+    L = ssig.place_poles(Ad_a.T, Ca.T, z).gain_matrix.T  # eig(Ad_a - L Ca) = z, = eig(M)
+    H = np.linalg.solve(Gd, L[:m])
+    return Gains(H, L[m:], dt, "eso")
 
 
-def _paper_search(model: AgentModel, spec: GainSpec) -> Gains:
-    """Penalised search over H for the paper's estimator (DESIGN note 2).
+def step_objective(loop: SampledLoop) -> float:
+    """What the search minimises (seconds): the ISE of the estimate after a unit step attack
+    plus the slowest time constant of the estimation loop; for an agent whose constant
+    attacks are invisible (zero at s = 0) only the latter (its ISE is infinite for any H)."""
+    tau = loop.slowest_time_constant()
+    if loop.invisible:
+        return tau
+    return loop.estimate_ise() + tau
 
-    Objective: spectral abscissa of estimator_error_matrix + penalty * log10(1 + ||H||),
-    plus a barrier unless A - HC itself has abscissa below -OBSERVER_MARGIN (normal mode
-    runs the observer without the estimator, so it must converge on its own).
-    Deterministic: Nelder-Mead from ``starts`` points drawn with ``seed``.
+
+def _paper_search(model: AgentModel, spec: GainSpec, dt: float) -> Gains:
+    """Search over H for the paper's estimator against the exact loop (module docstring).
+
+    Deterministic: Nelder-Mead from ``starts`` points drawn with ``seed``; an unstable or
+    out-of-bound H scores above every admissible one, so the search walks back into the
+    admissible set.
     """
     import scipy.optimize as sopt
 
     m, p = model.m, model.p
     Bp = np.linalg.pinv(model.B)
-    t_d = spec.t_d
+    h_max = norm_bound(model, dt, spec.kappa)
 
-    def objective(h: Array) -> float:
+    def score(h: Array) -> float:
         H = h.reshape(m, p)
+        over = max(0.0, float(np.linalg.norm(H, 2)) / h_max - 1.0)
         try:
-            sa = spectral_abscissa(estimator_error_matrix(model, H, Bp @ H / t_d))
-            obs = spectral_abscissa(model.A - H @ model.C)
-        except np.linalg.LinAlgError:
-            return float("inf")
-        barrier = 100.0 * max(0.0, obs + OBSERVER_MARGIN) ** 2
-        return sa + spec.penalty * np.log10(1.0 + np.linalg.norm(H)) + barrier
+            loop = SampledLoop.of(model, H, Bp @ H, dt)
+            rf, rm = loop.observer_radius(), loop.estimation_radius()
+        except (np.linalg.LinAlgError, ValueError):
+            return 1e9
+        if rf >= 1.0 or rm >= 1.0 or over > 0:
+            return 1e3 + max(rf, rm) + 1e3 * over
+        return float(np.log(step_objective(loop)))
 
     rng = np.random.default_rng(spec.seed)
-    scale = 10.0 * max(1.0, float(np.linalg.norm(model.A)))
     best = None
-    for _ in range(spec.starts):
-        x0 = rng.normal(size=m * p) * scale
-        r = sopt.minimize(objective, x0, method="Nelder-Mead",
-                          options={"maxiter": 1000 * m * p, "xatol": 1e-6, "fatol": 1e-9})
+    for _ in range(max(1, spec.starts)):
+        x0 = rng.normal(size=m * p) * 0.3 * h_max / np.sqrt(m * p)
+        r = sopt.minimize(score, x0, method="Nelder-Mead",
+                          options={"maxiter": 600 * m * p, "xatol": 1e-6 * h_max,
+                                   "fatol": 1e-7})
         if best is None or r.fun < best.fun:
             best = r
     assert best is not None
     H = best.x.reshape(m, p)
-    return Gains(H, Bp @ H / t_d, t_d, "paper-search")
+    return Gains(H, Bp @ H, dt, "paper-search", h_max)
 
 
 @dataclass(frozen=True)
 class TriggerSpec:
-    """Constants of (aux) and (event_cond) that the paper leaves open."""
+    """Constants of (aux) and (event_cond) that the paper leaves open; ``epsilon`` None is
+    derived from the detector's resolution (module docstring)."""
 
     q: float = 1.0
     c: float = 0.25
     c1: float = 1.0
     c2: float = 1.0
     d: float = 1.0
-    epsilon: float = 1.0
+    epsilon: float | None = None
     psi: float = 100.0
     eta0: float = 0.0
 
 
 @dataclass(frozen=True)
+class Resolution:
+    """What the detector must see: an actuator step of ``min_attack`` within ``within_s``."""
+
+    min_attack: float = 1.0
+    within_s: float = 0.025
+
+
+@dataclass(frozen=True)
 class AgentDesign:
-    """Every derived constant of one agent (what ``hil check`` prints)."""
+    """Every derived constant of one agent at one tick (what ``hil check`` prints)."""
 
     gains: Gains
-    P: Array
+    loop: SampledLoop
+    storage: Storage
+    trigger: TriggerSpec
+    resolution: Resolution
+    # (event_cond) constants of the paper
+    P_o: Array
     Q: Array
     alpha: float
     beta: float
     gamma: float
     Phi: float
+    epsilon: float
+    epsilon_derived: bool
     Omega: float
+    e_max: float
     e_threshold: float
-    observer_abscissa: float
-    estimator_abscissa: float
-    estimator_radius: float
-    trigger: TriggerSpec
+    # detector constants
+    l1: float
+    footprint: float
+    noise_bound: float
+    r0: float
+    envelope: Array
+    arm_ticks: int
+    release_level: float
+    step_peak: float
+    # radii of the exact loop
+    observer_radius: float
+    estimation_radius: float
+    defense_radius: float
+    estimate_ise: float
     notes: list[str] = field(default_factory=list)
+
+    @property
+    def dt(self) -> float:
+        return self.loop.dt
+
+    @property
+    def arm_s(self) -> float:
+        return self.arm_ticks * self.loop.dt
 
     def miet(self, sigma: float) -> float:
         """MIET bound tau = (1 / 2 sigma) sqrt(Omega / (gamma + d c2)) of (MIET_thm).
@@ -229,35 +271,77 @@ def lyapunov(A_o: Array, Q: Array) -> Array:
     return sla.solve_continuous_lyapunov(A_o.T, -Q)
 
 
-def design_agent(model: AgentModel, gains: Gains, trig: TriggerSpec, dt: float) -> AgentDesign:
-    """Derive P, alpha, beta, gamma, Phi, Omega for one agent (Section Event Condition).
-
-    Phi = psi t_d ||B|| (Proposition); psi, the Lipschitz constant of uahat in (lipsch), is a
-    scenario constant. For the ESO extension t_d is read as the tick dt.
-    """
+def _paper_constants(model: AgentModel, gains: Gains, trig: TriggerSpec, dt: float,
+                     notes: list[str]) -> tuple[Array, Array, float, float, float, float]:
+    """P_o, Q, alpha, beta, gamma, Phi of Section "Event Condition and Zeno Behavior"."""
     A_o = model.A - gains.H @ model.C
     Q = trig.q * np.eye(model.m)
     lam_q = float(np.linalg.eigvalsh(Q).min())
-    obs_sa = spectral_abscissa(A_o)
-    notes: list[str] = []
-    if obs_sa < 0:
-        P = lyapunov(A_o, Q)
-        P = 0.5 * (P + P.T)
-        lam_p = float(np.linalg.eigvalsh(P).max())
+    if spectral_abscissa(A_o) < 0:
+        P_o = lyapunov(A_o, Q)
+        P_o = 0.5 * (P_o + P_o.T)
+        lam_p = float(np.linalg.eigvalsh(P_o).max())
     else:
-        P = np.full((model.m, model.m), np.nan)
+        P_o = np.full((model.m, model.m), np.nan)
         lam_p = float("nan")
-        notes.append("A - HC is not Hurwitz: no Lyapunov matrix P")
+        notes.append("A - HC is not Hurwitz: no Lyapunov matrix P_o for the trigger")
     if not 0 < trig.c < lam_q / 2:
         notes.append(f"c = {trig.c} is outside (0, lambda_min(Q)/2) = (0, {lam_q / 2:g})")
     alpha = lam_q / lam_p * (1.0 - 2.0 * trig.c / lam_q)
-    beta = float(np.linalg.norm(P, 2) ** 2 / trig.c)
-    gamma = float(np.linalg.norm(P @ gains.H, 2) ** 2 / trig.c)
-    t_d = gains.t_d if gains.paper_form else dt
-    Phi = trig.psi * t_d * float(np.linalg.norm(model.B, 2))
-    Omega = trig.epsilon - beta * Phi**2
+    beta = float(np.linalg.norm(P_o, 2) ** 2 / trig.c)
+    gamma = float(np.linalg.norm(P_o @ gains.H, 2) ** 2 / trig.c)
+    Phi = trig.psi * dt * float(np.linalg.norm(model.B, 2))
+    return P_o, Q, float(alpha), beta, gamma, Phi
+
+
+def initial_error_bound(x_low: float, x_high: float, m: int, x0: Array | None = None) -> float:
+    """R0: the largest ||x0 - xhat0|| (xhat0 = 0) over the scenario's initial states."""
+    if x0 is not None:
+        return float(np.linalg.norm(x0))
+    return float(np.sqrt(m) * max(abs(x_low), abs(x_high)))
+
+
+def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: TriggerSpec,
+                 res: Resolution, r0: float, k_lii: float) -> AgentDesign:
+    """Derive the trigger, detector and switching constants of one agent (module docstring).
+
+    ``k_lii`` = K L_s[i, i] (the agent's own consensus feedback, for the defense radius).
+    """
+    dt = gains.dt
+    notes: list[str] = []
+    loop = SampledLoop.of(model, gains.H, gains.G, dt)
+    P_o, Q, alpha, beta, gamma, Phi = _paper_constants(model, gains, trig, dt, notes)
+    resp: LoopResponses = loop.responses()
+    stable = loop.observer_radius() < 1.0
+    l1 = resp.l1 if stable else float("inf")
+    footprint = resp.footprint(max(1, round(res.within_s / dt)))
+    derived = trig.epsilon is None
+    if derived:
+        e_max = res.min_attack * footprint / (2.0 * (1.0 + l1)) if stable else 0.0
+        Omega = gamma * e_max**2
+        epsilon = Omega + beta * Phi**2
+    else:
+        epsilon = float(trig.epsilon)  # type: ignore[arg-type]
+        Omega = epsilon - beta * Phi**2
+        e_max = float(np.sqrt(max(Omega / gamma, (trig.d * trig.c1 * trig.eta0 + Omega)
+                                  / (gamma + trig.d * trig.c2)))) if Omega > 0 else 0.0
     e_thr = float(np.sqrt(Omega / (gamma + trig.d * trig.c2))) if Omega > 0 else 0.0
-    est_c = spectral_abscissa(estimator_error_matrix(model, gains.H, gains.G_a))
-    est_d = spectral_radius(discrete_estimator_error_matrix(model, gains, dt))
-    return AgentDesign(gains, P, Q, float(alpha), beta, gamma, Phi, float(Omega), e_thr, obs_sa,
-                       est_c, est_d, trig, notes)
+    if trig.eta0 > trig.c2 * Omega / (trig.c1 * gamma) and derived:
+        notes.append("eta0 is above (c2/c1) Omega/gamma: e_max holds only once eta has decayed")
+    noise = e_max * (1.0 + l1)
+    envelope = resp.transient_envelope(r0) if stable else np.array([np.inf])
+    below = np.flatnonzero(envelope <= noise)
+    arm_ticks = int(below[0]) if below.size else len(envelope)
+    cut = np.flatnonzero(envelope <= 1e-6 * noise)
+    envelope = envelope[: int(cut[0]) + 1] if cut.size else envelope
+    peak = resp.step_peak()
+    release = noise / (2.0 * peak) if peak > 0 else float("inf")
+    return AgentDesign(
+        gains=gains, loop=loop, storage=storage, trigger=trig, resolution=res, P_o=P_o, Q=Q,
+        alpha=alpha, beta=beta, gamma=gamma, Phi=Phi, epsilon=epsilon, epsilon_derived=derived,
+        Omega=float(Omega), e_max=float(e_max), e_threshold=e_thr, l1=float(l1),
+        footprint=footprint, noise_bound=float(noise), r0=r0, envelope=envelope,
+        arm_ticks=arm_ticks, release_level=float(release), step_peak=peak,
+        observer_radius=loop.observer_radius(), estimation_radius=loop.estimation_radius(),
+        defense_radius=loop.defense_radius(k_lii), estimate_ise=loop.estimate_ise(),
+        notes=notes)

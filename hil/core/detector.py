@@ -1,34 +1,39 @@
 """The passivity-based attack detector (passivity_inequality across the observer).
 
 Definition def_detectable: an attack is detected when the pair (u, yhat) across the observer
-violates u^T yhat >= d/dt S(xhat) with S = (1/2) xhat^T xhat. Readings the paper leaves open:
+violates u^T yhat >= d/dt S(xhat). Readings the paper leaves open, each derived in
+hil.core.design and printed by ``hil check``:
 
-* u is the observer's input u + uahat (equal to u^n in both modes), the signal that enters
-  the storage balance of the observer;
-* d/dt S = xhat^T (d/dt xhat), with d/dt xhat taken from (observer) at the tick (exact, not
-  a finite difference);
-* the test needs a margin: with a stale ybar the balance is never exactly met;
-* arming rule (Assumption assum_obs: the observer has converged before an attack): an
-  agent's detector arms once, for arm_hold ticks in a row, ||ybar - yhat|| <= arm_tol (the
-  scenario's arm_tol plus the agent's event threshold, see hil.scenario.assemble) and
-  the inequality itself held (statistic >= -margin). Before that, the observer start-up
-  transient violates the inequality (DESIGN note 3): a small innovation alone is not enough,
-  the fast observer of case A matches y long before its storage balance settles. An attack
-  that starts before arming is therefore not detected (the assumption is violated).
+* u is the observer's input u + uahat (= u^n in both modes); d/dt S is exact, from
+  (observer) at the tick with the innovation r = ybar - yhat the controller holds;
+* S = (1/2) xhat^T P xhat with P from hil.core.storage (the paper's P = I only with
+  ``storage = "identity"``), and the supply u^T yhat - nu u^T u (nu < 0 for an agent with a
+  shortage of passivity, 0 otherwise);
+* then, exactly, statistic = supply - dS/dt = D(xhat, u) - xhat^T P H r with D >= 0 by the
+  storage LMI: the attack enters only through the innovation. Without attack the innovation
+  is bounded by r_bar_k = R0 sup_{j>=k} ||C F^j|| + e_max (1 + l1) (hil.core.design), so
 
-Two forms:
-* ``instantaneous``: violation when u^T yhat - dS/dt < -margin;
-* ``windowed`` (dissipation form): violation when
-  int_{t-W}^{t} u^T yhat ds - (S(t) - S(t-W)) < -margin, over a window of W ticks.
-A detection is ``confirm`` consecutive violating ticks.
+      statistic < -( ||H^T P xhat|| r_bar_k + res (|xhat|^2 + |u|^2) + rounding )
+
+  never happens without an attack: that right side is the threshold (the margin, derived,
+  not tuned; ``res`` is the storage solver's residual, rounding 1e-9 of the terms' size);
+* arming (Assumption assum_obs): the detector tests from tick ``arm_ticks`` (counted from the
+  controller's first measurement) on, when the initial error's share of r_bar has decayed
+  below its noise share: a fixed time of the design, which no event can reset.
+
+Two forms: ``instantaneous`` (the test at every tick) and ``windowed`` (dissipation form: the
+statistic and its threshold integrated over the last W ticks). A detection is ``confirm``
+consecutive violating ticks.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from hil.core.batch import pad_stack
 from hil.core.jit import jit
 
 Array = np.ndarray
@@ -44,112 +49,143 @@ class DetectorTerms:
     dS: Array
     supply: Array
     statistic: Array
+    threshold: Array
     violation: Array
     flag: Array
     armed: Array
 
 
 @jit
-def detector_step(u_obs, yhat, xhat, xdot, innovation, params, state, out):
+def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
     """One tick of the passivity test for every agent (see the module docstring).
 
-    params = (form, W, dt, margin, arm_tol, arm_hold, confirm), form 0 instantaneous and 1
-    windowed; state = (armed, calm, streak, supply_cum, storage, filled, k, cum) is updated
-    in place; out = (S, dS, supply, statistic, violation, flag).
+    params = (form, W, dt, confirm, A, B, H, P, nu, noise, env, env_len, arm_ticks, res),
+    form 0 instantaneous and 1 windowed; state = (ticks, streak, stat_ring, thr_ring,
+    filled, kk) is updated in place; out = (S, dS, supply, statistic, threshold, violation,
+    flag, armed).
     """
-    form, W, dt, margin, arm_tol, arm_hold, confirm = params
-    armed, calm, streak, supply_cum, storage, filled, kk, cum = state
-    S, dS, supply, stat, violation, flag = out
+    form, W, dt, confirm, A, B, H, P, nu, noise, env, env_len, arm_ticks, res = params
+    ticks, streak, stat_ring, thr_ring, filled, kk = state
+    S, dS, supply, stat, thr, violation, flag, armed = out
     n, m = xhat.shape
     p = yhat.shape[1]
-    slot = kk[0] % (W + 1)
-    if form == 1:
-        kk[0] += 1
-    old = kk[0] % (W + 1)
+    slot = kk[0] % W
+    kk[0] += 1
+    xdot = np.empty(m)
+    px = np.empty(m)
     for k in range(n):
-        s = 0.0
-        ds = 0.0
-        for j in range(m):
-            s += xhat[k, j] * xhat[k, j]
-            ds += xhat[k, j] * xdot[k, j]
-        s *= 0.5
-        w = 0.0
-        e = 0.0
+        for i in range(m):
+            v = 0.0
+            for j in range(m):
+                v += A[k, i, j] * xhat[k, j]
+            for j in range(p):
+                v += B[k, i, j] * u_obs[k, j] + H[k, i, j] * innovation[k, j]
+            xdot[i] = v
+        s, ds, xx = 0.0, 0.0, 0.0
+        for i in range(m):
+            v = 0.0
+            for j in range(m):
+                v += P[k, i, j] * xhat[k, j]
+            px[i] = v
+            s += xhat[k, i] * v
+            ds += v * xdot[i]
+            xx += xhat[k, i] * xhat[k, i]
+        w, uu = 0.0, 0.0
         for j in range(p):
             w += u_obs[k, j] * yhat[k, j]
-            e += innovation[k, j] * innovation[k, j]
-        S[k], dS[k], supply[k] = s, ds, w
+            uu += u_obs[k, j] * u_obs[k, j]
+        w -= nu[k] * uu
+        g = 0.0  # ||H^T P xhat||
+        for j in range(p):
+            v = 0.0
+            for i in range(m):
+                v += H[k, i, j] * px[i]
+            g += v * v
+        g = np.sqrt(g)
+        t = ticks[k]
+        r_bar = noise[k] + (env[k, t] if t < env_len[k] else 0.0)
+        th = g * r_bar + res[k] * (xx + uu) + 1e-9 * (abs(w) + abs(ds)) + 1e-300
+        st = w - ds
+        S[k], dS[k], supply[k] = 0.5 * s, ds, w
         full = True
-        if form == 0:
-            st = w - ds
-        else:
-            # Supplied energy over ticks k-W+1..k minus the rise of stored energy S_k - S_{k-W}.
-            cum[k] += w * dt
-            supply_cum[slot, k] = cum[k]
-            storage[slot, k] = s
-            if filled[k] < W + 1:
+        if form == 1:
+            stat_ring[slot, k] = st * dt
+            thr_ring[slot, k] = th * dt
+            if filled[k] < W:
                 filled[k] += 1
-            st = (cum[k] - supply_cum[old, k]) - (s - storage[old, k])
-            full = filled[k] > W
-        stat[k] = st
-        holds = st >= -margin[k]
-        if full and holds and np.sqrt(e) <= arm_tol[k]:
-            calm[k] += 1
-        else:
-            calm[k] = 0
-        if calm[k] >= arm_hold:
-            armed[k] = True
-        v = armed[k] and not holds
+            full = filled[k] >= W
+            st, th = 0.0, 0.0
+            for q in range(W):
+                st += stat_ring[q, k]
+                th += thr_ring[q, k]
+        stat[k], thr[k] = st, th
+        arm = t >= arm_ticks[k]
+        armed[k] = arm
+        v = arm and full and st < -th
         violation[k] = v
         streak[k] = streak[k] + 1 if v else 0
         flag[k] = streak[k] >= confirm
+        ticks[k] = t + 1
 
 
-@jit
-def detector_disarm(state, mask):
-    armed, calm, streak = state[0], state[1], state[2]
-    for k in range(armed.shape[0]):
-        if mask[k]:
-            armed[k] = False
-            calm[k] = 0
-            streak[k] = 0
+@dataclass(frozen=True)
+class DetectorConstants:
+    """One agent's detector constants (from hil.core.design.AgentDesign)."""
+
+    A: Array
+    B: Array
+    H: Array
+    P: Array
+    nu: float
+    noise: float
+    envelope: Array
+    arm_ticks: int
+    residual: float
 
 
 class PassivityDetector:
-    """N detectors sharing a form; margins and arming constants are arrays of shape (N,)."""
+    """N detectors sharing a form; per-agent constants from hil.core.design."""
 
-    def __init__(self, n: int, dt: float, form: str, window_ticks: int, margin: Array,
-                 arm_tol: Array, arm_hold_ticks: int, confirm_ticks: int = 1) -> None:
+    def __init__(self, agents: Sequence[DetectorConstants], dt: float, form: str,
+                 window_ticks: int, confirm_ticks: int = 1) -> None:
         if form not in FORMS:
             raise ValueError(f"unknown detector form {form!r}; use one of {FORMS}")
+        n = len(agents)
         self.n = n
         self.form = form
-        W = max(1, int(window_ticks))
-        vec = lambda v: np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy()  # noqa: E731
-        self.params = (FORMS.index(form), W, float(dt), vec(margin), vec(arm_tol),
-                       max(1, int(arm_hold_ticks)), max(1, int(confirm_ticks)))
-        self.state = (np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.int64),
-                      np.zeros(n, dtype=np.int64), np.zeros((W + 1, n)), np.zeros((W + 1, n)),
-                      np.zeros(n, dtype=np.int64), np.zeros(1, dtype=np.int64), np.zeros(n))
+        M = max(a.A.shape[0] for a in agents)
+        p = agents[0].B.shape[1]
+        W = max(1, int(window_ticks)) if form == "windowed" else 1
+        f = lambda v: np.ascontiguousarray(v, dtype=float)  # noqa: E731
+        env_len = np.array([len(a.envelope) for a in agents], dtype=np.int64)
+        env = np.zeros((n, int(env_len.max())))
+        for k, a in enumerate(agents):
+            env[k, : len(a.envelope)] = a.envelope
+        self.params = (
+            FORMS.index(form), W, float(dt), max(1, int(confirm_ticks)),
+            pad_stack([a.A for a in agents], M, M), pad_stack([a.B for a in agents], M, p),
+            pad_stack([a.H for a in agents], M, p), pad_stack([a.P for a in agents], M, M),
+            f([a.nu for a in agents]), f([a.noise for a in agents]), env, env_len,
+            np.array([a.arm_ticks for a in agents], dtype=np.int64),
+            f([max(0.0, a.residual) for a in agents]))
+        self.state = (np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
+                      np.zeros((W, n)), np.zeros((W, n)), np.zeros(n, dtype=np.int64),
+                      np.zeros(1, dtype=np.int64))
 
     @property
-    def armed(self) -> Array:
+    def ticks(self) -> Array:
+        """Ticks each detector has run (since its controller's first measurement)."""
         return self.state[0]
-
-    def disarm(self, mask: Array) -> None:
-        """Forget the arming of the agents in ``mask`` (e.g. after returning to normal)."""
-        detector_disarm(self.state, np.asarray(mask, dtype=np.bool_))
 
     def new_out(self) -> tuple:
         n = self.n
-        return (np.empty(n), np.empty(n), np.empty(n), np.empty(n),
-                np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_))
+        return (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+                np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_),
+                np.empty(n, dtype=np.bool_))
 
-    def step(self, u_obs: Array, yhat: Array, xhat: Array, xhat_dot: Array,
-             innovation: Array) -> DetectorTerms:
+    def step(self, u_obs: Array, yhat: Array, xhat: Array, innovation: Array) -> DetectorTerms:
         """Evaluate the passivity inequality for one tick."""
         out = self.new_out()
         c = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
-        detector_step(c(u_obs), c(yhat), c(xhat), c(xhat_dot), c(innovation), self.params,
-                      self.state, out)
-        return DetectorTerms(*out, self.armed.copy())
+        detector_step(c(u_obs), c(yhat), c(xhat), c(innovation), self.params, self.state, out)
+        return DetectorTerms(*out)

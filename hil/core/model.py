@@ -65,6 +65,26 @@ def zoh(A: Array, B: Array, dt: float) -> tuple[Array, Array]:
     return E[:m, :m], E[:m, m:]
 
 
+def zoh_gramian(A: Array, dt: float) -> tuple[Array, Array]:
+    """(Ad, Gd) = (e^{A dt}, int_0^dt e^{A s} ds): x_{k+1} = Ad x_k + Gd w_k for any input w
+    held over the tick (Bd = Gd B is the ZOH input matrix of zoh)."""
+    m = A.shape[0]
+    M = np.zeros((2 * m, 2 * m))
+    M[:m, :m] = A
+    M[:m, m:] = np.eye(m)
+    E = sla.expm(M * dt)
+    return E[:m, :m], E[:m, m:]
+
+
+def zero_at_origin(model: AgentModel, tol: float = 1e-9) -> bool:
+    """Whether G(s) has a transmission zero at s = 0: some constant input u0 != 0 has a
+    steady state x0 with C x0 = 0 (rank [[A, B], [C, 0]] < m + p). Such an input is invisible
+    at the output once its transient has passed (velocity outputs, DESIGN note 9)."""
+    R = np.block([[model.A, model.B], [model.C, np.zeros((model.p, model.p))]])
+    scale = max(1.0, float(np.linalg.norm(R, 2)))
+    return int(np.linalg.matrix_rank(R, tol=tol * scale)) < model.m + model.p
+
+
 def controllable(A: Array, B: Array, tol: float = 1e-9) -> bool:
     """Kalman rank test of (A, B), assumption A1."""
     m = A.shape[0]

@@ -61,7 +61,8 @@ _VALUES_STRUCTS = [struct.Struct(f"<{n}d") for n in range(_SMALL_N + 1)]
 
 
 #: Leading values of a STATUS message, then uahat (p values).
-STATUS_FIELDS = ("mode", "detected", "armed", "violation", "S", "dS", "supply", "statistic",
+STATUS_FIELDS = ("mode", "alarm", "flag", "armed", "violation", "S", "dS", "supply", "statistic",
+                 "threshold",
                  "accepted", "rejected_tag", "rejected_agent", "rejected_replay",
                  "rejected_stale", "rejected_malformed")
 

@@ -22,7 +22,7 @@ from hil.report.clock import estimate as clock_estimate
 from hil.report.clock import last_health
 from hil.report.jitter import HealthRecord, jitter_report, parse_t0_ns, read_health
 from hil.report.latency import latency_report
-from hil.report.summary import decaying_agents, summarise
+from hil.report.summary import decaying_agents, detector_facts, summarise
 from hil.report.timing import timing, timing_line
 from hil.scenario.load import Scenario, build, parse_text
 
@@ -154,8 +154,7 @@ def recording_facts(rec: Recording, health: int, bad_health: int, span_s: float,
 def _header(sc: Scenario | None, rec: Recording, run: dict[str, str], duration: float,
             tick_s: float, defense: bool) -> dict:
     """The run facts that head summary.json, from the scenario or the run metadata."""
-    det = {"form": sc.cfg.detector.form, "margin": sc.cfg.detector.margin} if sc else {
-        "form": "?", "margin": None}
+    det = detector_facts(sc) if sc else {"form": "?"}
     return {
         "scenario": sc.name if sc else (run.get("scenario") or Path(rec.path).stem),
         "scenario_path": sc.path if sc else None,

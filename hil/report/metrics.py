@@ -103,7 +103,7 @@ def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25) -> Ag
     defense: list[tuple[float, float | None]] = []
     armed_at = None
     if status is not None and len(status):
-        alarms = _edges(status.t_sim, status.values[:, F["detected"]] > 0.5)
+        alarms = _edges(status.t_sim, status.values[:, F["alarm"]] > 0.5)
         defense = _edges(status.t_sim, status.values[:, F["mode"]] > 0.5)
         armed = np.flatnonzero(status.values[:, F["armed"]] > 0.5)
         armed_at = float(status.t_sim[armed[0]]) if armed.size else None

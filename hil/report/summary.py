@@ -34,8 +34,7 @@ def summarise(ch: dict[str, Series], agents: list[int], duration: float,
     bound: dict[int, float] = {}
     if designs is not None:
         miet = {m.id: designs[m.id - 1].miet(m.sigma) for m in metrics if m.sigma}
-        bound = {m.id: designs[m.id - 1].trigger.psi * (designs[m.id - 1].gains.t_d or dt or 0.0)
-                 for m in metrics}
+        bound = {m.id: designs[m.id - 1].trigger.psi * designs[m.id - 1].dt for m in metrics}
     rows = []
     for m in metrics:
         d = m.as_dict()
@@ -55,6 +54,15 @@ def decaying_agents(attacks: list[AttackSpec]) -> set[int]:
     return {a.agent + 1 for a in attacks if a.kind == "decaying"}
 
 
+def detector_facts(sc: Scenario) -> dict:
+    """The detector's form and derived constants, as summary.json and the report show them."""
+    det = sc.cfg.detector
+    return {"form": det.form, "storage": det.storage, "min_attack": det.min_attack,
+            "detect_within_s": det.detect_within_s,
+            "arm_s": {str(i + 1): d.arm_s for i, d in enumerate(sc.designs)},
+            "noise_bound": {str(i + 1): d.noise_bound for i, d in enumerate(sc.designs)}}
+
+
 def build_summary(sc: Scenario, ch: dict[str, Series], mode: str, duration: float,
                   attacks: list[AttackSpec], defense: bool = True,
                   spread_without_defense: dict | None = None, **extra: object) -> dict:
@@ -68,7 +76,7 @@ def build_summary(sc: Scenario, ch: dict[str, Series], mode: str, duration: floa
         "duration_s": duration,
         "tick_hz": sc.cfg.tick_hz,
         "defense": defense,
-        "detector": {"form": sc.cfg.detector.form, "margin": sc.cfg.detector.margin},
+        "detector": detector_facts(sc),
         **extra,
         **body,
     }

@@ -13,8 +13,7 @@ import numpy as np
 
 from hil.core.attacks import AttackSchedule, AttackSpec
 from hil.core.controller import ControllerBank, SwitchingLaw
-from hil.core.design import estimator_period_ticks
-from hil.core.detector import PassivityDetector
+from hil.core.detector import DetectorConstants, PassivityDetector
 from hil.core.estimator import AttackEstimator
 from hil.core.observer import Observer
 from hil.core.plant import PlantBank
@@ -38,9 +37,23 @@ def triggers(sc: Scenario, agents: Sequence[int]) -> EventTrigger:
     return EventTrigger(
         gamma=np.array([d.gamma for d in ds]),
         beta_phi2=np.array([d.beta * d.Phi**2 for d in ds]),
-        epsilon=np.array([x.epsilon for x in t]), c1=np.array([x.c1 for x in t]),
+        epsilon=np.array([d.epsilon for d in ds]), c1=np.array([x.c1 for x in t]),
         c2=np.array([x.c2 for x in t]), d=np.array([x.d for x in t]), dt=sc.dt,
         eta0=np.array([x.eta0 for x in t]), p=sc.p)
+
+
+def detector_constants(sc: Scenario, i: int) -> DetectorConstants:
+    """Agent i's detector constants (0-based), from its design."""
+    m, d = sc.models[i], sc.designs[i]
+    return DetectorConstants(A=m.A, B=m.B, H=d.gains.H, P=d.storage.P, nu=d.storage.nu,
+                             noise=d.noise_bound, envelope=d.envelope, arm_ticks=d.arm_ticks,
+                             residual=d.storage.residual)
+
+
+def release_levels(sc: Scenario, agents: Sequence[int]) -> np.ndarray:
+    """The switching law's release level per agent: the scenario's, or the derived one."""
+    given = sc.cfg.control.release_level
+    return np.array([sc.designs[i].release_level if given is None else given for i in agents])
 
 
 def controllers(sc: Scenario, agents: Sequence[int], defense: bool = True) -> ControllerBank:
@@ -48,18 +61,12 @@ def controllers(sc: Scenario, agents: Sequence[int], defense: bool = True) -> Co
     cfg = sc.cfg
     ds = [sc.designs[i] for i in agents]
     observer = Observer([sc.models[i] for i in agents], [d.gains.H for d in ds], sc.dt)
-    periods = [estimator_period_ticks(d.gains, sc.dt) for d in ds]
-    estimator = AttackEstimator([d.gains.G_a * k * sc.dt for d, k in zip(ds, periods,
-                                                                         strict=True)], periods)
+    estimator = AttackEstimator([d.gains.G for d in ds])
     det = cfg.detector
-    # The innovation cannot settle below the held-sample error, which reaches the event
-    # threshold between events: arm_tol counts on top of each agent's threshold.
-    arm_tol = det.arm_tol + np.array([d.e_threshold for d in ds])
-    detector = PassivityDetector(
-        len(agents), sc.dt, det.form, _ticks(det.window_s, sc.dt), det.margin, arm_tol,
-        _ticks(det.arm_hold_s, sc.dt), 1 + round(det.confirm_s / sc.dt))
+    detector = PassivityDetector([detector_constants(sc, i) for i in agents], sc.dt, det.form,
+                                 _ticks(det.window_s, sc.dt), 1 + round(det.confirm_s / sc.dt))
     law = SwitchingLaw(len(agents), cfg.control.policy, _ticks(cfg.control.release_s, sc.dt),
-                       cfg.control.release_level, defense and cfg.control.defense)
+                       release_levels(sc, agents), defense and cfg.control.defense)
     return ControllerBank(observer, estimator, detector, law)
 
 

@@ -1,7 +1,9 @@
-"""A small on-disk cache of observer-gain designs (the penalised search takes ~1 s an agent).
+"""A small on-disk cache of the expensive design steps: the gain search (about 1 s an agent
+and tick) and the storage LMI (about 0.1-1 s an agent, plus 1 s to import cvxpy).
 
 The cache is an optimisation only: a missing, unreadable or stale entry is recomputed. Set
-HIL_CACHE_DIR to move it, or HIL_NO_CACHE=1 to bypass it.
+HIL_CACHE_DIR to move it, or HIL_NO_CACHE=1 to bypass it. Entries are keyed by everything
+they depend on (the agent's matrices, the spec, the tick) and by DESIGN_VERSION.
 """
 
 from __future__ import annotations
@@ -9,12 +11,14 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from hil.core.design import DESIGN_VERSION, Gains, GainSpec, design_gains
 from hil.core.model import AgentModel
+from hil.core.storage import Storage, find_storage
 
 
 def _cache_dir() -> Path:
@@ -23,32 +27,55 @@ def _cache_dir() -> Path:
     return Path(root) / "design"
 
 
-def _key(model: AgentModel, spec: GainSpec) -> str:
-    blob = json.dumps({
-        "v": DESIGN_VERSION, "A": model.A.tolist(), "B": model.B.tolist(), "C": model.C.tolist(),
-        "method": spec.method, "t_d": spec.t_d, "poles": list(spec.poles),
-        "penalty": spec.penalty, "starts": spec.starts, "seed": spec.seed,
-        "H": None if spec.H is None else np.asarray(spec.H).tolist(),
-    }, sort_keys=True)
+def _key(kind: str, model: AgentModel, **facts: object) -> str:
+    blob = json.dumps({"v": DESIGN_VERSION, "kind": kind, "A": model.A.tolist(),
+                       "B": model.B.tolist(), "C": model.C.tolist(), **facts},
+                      sort_keys=True, default=lambda o: np.asarray(o).tolist())
     return hashlib.sha256(blob.encode()).hexdigest()[:32]
 
 
-def cached_gains(model: AgentModel, spec: GainSpec) -> Gains:
-    """design_gains with a disk cache for the expensive search method."""
-    if spec.method != "paper-search" or os.environ.get("HIL_NO_CACHE"):
-        return design_gains(model, spec)
-    path = _cache_dir() / f"{_key(model, spec)}.npz"
+def _cached(key: str, load: Callable[[dict], object], compute: Callable[[], object],
+            dump: Callable[[object], dict]) -> object:
+    if os.environ.get("HIL_NO_CACHE"):
+        return compute()
+    path = _cache_dir() / f"{key}.npz"
     try:
         with np.load(path) as z:
-            return Gains(z["H"], z["G_a"], float(z["t_d"]), str(z["method"]))
+            return load(dict(z))
     except (OSError, KeyError, ValueError):
         pass
-    gains = design_gains(model, spec)
+    value = compute()
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-        np.savez(tmp, H=gains.H, G_a=gains.G_a, t_d=gains.t_d, method=gains.method)
+        np.savez(tmp, **dump(value))
         os.replace(tmp, path)
     except OSError:
         pass
-    return gains
+    return value
+
+
+def cached_gains(model: AgentModel, spec: GainSpec, dt: float) -> Gains:
+    """design_gains with a disk cache for the search method."""
+    if spec.method != "paper-search":
+        return design_gains(model, spec, dt)
+    key = _key("gains", model, method=spec.method, kappa=spec.kappa, starts=spec.starts,
+               seed=spec.seed, dt=dt)
+    return _cached(  # type: ignore[return-value]
+        key, lambda z: Gains(z["H"], z["G"], float(z["dt"]), str(z["method"]),
+                             float(z["h_bound"])),
+        lambda: design_gains(model, spec, dt),
+        lambda g: {"H": g.H, "G": g.G, "dt": g.dt, "method": g.method, "h_bound": g.h_bound})
+
+
+def cached_storage(model: AgentModel, mode: str) -> Storage:
+    """find_storage with a disk cache (the LMI needs cvxpy)."""
+    if mode != "kyp":
+        return find_storage(model, mode)
+    return _cached(  # type: ignore[return-value]
+        _key("storage", model, mode=mode),
+        lambda z: Storage(z["P"], float(z["nu"]), float(z["nu_max"]), str(z["mode"]),
+                          bool(z["identity_ok"]), float(z["residual"])),
+        lambda: find_storage(model, mode),
+        lambda s: {"P": s.P, "nu": s.nu, "nu_max": s.nu_max, "mode": s.mode,
+                   "identity_ok": s.identity_ok, "residual": s.residual})

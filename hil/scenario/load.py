@@ -11,10 +11,18 @@ import numpy as np
 from pydantic import ValidationError
 
 from hil.core.attacks import AttackSpec
-from hil.core.design import AgentDesign, GainSpec, TriggerSpec, design_agent
+from hil.core.design import (
+    AgentDesign,
+    GainSpec,
+    Resolution,
+    TriggerSpec,
+    design_agent,
+    initial_error_bound,
+)
 from hil.core.graph import Graph
 from hil.core.model import AgentModel
-from hil.scenario.cache import cached_gains
+from hil.core.storage import Storage
+from hil.scenario.cache import cached_gains, cached_storage
 from hil.scenario.errors import ScenarioError
 from hil.scenario.schema import AttackCfg, ObserverCfg, ScenarioCfg
 
@@ -33,7 +41,8 @@ class Scenario:
     seed: int
     x0: list[Array]
     attacks: list[AttackSpec]
-    _designs: list[AgentDesign] | None = field(default=None, repr=False)
+    #: agent (0-based) -> why it has no storage function (filled by ``designs``)
+    storage_errors: dict[int, str] = field(default_factory=dict, repr=False)
 
     @property
     def name(self) -> str:
@@ -67,20 +76,42 @@ class Scenario:
 
     def gain_spec(self, i: int) -> GainSpec:
         o = self.observer_cfg(i)
-        return GainSpec(method=o.method, t_d=o.t_d, poles=tuple(o.poles), penalty=o.penalty,
+        return GainSpec(method=o.method, kappa=o.kappa, poles=tuple(o.poles),
                         H=None if o.H is None else np.asarray(o.H, dtype=float),
                         starts=o.starts, seed=i)
 
+    def resolution(self) -> Resolution:
+        d = self.cfg.detector
+        return Resolution(min_attack=d.min_attack, within_s=d.detect_within_s)
+
+    def initial_error(self, i: int) -> float:
+        """R0 of agent i: the largest initial state error the detector's bound allows for."""
+        init, x0 = self.cfg.init, self.cfg.agents[i].x0
+        return initial_error_bound(init.x_low, init.x_high, self.models[i].m,
+                                   None if x0 is None else np.asarray(x0, dtype=float))
+
+    def storage(self, i: int) -> Storage:
+        """The detector's storage function of agent i (cached on disk); an agent without
+        one (unstable A) gets a placeholder that ``hil check`` reports as a failure."""
+        m = self.models[i]
+        try:
+            return cached_storage(m, self.cfg.detector.storage)
+        except ValueError as exc:
+            self.storage_errors[i] = str(exc)
+            return Storage(np.eye(m.m), 0.0, float("nan"), "none", False, float("inf"))
+
     @cached_property
     def designs(self) -> list[AgentDesign]:
-        """Observer/estimator gains and trigger constants of every agent (cached on disk)."""
+        """Gains, storage, trigger and detector constants of every agent at this tick."""
         out = []
+        K, L = self.cfg.control.K, self.graph.laplacian
         for i, m in enumerate(self.models):
             try:
-                gains = cached_gains(m, self.gain_spec(i))
+                gains = cached_gains(m, self.gain_spec(i), self.dt)
             except ValueError as exc:
                 raise ScenarioError(self.path, f"agents[{i + 1}].observer", str(exc)) from None
-            out.append(design_agent(m, gains, self.trigger_spec(i), self.dt))
+            out.append(design_agent(m, gains, self.storage(i), self.trigger_spec(i),
+                                    self.resolution(), self.initial_error(i), K * L[i, i]))
         return out
 
     def attacked_agents(self) -> list[int]:

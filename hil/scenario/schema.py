@@ -31,10 +31,15 @@ def _finite_matrix(v: Matrix) -> Matrix:
 
 
 class ObserverCfg(Strict):
+    """Observer and estimator design (hil.core.design). ``t_d`` is the estimator's reaction
+    time of (attack_estimate); the estimator steps at the tick, so a t_d other than the tick
+    period is replaced by it (``hil check`` says so). ``kappa`` bounds one tick's output
+    correction: ||C|| ||Gd H|| <= kappa."""
+
     method: Literal["place", "paper-search", "eso", "given"] = "paper-search"
-    t_d: Pos = 1e-3
+    t_d: Pos | None = None
+    kappa: Pos = 1.0
     poles: list[float] = []
-    penalty: NonNeg = 2.0
     starts: Annotated[int, Field(ge=1, le=64)] = 4
     H: Matrix | None = None
 
@@ -53,7 +58,7 @@ class TriggerCfg(Strict):
     c1: Pos = 1.0
     c2: NonNeg = 1.0
     d: Pos = 1.0
-    epsilon: Pos = 1.0
+    epsilon: Pos | None = None  # None: derived from the detector's resolution
     psi: NonNeg = 100.0
     eta0: NonNeg = 0.0
 
@@ -86,16 +91,20 @@ class ControlCfg(Strict):
     K: Pos = 1.0
     policy: Literal["latched", "hysteresis"] = "hysteresis"
     release_s: Pos = 0.5
-    release_level: NonNeg = 1.0
+    release_level: NonNeg | None = None  # None: derived per agent (hil.core.design)
     defense: bool = True
 
 
 class DetectorCfg(Strict):
-    form: Literal["instantaneous", "windowed"] = "windowed"
+    """The passivity detector (hil.core.detector). Its threshold and arming time are
+    derived; what the scenario states is what it must see: an actuator step of
+    ``min_attack`` within ``detect_within_s`` (this sets the event trigger's resolution)."""
+
+    form: Literal["instantaneous", "windowed"] = "instantaneous"
     window_s: Pos = 0.05
-    margin: NonNeg = 1.0
-    arm_tol: Pos = 0.5
-    arm_hold_s: Pos = 0.2
+    storage: Literal["kyp", "identity"] = "kyp"
+    min_attack: Pos = 1.0
+    detect_within_s: Pos = 0.025
     confirm_s: NonNeg = 0.0
 
 

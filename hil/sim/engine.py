@@ -26,8 +26,9 @@ from hil.scenario.load import Scenario
 Array = np.ndarray
 CHUNK = 2000
 
-FLOATS = ("y", "x", "yhat", "u", "uc", "ua", "uahat", "S", "dS", "supply", "statistic")
-BOOLS = ("event", "alarm", "detected", "armed", "violation")
+FLOATS = ("y", "x", "yhat", "u", "uc", "ua", "uahat", "S", "dS", "supply", "statistic",
+          "threshold")
+BOOLS = ("event", "alarm", "flag", "armed", "violation")
 
 
 @dataclass
@@ -45,13 +46,14 @@ class Trace:
     event: Array
     mode: Array
     alarm: Array
-    detected: Array
+    flag: Array
     armed: Array
     violation: Array
     S: Array
     dS: Array
     supply: Array
     statistic: Array
+    threshold: Array
     meta: dict = field(default_factory=dict)
 
 
@@ -60,15 +62,16 @@ def run_ticks(k0, ua, plant, trig, trig_state, cons, ctrl, ctrl_out, buf, record
     """Ticks k0 .. k0 + len(ua) - 1 of the closed loop (see the module docstring).
 
     buf holds the trace arrays (written at row k - k0 when ``record``), in the order
-    (y, x, yhat, u, uc, ua, uahat, S, dS, supply, statistic, event, alarm, detected,
-    armed, violation, mode).
+    (y, x, yhat, u, uc, ua, uahat, S, dS, supply, statistic, threshold, event, alarm,
+    flag, armed, violation, mode).
     """
     Ad, Bd, C, x = plant
     ybar, eta, primed = trig_state
     K, indptr, indices, data = cons
-    (obs, xhat, est, est_state, det_params, det_state, law_params, law_state,
+    (obs, xhat, G, uahat, det_params, det_state, law_params, law_state,
      defense_enabled) = ctrl
-    u, yhat, uahat_used, mode, S, dS, supply, stat, viol, flag, _r, _rel, armed = ctrl_out
+    (u, yhat, uahat_used, mode, S, dS, supply, stat, thr, viol, flag, _r, _rel,
+     armed) = ctrl_out
     n, P = ybar.shape
     y = np.empty((n, P))
     fired = np.empty(n, dtype=np.bool_)
@@ -83,7 +86,7 @@ def run_ticks(k0, ua, plant, trig, trig_state, cons, ctrl, ctrl_out, buf, record
         consensus_apply(K, indptr, indices, data, yhat_all, un)
         if record:
             buf[1][r, :, :] = x
-        controller_step(ybar, un, obs, xhat, est, est_state, det_params, det_state,
+        controller_step(ybar, un, obs, xhat, G, uahat, det_params, det_state,
                         law_params, law_state, defense_enabled, ctrl_out)
         for i in range(n):
             for j in range(P):
@@ -99,12 +102,13 @@ def run_ticks(k0, ua, plant, trig, trig_state, cons, ctrl, ctrl_out, buf, record
             buf[8][r, :] = dS
             buf[9][r, :] = supply
             buf[10][r, :] = stat
-            buf[11][r, :] = fired
-            buf[12][r, :] = law_state[0]
-            buf[13][r, :] = flag
-            buf[14][r, :] = armed
-            buf[15][r, :] = viol
-            buf[16][r, :] = mode
+            buf[11][r, :] = thr
+            buf[12][r, :] = fired
+            buf[13][r, :] = law_state[0]
+            buf[14][r, :] = flag
+            buf[15][r, :] = armed
+            buf[16][r, :] = viol
+            buf[17][r, :] = mode
         plant_step(Ad, Bd, x, uc)
 
 
@@ -165,7 +169,7 @@ class Simulation:
 def _alloc(T: int, n: int, p: int, M: int) -> dict[str, Array]:
     shapes = {"y": (T, n, p), "x": (T, n, M), "yhat": (T, n, p), "u": (T, n, p),
               "uc": (T, n, p), "ua": (T, n, p), "uahat": (T, n, p), "S": (T, n),
-              "dS": (T, n), "supply": (T, n), "statistic": (T, n)}
+              "dS": (T, n), "supply": (T, n), "statistic": (T, n), "threshold": (T, n)}
     b: dict[str, Array] = {k: np.zeros(s) for k, s in shapes.items()}
     for k in BOOLS:
         b[k] = np.zeros((T, n), dtype=np.bool_)
@@ -183,5 +187,6 @@ def _store(b: dict[str, Array], k: int, y: Array, x: Array, step, uc: Array, ua:
     b["uc"][k], b["ua"][k], b["uahat"][k], b["event"][k] = uc, ua, step.uahat, fired
     b["mode"][k], b["alarm"][k] = step.mode, step.alarm
     tm = step.terms
-    b["detected"][k], b["armed"][k], b["violation"][k] = tm.flag, tm.armed, tm.violation
+    b["flag"][k], b["armed"][k], b["violation"][k] = tm.flag, tm.armed, tm.violation
     b["S"][k], b["dS"][k], b["supply"][k], b["statistic"][k] = tm.S, tm.dS, tm.supply, tm.statistic
+    b["threshold"][k] = tm.threshold

@@ -22,9 +22,10 @@ def status_values(tr: Trace, i: int) -> Array:
     """STATUS values of agent i (0-based) for every tick: STATUS_FIELDS then uahat."""
     T = len(tr.t)
     z = np.zeros(T)
-    cols = {"mode": tr.mode[:, i], "detected": tr.alarm[:, i], "armed": tr.armed[:, i],
-            "violation": tr.violation[:, i], "S": tr.S[:, i], "dS": tr.dS[:, i],
-            "supply": tr.supply[:, i], "statistic": tr.statistic[:, i]}
+    cols = {"mode": tr.mode[:, i], "alarm": tr.alarm[:, i], "flag": tr.flag[:, i],
+            "armed": tr.armed[:, i], "violation": tr.violation[:, i], "S": tr.S[:, i],
+            "dS": tr.dS[:, i], "supply": tr.supply[:, i], "statistic": tr.statistic[:, i],
+            "threshold": tr.threshold[:, i]}
     lead = np.stack([np.asarray(cols.get(f, z), dtype=float) for f in STATUS_FIELDS], axis=1)
     return np.hstack([lead, tr.uahat[:, i]])
 

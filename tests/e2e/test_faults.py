@@ -313,7 +313,7 @@ def test_killed_and_frozen_nodes_are_named_restarted_and_plants_fail_safe(
     # (statuses the killed process had in flight land after kill_ns: skip half a second;
     # the new process needs seconds to come up)
     st3, seq_after, seq_before = _status(rec, 3, kill_ns + round(0.5e9))
-    armed, detected = st3[:, STATUS["armed"]], st3[:, STATUS["detected"]]
+    armed, detected = st3[:, STATUS["armed"]], st3[:, STATUS["alarm"]]
     assert seq_after.min() > seq_before.max()  # its sequence continues (tick index)
     assert armed[0] == 0 and armed[-1] == 1, armed
     assert not np.any(detected[armed == 0])

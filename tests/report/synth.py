@@ -79,7 +79,7 @@ def _status(i: int, t: float) -> list[float]:
     det = DETECTED.get(i)
     dfn = DEFENSE.get(i)
     v[F["armed"]] = float(t >= ARMED_AT)
-    v[F["detected"]] = float(det is not None and det[0] <= t < det[1])
+    v[F["alarm"]] = float(det is not None and det[0] <= t < det[1])
     v[F["mode"]] = float(dfn is not None and dfn[0] <= t < dfn[1])
     v[F["S"]] = 0.5 + 0.1 * np.sin(20 * t)
     v[F["dS"]] = 2.0 * np.cos(20 * t)

@@ -1,0 +1,231 @@
+"""The exact discrete model of one agent's sampled loop: what the simulator and the nodes run.
+
+Every check and every design of the core is made against this model, never against the
+continuous idealisation (docs/design.md, note 8). At the tick dt, for agent i:
+
+* plant (model_complete), u^c held over the tick (exact ZOH):
+  x_{k+1} = Ad x_k + Bd (u_k + u^a_k),  Ad = e^{A dt}, Bd = Gd B, Gd = int_0^dt e^{As} ds;
+* gateway (event_cond): ybar_k = y_k = C x_k at an event, else ybar_{k-1}; e_k = ybar_k - y_k;
+* observer (observer) with the innovation r_k = ybar_k - C xhat_k held over the tick (the
+  controller computes it once per tick, as any digital observer does; with it the error
+  dynamics are exact and independent of the plant's state):
+  xhat_{k+1} = Ad xhat_k + Bd (u_k + uahat_{k-1}) + Hd r_k,  Hd = Gd H;
+* estimator (attack_estimate), causal reading, one step per tick (t_d = dt):
+  u_k = u^n_k - uahat_{k-1} in defense mode, then uahat_k = uahat_{k-1} + G r_k, G = B^+ H.
+
+With xi = x - xhat and eps_{k-1} = u^a_k - uahat_{k-1} (the error of the compensation the
+plant receives at tick k), subtracting gives the estimation-error loop exactly:
+
+    [xi_{k+1}]   [ F     Bd ] [xi_k    ]   [-Hd]         [0]
+    [eps_k   ] = [ -G C  I  ] [eps_{k-1}] + [-G ] e_k  +  [I] (u^a_{k+1} - u^a_k),
+
+F = Ad - Hd C; in normal mode (no estimator) xi_{k+1} = F xi_k + Bd u^a_k - Hd e_k. The
+agent's own consensus feedback u^n_i = -K L_ii C xhat_i + (neighbours) makes, in the
+coordinates (x, xi, eps), a block-triangular defense loop whose radius is
+max(rho(Ad - K L_ii Bd C), rho(M)). So the loop is stable iff rho(M) < 1 and the sampled
+consensus loop is; the event error e is a bounded input (|e| < e_max by the trigger).
+
+A transmission zero at s = 0 (velocity outputs) puts an eigenvalue of M exactly at 1 for
+every H: a constant attack with its steady state is invisible at the output (note 9). It is
+reported apart (``invisible``) and the other modes decide stability.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from hil.core.model import AgentModel, zero_at_origin, zoh_gramian
+
+Array = np.ndarray
+
+#: Eigenvalues of M this close to 1 are the invisible constant mode of a zero at s = 0.
+UNIT_TOL = 1e-7
+#: Horizon cap of the summed responses (ticks); they are cut once below 1e-14 of their peak.
+MAX_TICKS = 400_000
+
+
+def radius(M: Array) -> float:
+    """Spectral radius."""
+    return float(np.max(np.abs(np.linalg.eigvals(M)))) if M.size else 0.0
+
+
+@dataclass(frozen=True)
+class SampledLoop:
+    """The matrices of one agent's loop at tick ``dt`` (see the module docstring)."""
+
+    dt: float
+    Ad: Array
+    Bd: Array
+    Gd: Array
+    C: Array
+    H: Array
+    Hd: Array
+    F: Array
+    G: Array
+    M: Array
+    #: the agent has a transmission zero at s = 0 (an eigenvalue of M at 1 for any H)
+    invisible: bool
+
+    @classmethod
+    def of(cls, model: AgentModel, H: Array, G: Array, dt: float) -> SampledLoop:
+        Ad, Gd = zoh_gramian(model.A, dt)
+        Bd = Gd @ model.B
+        Hd = Gd @ H
+        F = Ad - Hd @ model.C
+        M = np.block([[F, Bd], [-G @ model.C, np.eye(model.p)]])
+        return cls(dt, Ad, Bd, Gd, model.C, H, Hd, F, G, M, zero_at_origin(model))
+
+    @property
+    def m(self) -> int:
+        return self.Ad.shape[0]
+
+    @property
+    def p(self) -> int:
+        return self.Bd.shape[1]
+
+    # ----- radii ---------------------------------------------------------------------
+
+    def observer_radius(self) -> float:
+        """rho(F): the normal-mode observer error loop."""
+        return radius(self.F)
+
+    def estimation_radius(self) -> float:
+        """rho(M) over the modes that the output sees (the unit mode of a zero at s = 0
+        excluded; see ``invisible``)."""
+        eig = np.abs(np.linalg.eigvals(self.M))
+        if self.invisible:
+            eig = eig[np.abs(np.linalg.eigvals(self.M) - 1.0) > UNIT_TOL]
+        return float(eig.max()) if eig.size else 0.0
+
+    def consensus_radius(self, k_lii: float) -> float:
+        """rho(Ad - K L_ii Bd C): the agent's own consensus feedback on exact outputs."""
+        return radius(self.Ad - k_lii * self.Bd @ self.C)
+
+    def defense_radius(self, k_lii: float) -> float:
+        """Radius of the whole defense loop of the agent (block triangular, see above)."""
+        return max(self.consensus_radius(k_lii), self.estimation_radius())
+
+    # ----- responses -----------------------------------------------------------------
+
+    def estimate_ise(self) -> float:
+        """Integrated squared estimate error after a unit step attack (seconds):
+        dt sum_k ||eps_k||^2 from eps_{-1} = unit, averaged over the p input directions.
+        Infinite when the loop is unstable or the attack's constant part is invisible."""
+        if self.invisible or radius(self.M) >= 1.0 - 1e-12:
+            return float("inf")
+        m, p = self.m, self.p
+        E = np.hstack([np.zeros((p, m)), np.eye(p)])
+        try:
+            W = sla.solve_discrete_lyapunov(self.M.T, E.T @ E)
+        except (np.linalg.LinAlgError, ValueError):
+            return float("inf")
+        Z0 = np.vstack([np.zeros((m, p)), np.eye(p)])
+        value = self.dt * float(np.trace(Z0.T @ W @ Z0)) / p
+        return value if np.isfinite(value) and value >= 0 else float("inf")
+
+    def slowest_time_constant(self) -> float:
+        """dt / (1 - rho) of the estimation loop (seconds; the invisible mode excluded)."""
+        r = self.estimation_radius()
+        return float("inf") if r >= 1.0 else self.dt / (1.0 - r)
+
+    def _powers(self) -> Array:
+        """C F^k for k = 0.. until negligible (or MAX_TICKS), stacked (n, p, m)."""
+        out, CFk = [], self.C.copy()
+        peak = 0.0
+        for _ in range(MAX_TICKS):
+            out.append(CFk)
+            n = float(np.abs(CFk).max())
+            peak = max(peak, n)
+            if n < 1e-14 * max(peak, 1e-300):
+                break
+            CFk = CFk @ self.F
+        return np.stack(out)
+
+    def responses(self) -> LoopResponses:
+        """The summed responses the detector's bounds are made of (computed once)."""
+        powers = self._powers()
+        cf = _norms(powers)
+        l1 = float(_norms(powers @ self.Hd).sum())
+        steps = np.cumsum(powers @ self.Bd, axis=0)
+        s = np.linalg.svd(steps, compute_uv=False)
+        return LoopResponses(cf, l1, s.max(axis=1), s.min(axis=1))
+
+
+def _norms(stack: Array) -> Array:
+    """Spectral norms of a stack of matrices (n, r, c)."""
+    if min(stack.shape[1:]) == 1:
+        return np.sqrt(np.sum(stack * stack, axis=(1, 2)))
+    return np.linalg.svd(stack, compute_uv=False).max(axis=1)
+
+
+@dataclass(frozen=True)
+class LoopResponses:
+    """Responses of the normal-mode observer error loop (F) of one agent.
+
+    ``cf[k] = ||C F^k||`` (the innovation left by an initial error), ``l1 = sum_k ||C F^k Hd||``
+    (the innovation gain of the event error e), ``step_norm[k]`` and ``step_min[k]`` the
+    largest and smallest singular values of the innovation after k + 1 ticks of a unit step
+    attack, sum_{j<=k} C F^j Bd (the attack's footprint in the innovation).
+    """
+
+    cf: Array
+    l1: float
+    step_norm: Array
+    step_min: Array
+
+    def transient_envelope(self, r0: float) -> Array:
+        """r0 * sup_{j>=k} ||C F^j||: a non-increasing bound of the initial error's share."""
+        env = np.maximum.accumulate(self.cf[::-1])[::-1]
+        return r0 * env
+
+    def footprint(self, ticks: int) -> float:
+        """The smallest innovation a unit step attack leaves within ``ticks`` ticks
+        (max over k < ticks of the weakest direction's singular value)."""
+        ticks = max(1, min(ticks, len(self.step_min)))
+        return float(self.step_min[:ticks].max())
+
+    def step_peak(self) -> float:
+        """The largest innovation a unit step leaves, ever (its norm's peak)."""
+        return float(self.step_norm.max())
+
+
+def simulate_agent(loop: SampledLoop, model: AgentModel, x0: Array, u_ext: Array, ua: Array,
+                   events: Array, defense: Array, k_lii: float) -> dict[str, Array]:
+    """The exact model of one agent's loop over T ticks, from its exogenous inputs.
+
+    ``u_ext[k]`` is the neighbours' share of u^n_k (-K sum_{j != i} L_ij yhat_j), ``ua[k]``
+    the injection, ``events[k]`` whether the gateway fired at tick k and ``defense[k]``
+    whether the agent was in defense mode at tick k (the switching law's output). Written
+    as the linear recursion of the module docstring, independently of the core's kernels,
+    so that a test can hold it against the simulator's trajectory (to round-off).
+    """
+    T = len(ua)
+    m, p = model.m, model.p
+    x = np.asarray(x0, dtype=float).copy()
+    xhat = np.zeros(m)
+    uahat = np.zeros(p)
+    ybar = np.zeros(p)
+    out = {k: np.zeros((T, p)) for k in ("y", "yhat", "u", "uahat")}
+    was_defense = False
+    for k in range(T):
+        y = model.C @ x
+        if events[k]:
+            ybar = y.copy()
+        yhat = model.C @ xhat
+        r = ybar - yhat
+        un = -k_lii * yhat + u_ext[k]
+        if defense[k] and not was_defense:
+            uahat = np.zeros(p)  # the estimator starts from zero when the alarm is raised
+        if not defense[k]:
+            uahat = np.zeros(p)
+        u = un - uahat if defense[k] else un
+        out["y"][k], out["yhat"][k], out["u"][k], out["uahat"][k] = y, yhat, u, uahat
+        if defense[k]:
+            uahat = uahat + loop.G @ r
+        xhat = loop.Ad @ xhat + loop.Bd @ un + loop.Hd @ r
+        x = loop.Ad @ x + loop.Bd @ (u + ua[k])
+        was_defense = bool(defense[k])
+    return out
