@@ -23,12 +23,16 @@ def _m(M) -> str:
 
 
 def common(observer: str, detector_form: str = "instantaneous", window: float = 0.05,
-           min_attack: float = 1.0, storage: str = "kyp") -> str:
+           min_attack: float = 1.0, storage: str = "kyp", defense: bool = True) -> str:
+    why = "" if defense else (" # off: for lossless agents with a velocity output the paper's "
+                              "estimator\n                           # has no H that makes "
+                              "its error loop stable (hil check)")
     return f"""
 [control]
 K = 1.0
 policy = "hysteresis"      # back to normal once, for release_s, the detector is silent and
 release_s = 0.5            # |uahat| is below the agent's derived release level
+defense = {str(defense).lower()}{why}
 
 [observer]
 {observer}
@@ -164,7 +168,7 @@ def main() -> None:
           + paper_attacks())
     write("paper_case_c", header("paper_case_c", "Section Sim, case C: lossless harmonic "
           "oscillators A = [[0, 1], [-1, 0]] (imaginary poles).")
-          + common(VELOCITY) + agents_toml(oscillators(0.0))
+          + common(VELOCITY, defense=False) + agents_toml(oscillators(0.0))
           + paper_attacks())
     write("paper_undetectable", header("paper_undetectable", "Conclusion, Fig. Attackud: the "
           "agents of case A; agent 2 under a decaying attack a exp(-rate t) sin(w t) over "

@@ -30,7 +30,45 @@ def detection_table(summary: dict) -> Table:
                   _s(a["max_estimation_error"], "{:.2f}"))
     sp = summary["output_spread"]
     parts = [f"{k.replace('_attack', '')} {v['max']:.3g}" for k, v in sp.items()
-             if v and k != "initial"]
+             if v and k not in ("initial", "final")]
     t.caption = ("output spread max: " + ", ".join(parts) + "\nclaims: " + ", ".join(
         f"{c['id']} {'yes' if c['holds'] else 'NO'}" for c in summary["claims"]))
     return t
+
+
+def sweep_tables(doc: dict) -> list[Table]:
+    """The per-agent and per-seed tables of a seed sweep (hil.sim.sweep)."""
+    ms = lambda v: "-" if v is None else f"{v * 1e3:.0f}"  # noqa: E731
+    f = lambda v, fmt="{:.3g}": "-" if v is None else fmt.format(v)  # noqa: E731
+    seeds = doc["seeds"]
+    a = Table(title=f"{doc['scenario']} at {doc['tick_hz']:g} Hz, {len(seeds)} seeds "
+              f"({seeds[0]}-{seeds[-1]})", header_style="bold")
+    for col in ("agent", "flagged", "missed", "delay p50 ms", "max ms", "|ua| at flag",
+                "false alarms", "rms err ratio", "back s"):
+        a.add_column(col, justify="right")
+    for r in doc["agents"]:
+        a.add_row(str(r["agent"]), f"{r['flagged']}/{r['windows']}" if r["windows"] else "-",
+                  f"{len(r['missed'])} ({len(r['missed_after_arming'])} armed)",
+                  ms(r["delay_p50_s"]), ms(r["delay_max_s"]), f(r["ua_at_flag_p50"]),
+                  f"{r['false_alarms_attacked']}+{r['false_alarms_attack_free']}",
+                  f(r["rms_ratio_max"], "{:.2f}"),
+                  f(r["returned_after_max_s"], "{:.2f}")
+                  + (f" ({r['never_returned']} never)" if r["never_returned"] else ""))
+    v = doc["verdict"]
+    a.caption = (f"false alarms: in attacked + attack-free runs; rms err ratio: max over seeds "
+                 f"of rms(ua - uahat) / rms(ua); back s: max time from an attack's end to "
+                 f"normal mode\nmissed after arming {v['missed_after_arming']}, false alarms "
+                 f"{v['false_alarms']}, delay p50 {ms(v['delay_p50_s'])} ms max "
+                 f"{ms(v['delay_max_s'])} ms, defense bounded "
+                 f"{'yes' if v['defense_bounded'] else 'NO'}, lower spread every seed "
+                 f"{'yes' if v['defense_lower_spread_every_seed'] else 'NO'}")
+    s = Table(title="spread during the attack, with / without defense", header_style="bold")
+    for col in ("seed", "mean", "max", "claims not holding"):
+        s.add_column(col, justify="right")
+    for r in doc["seeds_detail"]:
+        s.add_row(str(r["seed"]), f"{f(r['spread_mean_defense'])} / "
+                  f"{f(r['spread_mean_no_defense'])}", f"{f(r['spread_max_defense'])} / "
+                  f"{f(r['spread_max_no_defense'])}",
+                  ", ".join(r["claims_failed"] + [f"free:{c}" for c in
+                                                  r["attack_free_claims_failed"]]) or "-")
+    return [a, s]

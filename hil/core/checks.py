@@ -36,11 +36,13 @@ class Finding:
 
 
 def agent_findings(i: int, m: AgentModel, d: AgentDesign, t_d: float | None = None,
-                   storage_error: str | None = None,
-                   first_onset: float | None = None) -> list[Finding]:
+                   storage_error: str | None = None, first_onset: float | None = None,
+                   defense: bool = True, attack_w: float | None = None) -> list[Finding]:
     """A1, A2, passivity, storage, the exact loop's radii and the trigger and detector
     constants of agent i (1-based). ``t_d`` is the scenario's own reaction time, if any;
-    ``first_onset`` the earliest attack on this agent (for the arming check)."""
+    ``first_onset`` the earliest attack on this agent (for the arming check); ``defense``
+    whether the scenario uses defense mode at all (if not, the estimator's findings are
+    warnings); ``attack_w`` the fastest sine attack on this agent (rad/s)."""
     out: list[Finding] = []
 
     def add(level: str, check: str, msg: str) -> None:
@@ -78,9 +80,11 @@ def agent_findings(i: int, m: AgentModel, d: AgentDesign, t_d: float | None = No
             f"{d.observer_radius:.6f} >= 1: the observer diverges at this tick")
     kind = "paper (attack_estimate)" if d.gains.paper_form else "ESO extension"
     est = d.estimation_radius
+    bad = "fail" if defense else "warn"
+    off = "" if defense else " (defense is off in this scenario)"
     if est >= 1:
-        add("fail", "estimator", f"{kind}: estimation-error loop M radius {est:.6f} >= 1: the "
-            "estimate diverges in defense mode at this tick")
+        add(bad, "estimator", f"{kind}: estimation-error loop M radius {est:.6f} >= 1: the "
+            "estimate diverges in defense mode at this tick" + off)
     elif lp.invisible:
         add("warn", "estimator", f"{kind}: estimation-error loop M radius {est:.6f} over the "
             "visible modes, and an eigenvalue at 1: the agent has a transmission zero at "
@@ -92,10 +96,15 @@ def agent_findings(i: int, m: AgentModel, d: AgentDesign, t_d: float | None = No
             f"constant {lp.slowest_time_constant() * 1e3:.3g} ms")
     if d.defense_radius < 1 or (lp.invisible and d.defense_radius <= 1 + 1e-9):
         add("ok", "defense", f"defense loop radius {d.defense_radius:.6f} (own consensus "
-            "feedback and estimation error, exact at this tick)")
+            "feedback and estimation error, exact at this tick); sine attacks below "
+            f"{d.bandwidth:.3g} rad/s are partly removed")
+        if defense and attack_w is not None and attack_w > d.bandwidth:
+            add("warn", "defense", f"this scenario attacks the agent at up to {attack_w:.3g} "
+                f"rad/s, above the defense's bandwidth {d.bandwidth:.3g} rad/s: there the "
+                "estimate adds to the attack's error instead of removing it")
     else:
-        add("fail", "defense", f"defense loop radius {d.defense_radius:.6f} >= 1: defense "
-            "mode diverges at this tick")
+        add(bad, "defense", f"defense loop radius {d.defense_radius:.6f} >= 1: defense "
+            "mode diverges at this tick" + off)
     tc = d.trigger
     lam_q = float(np.linalg.eigvalsh(d.Q).min())
     if not 0 < tc.c < lam_q / 2:

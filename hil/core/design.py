@@ -5,8 +5,9 @@ run's tick ``dt``, and every derivation is returned so that ``hil check`` can pr
 
 * **Gains.** The observer gain H and the per-tick estimator gain G (G = B^+ H in the paper's
   (attack_estimate), one step per tick: t_d = dt). ``paper-search`` (default) minimises the
-  estimate error after a unit step attack, ISE + the slowest time constant of the
-  estimation loop M (both in seconds), subject to rho(F) < 1 and the norm bound
+  estimate error after a unit step attack, ISE + the slowest time constants of the
+  estimation loop M and of the observer F (all in seconds), subject to rho < 1 and the norm
+  bound
   ||C|| ||Gd H|| <= kappa (kappa = 1: one tick's correction never moves the output estimate
   by more than the innovation it corrects; this is the bound that binds, unlike a penalty).
 * **Trigger** (aux, event_cond): P_o, alpha, beta, gamma of the paper from
@@ -68,6 +69,12 @@ class GainSpec:
     H: Array | None = None
     starts: int = 4
     seed: int = 0
+    #: whether the run uses the estimator (defense mode); if not, the search designs the
+    #: observer alone (the estimation loop is neither optimised nor required to be stable)
+    estimator: bool = True
+    #: how many observer time constants the detector's arming takes (arm_weight): the
+    #: search counts the observer's slowest time constant that many times
+    arm_weight: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -139,22 +146,27 @@ def _eso(model: AgentModel, poles: tuple[float, ...], dt: float) -> Gains:
     return Gains(H, L[m:], dt, "eso")
 
 
-def step_objective(loop: SampledLoop) -> float:
-    """What the search minimises (seconds): the ISE of the estimate after a unit step attack
-    plus the slowest time constant of the estimation loop; for an agent whose constant
-    attacks are invisible (zero at s = 0) only the latter (its ISE is infinite for any H)."""
-    tau = loop.slowest_time_constant()
-    if loop.invisible:
-        return tau
-    return loop.estimate_ise() + tau
+def step_objective(loop: SampledLoop, estimator: bool = True, arm_weight: float = 1.0) -> float:
+    """What the search minimises (seconds): the ISE of the estimate after a unit step attack,
+    the slowest time constant of the estimation loop M, and the detector's arming time,
+    ``arm_weight`` slowest time constants of the normal-mode observer F (see arm_weight).
+    For an agent whose constant attacks are invisible (zero at s = 0) the ISE is infinite
+    for every H and is left out."""
+    r_f = loop.observer_radius()
+    tau_f = arm_weight * loop.dt / (1.0 - r_f) if r_f < 1.0 else float("inf")
+    if not estimator:
+        return tau_f
+    ise = 0.0 if loop.invisible else loop.estimate_ise()
+    return ise + loop.slowest_time_constant() + tau_f
 
 
 def _paper_search(model: AgentModel, spec: GainSpec, dt: float) -> Gains:
     """Search over H for the paper's estimator against the exact loop (module docstring).
 
-    Deterministic: Nelder-Mead from ``starts`` points drawn with ``seed``; an unstable or
-    out-of-bound H scores above every admissible one, so the search walks back into the
-    admissible set.
+    Starting points: observers placed at a geometric ladder of speeds up to the tick's
+    Nyquist-like limit (each scaled into the norm bound), the best ``starts`` of them, then
+    Nelder-Mead from each. An unstable or out-of-bound H scores above every admissible one,
+    so the search walks back into the admissible set. Deterministic.
     """
     import scipy.optimize as sopt
 
@@ -167,17 +179,37 @@ def _paper_search(model: AgentModel, spec: GainSpec, dt: float) -> Gains:
         over = max(0.0, float(np.linalg.norm(H, 2)) / h_max - 1.0)
         try:
             loop = SampledLoop.of(model, H, Bp @ H, dt)
-            rf, rm = loop.observer_radius(), loop.estimation_radius()
+            rf = loop.observer_radius()
+            rm = loop.estimation_radius() if spec.estimator else 0.0
         except (np.linalg.LinAlgError, ValueError):
             return 1e9
         if rf >= 1.0 or rm >= 1.0 or over > 0:
             return 1e3 + max(rf, rm) + 1e3 * over
-        return float(np.log(step_objective(loop)))
+        return float(np.log(step_objective(loop, spec.estimator, spec.arm_weight)))
 
+    candidates = []
+    for w in np.geomspace(0.5, 0.5 / dt, 24):
+        try:
+            H = place_observer(model.A, model.C, tuple(-w * np.linspace(1.0, 1.5, m)))
+        except ValueError:
+            continue
+        n = float(np.linalg.norm(H, 2))
+        if n > h_max:
+            H = H * (h_max / n) * (1 - 1e-9)
+        candidates.append(H.ravel())
+    # output-deadbeat family: one tick's correction removes a fraction s of the innovation
+    # (C Gd H = s I), the minimum-norm such H
+    _, Gd = zoh_gramian(model.A, dt)
+    CGd_pinv = np.linalg.pinv(model.C @ Gd)
+    for s in np.geomspace(1e-3, 1.0, 16):
+        H = s * CGd_pinv
+        n = float(np.linalg.norm(H, 2))
+        candidates.append((H * min(1.0, h_max / n * (1 - 1e-9))).ravel())
     rng = np.random.default_rng(spec.seed)
+    candidates += [rng.normal(size=m * p) * 0.3 * h_max / np.sqrt(m * p) for _ in range(4)]
+    candidates.sort(key=score)
     best = None
-    for _ in range(max(1, spec.starts)):
-        x0 = rng.normal(size=m * p) * 0.3 * h_max / np.sqrt(m * p)
+    for x0 in candidates[: max(1, spec.starts)]:
         r = sopt.minimize(score, x0, method="Nelder-Mead",
                           options={"maxiter": 600 * m * p, "xatol": 1e-6 * h_max,
                                    "fatol": 1e-7})
@@ -246,6 +278,8 @@ class AgentDesign:
     estimation_radius: float
     defense_radius: float
     estimate_ise: float
+    #: sine attacks below this (rad/s) are partly removed by the defense (hil.core.loop)
+    bandwidth: float
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -292,6 +326,18 @@ def _paper_constants(model: AgentModel, gains: Gains, trig: TriggerSpec, dt: flo
     gamma = float(np.linalg.norm(P_o @ gains.H, 2) ** 2 / trig.c)
     Phi = trig.psi * dt * float(np.linalg.norm(model.B, 2))
     return P_o, Q, float(alpha), beta, gamma, Phi
+
+
+def arm_weight(model: AgentModel, r0: float, res: Resolution, dt: float) -> float:
+    """ln(R0 ||C|| / nu0): how many time constants the initial error's share of the innovation
+    bound takes to fall to the detector's noise level, with nu0 = min_attack ||C Gd(T) B|| / 2
+    (the open-loop innovation of a step of min_attack after T = detect_within_s, halved as
+    the resolution rule of design_agent does) standing in for the design's own noise bound."""
+    _, Gd = zoh_gramian(model.A, max(dt, res.within_s))
+    nu0 = res.min_attack * float(np.linalg.svd(model.C @ Gd @ model.B,
+                                               compute_uv=False).min()) / 2.0
+    ratio = r0 * float(np.linalg.norm(model.C, 2)) / max(nu0, 1e-300)
+    return max(1.0, float(np.log(ratio)))
 
 
 def initial_error_bound(x_low: float, x_high: float, m: int, x0: Array | None = None) -> float:
@@ -344,4 +390,4 @@ def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: Trigge
         arm_ticks=arm_ticks, release_level=float(release), step_peak=peak,
         observer_radius=loop.observer_radius(), estimation_radius=loop.estimation_radius(),
         defense_radius=loop.defense_radius(k_lii), estimate_ise=loop.estimate_ise(),
-        notes=notes)
+        bandwidth=loop.bandwidth() if loop.estimation_radius() < 1 else 0.0, notes=notes)

@@ -131,6 +131,29 @@ class SampledLoop:
         r = self.estimation_radius()
         return float("inf") if r >= 1.0 else self.dt / (1.0 - r)
 
+    def error_gain(self, w: Array) -> Array:
+        """sigma_max of the compensation error's response to a sine attack at w (rad/s):
+        S(z) = [0 I] (z I - M)^-1 [0; I] (z - 1), z = exp(j w dt); below 1 the defense's
+        estimate removes part of the attack, above 1 it adds to it."""
+        m, p = self.m, self.p
+        N = np.vstack([np.zeros((m, p)), np.eye(p)])
+        out = np.empty(len(w))
+        eye = np.eye(m + p)
+        for k, wk in enumerate(np.asarray(w, dtype=float)):
+            z = np.exp(1j * wk * self.dt)
+            S = np.linalg.solve(z * eye - self.M, N)[m:] * (z - 1)
+            out[k] = np.linalg.svd(S, compute_uv=False).max()
+        return out
+
+    def bandwidth(self) -> float:
+        """The largest w (rad/s) below which every sine attack is partly removed by the
+        defense (error gain < 1); 0 when even slow attacks are not (zero at s = 0)."""
+        w = np.geomspace(1e-3, np.pi / self.dt, 600)
+        bad = np.flatnonzero(self.error_gain(w) >= 1.0)
+        if not bad.size:
+            return float(w[-1])
+        return 0.0 if bad[0] == 0 else float(w[bad[0] - 1])
+
     def _powers(self) -> Array:
         """C F^k for k = 0.. until negligible (or MAX_TICKS), stacked (n, p, m)."""
         out, CFk = [], self.C.copy()

@@ -39,12 +39,13 @@ def evaluate(agents: list[AgentMetrics], spread: dict, rates: dict, miet: dict[i
                 "" if defense else " [defense disabled]"),
             math.isfinite(during["max"]) and during["max"] <= initial["max"],
             {"during_max": during["max"], "initial": initial["max"]}))
-    after = spread.get("after_attack") or spread.get("before_attack")
-    if after and initial:
+    final = spread.get("final")
+    if final and initial:
         out.append(_claim("practical_consensus", "practical output consensus at the end of the "
-                          "run (final spread <= 5% of the initial spread)",
-                          after["end"] <= 0.05 * initial["max"],
-                          {"final": after["end"], "initial": initial["max"]}))
+                          "run (final spread <= 5% of the initial spread; measured at the "
+                          "run's end, also when an attack lasts to it)",
+                          final["end"] <= 0.05 * initial["max"],
+                          {"final": final["end"], "initial": initial["max"]}))
     if spread_without_defense and during and spread_without_defense.get("during_attack"):
         nd = spread_without_defense["during_attack"]
         out.append(_claim("defense_helps", "the defense mode reduces the output spread during "

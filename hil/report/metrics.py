@@ -47,6 +47,12 @@ class AgentMetrics:
     defense_intervals: list[tuple[float, float | None]] = field(default_factory=list)
     returned_to_normal_s: float | None = None
     missed_windows: list[tuple[float, float]] = field(default_factory=list)
+    #: one row per attack window: onset, end, flagged_at, delay_s, ua_at_flag (the injection's
+    #: norm when flagged: a slow-starting attack is read fairly), returned_after_s (from the
+    #: window's end to the end of the defense interval the flag opened)
+    detections: list[dict] = field(default_factory=list)
+    #: RMS(u^a - uahat) / RMS(u^a) over the attack windows (uahat = 0 outside defense mode)
+    estimate_rms_ratio: float | None = None
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)
@@ -130,7 +136,45 @@ def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25) -> Ag
         armed_at_s=armed_at, events=n_events, min_inter_event_s=min_iet, sigma=sigma,
         max_estimation_error=_estimation_error(ch.get(f"truth/{i}/ua"), status),
         defense_intervals=defense, returned_to_normal_s=_return_to_normal(detected_at, defense),
-        missed_windows=[w for w in windows if not any(_inside(a, [w]) for a, _ in alarms)])
+        missed_windows=[w for w in windows if not any(_inside(a, [w]) for a, _ in alarms)],
+        detections=_per_window(windows, alarms, defense, ch.get(f"truth/{i}/ua")),
+        estimate_rms_ratio=_rms_ratio(ch.get(f"truth/{i}/ua"), status, windows))
+
+
+def _per_window(windows: list[tuple[float, float]], alarms: list[tuple[float, float | None]],
+                defense: list[tuple[float, float | None]], ua: Series | None) -> list[dict]:
+    rows = []
+    for w in windows:
+        flag = next((a for a, _ in alarms if _inside(a, [w])), None)
+        row: dict = {"onset": w[0], "end": w[1], "flagged_at": flag,
+                     "delay_s": None if flag is None else flag - w[0], "ua_at_flag": None,
+                     "returned_after_s": None}
+        if flag is not None and ua is not None and len(ua):
+            k = min(int(np.searchsorted(ua.t_sim, flag)), len(ua) - 1)
+            row["ua_at_flag"] = float(np.linalg.norm(ua.values[k]))
+            back = _return_to_normal(flag, defense)
+            row["returned_after_s"] = None if back is None else max(0.0, back - w[1])
+        rows.append(row)
+    return rows
+
+
+def _rms_ratio(ua: Series | None, status: Series | None,
+               windows: list[tuple[float, float]]) -> float | None:
+    """RMS of the compensation error over the attack windows, relative to the attack's."""
+    if ua is None or status is None or not windows or len(status) == 0:
+        return None
+    nf = len(STATUS_FIELDS)
+    t = status.t_sim
+    inside = np.zeros(len(t), dtype=bool)
+    for a, b in windows:
+        inside |= (t >= a) & (t < b)
+    if not inside.any():
+        return None
+    true = np.stack([np.interp(t, ua.t_sim, ua.values[:, c]) for c in range(ua.values.shape[1])],
+                    axis=1)[inside]
+    err = true - status.values[inside, nf:]
+    den = float(np.sqrt(np.mean(np.sum(true * true, axis=1))))
+    return None if den == 0 else float(np.sqrt(np.mean(np.sum(err * err, axis=1)))) / den
 
 
 def _return_to_normal(detected_at: float | None,
@@ -184,6 +228,7 @@ def output_spread(ch: dict[str, Series], agents: list[int],
             "max": float(spread[m].max()), "mean": float(spread[m].mean()),
             "end": float(spread[m][-1])}
     out["initial"] = {"max": float(spread[0]), "mean": float(spread[0]), "end": float(spread[0])}
+    out["final"] = {"max": float(spread[-1]), "mean": float(spread[-1]), "end": float(spread[-1])}
     return out
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 
+import numpy as np
+
 from hil.core.attacks import AttackSpec
 from hil.core.design import AgentDesign
 from hil.recording.reader import Series
@@ -21,10 +23,12 @@ from hil.scenario.load import Scenario
 def summarise(ch: dict[str, Series], agents: list[int], duration: float,
               designs: Sequence[AgentDesign] | None = None, dt: float | None = None,
               decaying: set[int] | frozenset[int] = frozenset(), defense: bool = True,
-              spread_without_defense: dict | None = None) -> dict:
+              spread_without_defense: dict | None = None, tail_from: float | None = None) -> dict:
     """Per-agent rows, output spread, event rates and the claims of one run's channels.
 
-    ``designs[i - 1]`` is agent i's design; ``dt`` (the tick) stands in for a missing t_d.
+    ``designs[i - 1]`` is agent i's design. ``tail_from``: each agent's event rate is also
+    given over [tail_from, duration] (one second after the scenario's last attack ends, in
+    attacked and attack-free runs alike, so that the two can be compared).
     """
     metrics = [agent_metrics(i, ch) for i in agents]
     phases = phases_of(metrics, duration)
@@ -39,6 +43,7 @@ def summarise(ch: dict[str, Series], agents: list[int], duration: float,
     for m in metrics:
         d = m.as_dict()
         d["miet_bound_s"] = miet.get(m.id)
+        d["event_rate_after_hz"] = _rate(ch, m.id, tail_from, duration)
         rows.append(d)
     return {
         "agents": rows,
@@ -47,6 +52,19 @@ def summarise(ch: dict[str, Series], agents: list[int], duration: float,
         "claims": claims_mod.evaluate(metrics, spread, rates, miet, bound, set(decaying),
                                       spread_without_defense, defense),
     }
+
+
+def _rate(ch: dict[str, Series], i: int, a: float | None, b: float) -> float | None:
+    meas = ch.get(f"agent/{i}/meas")
+    if a is None or b - a <= 0 or meas is None:
+        return None
+    return float(((meas.t_sim >= a) & (meas.t_sim < b)).sum() / (b - a))
+
+
+def tail_start(attacks: list[AttackSpec]) -> float | None:
+    """One second after the last (finite) attack window ends."""
+    stops = [a.stop for a in attacks if a.when == "time" and np.isfinite(a.stop)]
+    return max(stops) + 1.0 if stops else None
 
 
 def decaying_agents(attacks: list[AttackSpec]) -> set[int]:
@@ -67,7 +85,8 @@ def build_summary(sc: Scenario, ch: dict[str, Series], mode: str, duration: floa
                   attacks: list[AttackSpec], defense: bool = True,
                   spread_without_defense: dict | None = None, **extra: object) -> dict:
     body = summarise(ch, list(range(1, sc.n + 1)), duration, sc.designs, sc.dt,
-                     decaying_agents(attacks), defense, spread_without_defense)
+                     decaying_agents(attacks), defense, spread_without_defense,
+                     tail_start(sc.attacks))
     doc = {
         "scenario": sc.name,
         "scenario_path": sc.path,

@@ -60,7 +60,8 @@ def cached_gains(model: AgentModel, spec: GainSpec, dt: float) -> Gains:
     if spec.method != "paper-search":
         return design_gains(model, spec, dt)
     key = _key("gains", model, method=spec.method, kappa=spec.kappa, starts=spec.starts,
-               seed=spec.seed, dt=dt)
+               seed=spec.seed, estimator=spec.estimator,
+               arm_weight=round(spec.arm_weight, 6), dt=dt)
     return _cached(  # type: ignore[return-value]
         key, lambda z: Gains(z["H"], z["G"], float(z["dt"]), str(z["method"]),
                              float(z["h_bound"])),

@@ -16,6 +16,7 @@ from hil.core.design import (
     GainSpec,
     Resolution,
     TriggerSpec,
+    arm_weight,
     design_agent,
     initial_error_bound,
 )
@@ -78,7 +79,9 @@ class Scenario:
         o = self.observer_cfg(i)
         return GainSpec(method=o.method, kappa=o.kappa, poles=tuple(o.poles),
                         H=None if o.H is None else np.asarray(o.H, dtype=float),
-                        starts=o.starts, seed=i)
+                        starts=o.starts, seed=i, estimator=self.cfg.control.defense,
+                        arm_weight=arm_weight(self.models[i], self.initial_error(i),
+                                              self.resolution(), self.dt))
 
     def resolution(self) -> Resolution:
         d = self.cfg.detector

@@ -12,13 +12,18 @@ def findings(sc: Scenario) -> list[Finding]:
     """Every finding of the scenario: the network's, then each agent's."""
     out = network_findings(sc.models, sc.graph, sc.cfg.control.K, sc.dt)
     onsets: dict[int, float] = {}
+    fastest: dict[int, float] = {}
     for a in sc.attacks:
         if a.when == "time":
             onsets[a.agent] = min(onsets.get(a.agent, a.start), a.start)
+    for a in sc.cfg.attacks:
+        if a.kind in ("sine", "decaying"):
+            w = max(a.omega) if isinstance(a.omega, list) else a.omega
+            fastest[a.agent - 1] = max(fastest.get(a.agent - 1, 0.0), float(w))
     designs = sc.designs
     for i, (m, d) in enumerate(zip(sc.models, designs, strict=True)):
         out += agent_findings(i + 1, m, d, sc.observer_cfg(i).t_d, sc.storage_errors.get(i),
-                              onsets.get(i))
+                              onsets.get(i), sc.cfg.control.defense, fastest.get(i))
     return out
 
 

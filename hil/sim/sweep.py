@@ -1,0 +1,222 @@
+"""``hil sim SCENARIO --seeds 0-9``: every seed of a scenario, judged together.
+
+Per seed, three simulations: the attacked run with defense, its twin without defense (the
+spread defense is judged against) and an attack-free run (false alarms). The rows are
+aggregated per agent over the seeds; one seed is never evidence (the developers' guide).
+Seeds run in parallel processes, one per core.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from hil.nodes.protocol import load_for_run
+from hil.sim.run import simulate
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``0-9``, ``1,3,5`` or ``2``; a bad list is a ValueError naming the culprit."""
+    out: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        lo, sep, hi = part.partition("-")
+        try:
+            a = int(lo)
+            b = int(hi) if sep else a
+        except ValueError:
+            raise ValueError(f"{part!r} is not a seed or a range like 0-9") from None
+        if b < a:
+            raise ValueError(f"{part!r} is an empty range")
+        out.extend(range(a, b + 1))
+    if not out:
+        raise ValueError("no seed given")
+    return sorted(set(out))
+
+
+@dataclass(frozen=True)
+class SeedRun:
+    seed: int
+    attacked: dict
+    attack_free: dict
+
+
+def run_seed(path: str, seed: int, tick_hz: float | None, duration: float | None,
+             force: bool) -> SeedRun:
+    """The three simulations of one seed (summaries only: no MCAP file)."""
+    sc = load_for_run(path, tick_hz, seed)
+    if not force:
+        from hil.scenario.verdict import refuse_failing
+
+        refuse_failing(sc, False)
+    attacked = simulate(sc, None, duration, attacks=True, defense=True, twin=True).summary
+    free = simulate(sc, None, duration, attacks=False, defense=True, twin=False).summary
+    return SeedRun(seed, attacked, free)
+
+
+def _worker(args: tuple) -> SeedRun:
+    return run_seed(*args)
+
+
+def run_sweep(path: str, seeds: list[int], tick_hz: float | None = None,
+              duration: float | None = None, force: bool = False, jobs: int | None = None,
+              progress: Callable[[int], None] | None = None) -> list[SeedRun]:
+    """Every seed, in parallel where the machine has cores (results in seed order)."""
+    sc = load_for_run(path, tick_hz)
+    sc.designs  # noqa: B018 - design once (and fill the disk cache) before the workers fork
+    jobs = max(1, min(len(seeds), jobs or os.cpu_count() or 1))
+    args = [(path, s, tick_hz, duration, force) for s in seeds]
+    if jobs == 1:
+        out = []
+        for a in args:
+            out.append(run_seed(*a))
+            if progress:
+                progress(1)
+        return out
+    results: dict[int, SeedRun] = {}
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        for r in pool.map(_worker, args):
+            results[r.seed] = r
+            if progress:
+                progress(1)
+    return [results[s] for s in seeds]
+
+
+def _q(values: Iterable[float | None], q: float) -> float | None:
+    v = [x for x in values if x is not None]
+    return float(np.percentile(v, q, method="inverted_cdf")) if v else None
+
+
+def _agent_row(i: int, runs: list[SeedRun]) -> dict:
+    """One agent over every seed."""
+    rows = [next(a for a in r.attacked["agents"] if a["id"] == i) for r in runs]
+    free = [next(a for a in r.attack_free["agents"] if a["id"] == i) for r in runs]
+    windows = [(r.seed, w, a) for r, a in zip(runs, rows, strict=True) for w in a["detections"]]
+    armed_first = [(s, w, a) for s, w, a in windows
+                   if a["armed_at_s"] is not None and a["armed_at_s"] <= w["onset"]]
+    missed = [(s, w) for s, w, _a in windows if w["flagged_at"] is None]
+    missed_armed = [(s, w) for s, w, _a in armed_first if w["flagged_at"] is None]
+    delays = [w["delay_s"] for _s, w, _a in windows if w["delay_s"] is not None]
+    rate_after = []
+    for a, f in zip(rows, free, strict=True):
+        ra, rf = a.get("event_rate_after_hz"), f.get("event_rate_after_hz")
+        if ra is not None and rf is not None:
+            rate_after.append((ra, rf))
+    return {
+        "agent": i,
+        "attacked_seeds": sum(bool(a["detections"]) for a in rows),
+        "windows": len(windows),
+        "flagged": len(windows) - len(missed),
+        "missed": [{"seed": s, "onset": w["onset"]} for s, w in missed],
+        "missed_after_arming": [{"seed": s, "onset": w["onset"]} for s, w in missed_armed],
+        "delay_p50_s": _q(delays, 50),
+        "delay_max_s": max(delays) if delays else None,
+        "ua_at_flag_p50": _q([w["ua_at_flag"] for _s, w, _a in windows], 50),
+        "false_alarms_attacked": sum(a["false_alarms"] for a in rows),
+        "false_alarms_attack_free": sum(len(f["alarms"]) for f in free),
+        "armed_at_max_s": max((a["armed_at_s"] for a in free if a["armed_at_s"] is not None),
+                              default=None),
+        "rms_ratio_max": max((a["estimate_rms_ratio"] for a in rows
+                              if a["estimate_rms_ratio"] is not None), default=None),
+        "returned_after_max_s": max((w["returned_after_s"] for _s, w, _a in windows
+                                     if w["returned_after_s"] is not None), default=None),
+        "never_returned": sum(1 for _s, w, _a in windows
+                              if w["flagged_at"] is not None and w["returned_after_s"] is None),
+        "event_rate_after_hz_max": max((ra for ra, _ in rate_after), default=None),
+        "event_rate_attack_free_hz_max": max((rf for _, rf in rate_after), default=None),
+    }
+
+
+def _seed_row(r: SeedRun) -> dict:
+    s = r.attacked
+    during = (s["output_spread"].get("during_attack") or {})
+    nodef = next((c["measured"] for c in s["claims"] if c["id"] == "defense_helps"), {})
+    return {
+        "seed": r.seed,
+        "spread_mean_defense": during.get("mean"),
+        "spread_mean_no_defense": nodef.get("without_defense_mean"),
+        "spread_max_defense": during.get("max"),
+        "spread_max_no_defense": nodef.get("without_defense_max"),
+        "final_spread": (s["output_spread"].get("final") or {}).get("end"),
+        "claims_failed": [c["id"] for c in s["claims"] if c["holds"] is False],
+        "attack_free_claims_failed": [c["id"] for c in r.attack_free["claims"]
+                                      if c["holds"] is False],
+    }
+
+
+def aggregate(runs: list[SeedRun]) -> dict:
+    """The sweep document (sweep.json): per agent over the seeds, and per seed."""
+    first = runs[0].attacked
+    agents = [a["id"] for a in first["agents"]]
+    per_agent = [_agent_row(i, runs) for i in agents]
+    per_seed = [_seed_row(r) for r in runs]
+    bounded = all(np.isfinite(x["spread_max_defense"]) for x in per_seed
+                  if x["spread_max_defense"] is not None)
+    helps = [x for x in per_seed if x["spread_mean_no_defense"] is not None]
+    return {
+        "scenario": first["scenario"], "tick_hz": first["tick_hz"],
+        "seeds": [r.seed for r in runs], "duration_s": first["duration_s"],
+        "agents": per_agent, "seeds_detail": per_seed,
+        "verdict": {
+            "missed_after_arming": sum(len(a["missed_after_arming"]) for a in per_agent),
+            "false_alarms": sum(a["false_alarms_attacked"] + a["false_alarms_attack_free"]
+                                for a in per_agent),
+            "delay_p50_s": _q([d for a in per_agent for d in
+                               _delays_of(runs, a["agent"])], 50),
+            "delay_max_s": max((a["delay_max_s"] for a in per_agent
+                                if a["delay_max_s"] is not None), default=None),
+            "defense_bounded": bounded,
+            "defense_lower_spread_every_seed": bool(helps) and all(
+                x["spread_mean_defense"] < x["spread_mean_no_defense"] for x in helps),
+        },
+    }
+
+
+def _delays_of(runs: list[SeedRun], i: int) -> list[float]:
+    out = []
+    for r in runs:
+        a = next(x for x in r.attacked["agents"] if x["id"] == i)
+        out += [w["delay_s"] for w in a["detections"] if w["delay_s"] is not None]
+    return out
+
+
+def markdown(doc: dict) -> str:
+    """The sweep as two Markdown tables (agents, seeds) and its verdict lines."""
+    ms = lambda v: "-" if v is None else f"{v * 1e3:.0f}"  # noqa: E731
+    f = lambda v, fmt="{:.3g}": "-" if v is None else fmt.format(v)  # noqa: E731
+    lines = [f"### {doc['scenario']} at {doc['tick_hz']:g} Hz, seeds "
+             f"{doc['seeds'][0]}-{doc['seeds'][-1]} ({len(doc['seeds'])})", "",
+             "| agent | flagged | missed (after arming) | delay p50 / max ms | abs(ua) at flag "
+             "p50 | false alarms (attacked + free) | rms(ua-uahat)/rms(ua) max | back to normal "
+             "max s | armed by s |", "|---|---|---|---|---|---|---|---|---|"]
+    for a in doc["agents"]:
+        flagged = f"{a['flagged']}/{a['windows']}" if a["windows"] else "not attacked"
+        back = f(a["returned_after_max_s"], "{:.2f}") + (
+            f" ({a['never_returned']} never)" if a["never_returned"] else "")
+        lines.append(f"| {a['agent']} | {flagged} | {len(a['missed'])} "
+                     f"({len(a['missed_after_arming'])}) | {ms(a['delay_p50_s'])} / "
+                     f"{ms(a['delay_max_s'])} | {f(a['ua_at_flag_p50'])} | "
+                     f"{a['false_alarms_attacked']} + {a['false_alarms_attack_free']} | "
+                     f"{f(a['rms_ratio_max'], '{:.2f}')} | {back} | "
+                     f"{f(a['armed_at_max_s'], '{:.2f}')} |")
+    lines += ["", "| seed | spread mean, defense / none | spread max, defense / none | "
+              "claims not holding |", "|---|---|---|---|"]
+    for s in doc["seeds_detail"]:
+        bad = ", ".join(s["claims_failed"] + [f"free:{c}" for c in
+                                              s["attack_free_claims_failed"]]) or "-"
+        lines.append(f"| {s['seed']} | {f(s['spread_mean_defense'])} / "
+                     f"{f(s['spread_mean_no_defense'])} | {f(s['spread_max_defense'])} / "
+                     f"{f(s['spread_max_no_defense'])} | {bad} |")
+    v = doc["verdict"]
+    lines += ["", f"missed after arming: {v['missed_after_arming']}; false alarms: "
+              f"{v['false_alarms']}; delay p50 {ms(v['delay_p50_s'])} ms, max "
+              f"{ms(v['delay_max_s'])} ms; defense bounded: "
+              f"{'yes' if v['defense_bounded'] else 'NO'}; defense lowers the spread in "
+              f"every seed: {'yes' if v['defense_lower_spread_every_seed'] else 'NO'}"]
+    return "\n".join(lines) + "\n"
