@@ -154,6 +154,66 @@ edges = {edge_text}
             + paper_attacks(attacked, 6.0, 9.0))
 
 
+def ring_edges(n: int, chords: tuple[tuple[int, int], ...] = ()) -> str:
+    """Undirected ring plus undirected chords, as directed edges both ways: balanced."""
+    pairs = {(i, i % n + 1) for i in range(1, n + 1)} | set(chords)
+    edges = sorted({e for a, b in pairs for e in ((a, b), (b, a))})
+    return "[" + ", ".join(f"[{j}, {i}]" for j, i in edges) + "]"
+
+
+def attack(agent: int, kind: str, start: float, stop: float, **fields: float) -> str:
+    body = "".join(f"\n{k} = {v!r}" for k, v in fields.items())
+    return f"""
+[[attacks]]
+agent = {agent}
+kind = "{kind}"
+start_s = {start}
+stop_s = {stop}{body}"""
+
+
+def mixed_attacks() -> str:
+    """A step, a ramp and a sine on three agents, and a second step on the first."""
+    return "".join([
+        attack(1, "step", 2.0, 3.5, amplitude=4.0),
+        attack(1, "step", 6.0, 7.0, amplitude=-3.0),
+        attack(3, "ramp", 2.5, 5.0, slope=8.0, amplitude=6.0),
+        attack(5, "sine", 3.0, 5.5, amplitude=[3.0, 6.0], omega=[2.0, 12.0],
+               phase=[0.0, 6.283185307]),
+    ]) + "\n"
+
+
+def msd_models(n: int = 6, seed: int = 4):
+    """Mass-spring-damper agents, force in, velocity out: x = (position, velocity),
+    G(s) = s / (m s^2 + c s + k). Passive with the physical energy (k q^2 + m v^2) / 2 as
+    storage (P = diag(k, m), P B = C'), not with identity storage; the zero at s = 0 hides a
+    constant force once its transient has passed (note 9)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        mass, k, c = rng.uniform(0.5, 2.0), rng.uniform(1.0, 6.0), rng.uniform(0.6, 2.0)
+        A = np.array([[0.0, 1.0], [-k / mass, -c / mass]])
+        yield A, np.array([[0.0], [1.0 / mass]]), np.array([[0.0, 1.0]])
+
+
+def exact_models(n: int = 6, seed: int = 5):
+    """Agents for which every assumption of the paper holds exactly: B = C', A + A' < 0
+    (so S = x'x/2 is a storage function), 2 or 3 states; drawn until every transmission
+    zero is at least as fast as -8 rad/s (a slow zero is a slow attack estimate,
+    hil.core.loop), so that the scenario exercises the defense, not that limitation."""
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        m = 2 + len(out) % 2
+        S, R = rng.normal(size=(m, m)), rng.normal(size=(m, m))
+        A = 2.0 * (S - S.T) - (R @ R.T + 2.0 * np.eye(m))
+        b = rng.normal(size=(m, 1))
+        # the zeros of b'(sI - A)^-1 b (relative degree 1): eig((I - b b'/b'b) A) but the 0
+        zeros = np.linalg.eigvals((np.eye(m) - b @ b.T / (b.T @ b).item()) @ A)
+        zeros = zeros[np.abs(zeros) > 1e-9]
+        if zeros.size and np.max(zeros.real) <= -8.0:
+            out.append((A, b, b.T))
+    return out
+
+
 def main() -> None:
     write("paper_case_a", header("paper_case_a", "Section Sim, case A: heterogeneous passive "
           "agents with real poles; sine attacks on agents 1, 2, 4, 5 over [2, 5] s.")
@@ -184,6 +244,29 @@ start_s = 0.0
 stop_s = 10.0
 """)
     write("large_hetero_24", large())
+    write("msd_velocity", f'''name = "msd_velocity"
+description = """6 mass-spring-damper agents (force in, velocity out) on a balanced ring with
+two chords: passive with their physical energy as storage (not with identity storage), a
+zero at s = 0 (a constant force is visible only in its transient); step, ramp and sine
+attacks."""
+seed = 1
+duration_s = 9.0
+tick_hz = 1000.0
+
+[graph]                    # undirected ring + chords (edges both ways): balanced
+edges = {ring_edges(6, ((1, 4), (2, 5)))}
+''' + common(VELOCITY) + agents_toml(msd_models()) + mixed_attacks())
+    write("exact_passive", f'''name = "exact_passive"
+description = """6 agents for which the paper's assumptions hold exactly: B = C', A + A' < 0
+(identity storage is a storage function), a balanced graph (the eps_o bound applies); step,
+ramp and sine attacks."""
+seed = 1
+duration_s = 9.0
+tick_hz = 1000.0
+
+[graph]                    # undirected ring + chords (edges both ways): balanced
+edges = {ring_edges(6, ((1, 4), (3, 6)))}
+''' + common(SEARCH) + agents_toml(exact_models()) + mixed_attacks())
 
 
 if __name__ == "__main__":

@@ -1,7 +1,6 @@
 """Scenarios of any size, generated in memory, for the scaling and capacity benchmarks.
 
-Agents are passive by construction, so every generated scenario satisfies the paper's
-assumptions and the run exercises the normal code path (not a diverging one):
+Agents are passive by construction, so the run exercises the normal code path:
 
 * homogeneous: a mass-spring-damper with velocity output, G(s) = s / (s^2 + s + 1), which is
   positive real;
@@ -23,9 +22,6 @@ import json
 
 import numpy as np
 
-from hil.core.design import AgentDesign, GainSpec, TriggerSpec, design_agent, design_gains
-from hil.core.model import AgentModel
-from hil.scenario.cache import cached_gains
 from hil.scenario.load import Scenario, build
 from hil.scenario.schema import ScenarioCfg
 
@@ -39,24 +35,15 @@ def _homogeneous_type() -> dict[str, object]:
 
 @functools.lru_cache(maxsize=8)
 def _hetero_types(seed: int) -> tuple[dict[str, object], ...]:
-    """TYPES passive models whose trigger constant Omega is positive at the default constants.
-
-    A draw with Omega <= 0 would make its gateway fire on every tick (a valid but degenerate
-    run); rejecting it keeps the generated load representative of a sound scenario. Cached:
-    the capacity search builds many scenarios, and the draws cost 0.1-0.2 s each time.
-    """
+    """TYPES passive models (cached: the capacity search builds many scenarios)."""
     rng = np.random.default_rng([seed, 7])
     out: list[dict[str, object]] = []
-    dt = 1e-3
     while len(out) < TYPES:
         m = 2 + len(out) % 2
         S, R = rng.normal(size=(m, m)), rng.normal(size=(m, m))
         A = (S - S.T) - (R @ R.T + 0.5 * np.eye(m))
         b = rng.normal(size=(m, 1))
-        model = AgentModel(A, b, b.T)
-        gains = design_gains(model, GainSpec(method="place", t_d=dt, poles=POLES[:m]))
-        if design_agent(model, gains, TriggerSpec(), dt).Omega > 0:
-            out.append({"A": A.tolist(), "B": b.tolist(), "C": b.T.tolist()})
+        out.append({"A": A.tolist(), "B": b.tolist(), "C": b.T.tolist()})
     return tuple(out)
 
 
@@ -102,17 +89,15 @@ def scenario_table(n: int, hetero: bool = True, duration_s: float = 1.0,
     for i in range(n):
         t = types[i % len(types)]
         m = len(t["A"])  # type: ignore[arg-type]
-        agents.append({**t, "observer": {"method": "place", "t_d": 1e-3,
-                                         "poles": list(POLES[:m])}})
+        agents.append({**t, "observer": {"method": "place", "poles": list(POLES[:m])}})
     raw: dict[str, object] = {
         "name": f"generated_{'hetero' if hetero else 'homo'}_{n}",
         "description": "in-memory benchmark scenario (hil.bench.scenarios)",
         "seed": seed, "duration_s": duration_s, "tick_hz": tick_hz,
         "graph": {"edges": ring_chords(n, n // 2, rng)},
         "agents": agents,
-        "control": {"K": 1.0, "policy": "hysteresis", "release_s": 0.5, "release_level": 5.0},
-        "detector": {"form": "windowed", "window_s": 0.05, "margin": 1.0, "arm_tol": 0.5,
-                     "arm_hold_s": 0.2},
+        "control": {"K": 1.0, "policy": "hysteresis", "release_s": 0.5},
+        "detector": {"form": "windowed", "window_s": 0.05},
         "attacks": ([{"agent": 1, "kind": "sine", "amplitude": 15.0, "omega": 6.0,
                       "start_s": duration_s / 3, "stop_s": 2 * duration_s / 3}]
                     if attack else []),
@@ -157,11 +142,9 @@ def _share_designs(sc: Scenario, n_types: int) -> None:
     """Design each agent type once and give every agent its type's design.
 
     Sets the value of the ``Scenario.designs`` cached property, computed exactly as that
-    property would (same functions, same specs), once per type instead of once per agent.
+    property would (Scenario.design), once per type instead of once per agent (agents of a
+    type differ only in their own consensus weight, which the design uses for the defense
+    radius it reports, not for any constant the loop runs with).
     """
-    pool: list[AgentDesign] = []
-    for i in range(min(n_types, sc.n)):
-        m = sc.models[i]
-        pool.append(design_agent(m, cached_gains(m, sc.gain_spec(i)), sc.trigger_spec(i),
-                                 sc.dt))
+    pool = [sc.design(i) for i in range(min(n_types, sc.n))]
     sc.__dict__["designs"] = [pool[i % len(pool)] for i in range(sc.n)]

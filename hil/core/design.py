@@ -9,7 +9,12 @@ run's tick ``dt``, and every derivation is returned so that ``hil check`` can pr
   estimation loop M and of the observer F (all in seconds), subject to rho < 1 and the norm
   bound
   ||C|| ||Gd H|| <= kappa (kappa = 1: one tick's correction never moves the output estimate
-  by more than the innovation it corrects; this is the bound that binds, unlike a penalty).
+  by more than the innovation it corrects; this is the bound that binds, unlike a penalty),
+  and the estimate's own noise (the l1 gain of the event error e into it, times e_max) over
+  the release level of the switching law: above 1 the agent, attacked once, may never
+  return to normal mode. That ratio's excess over 1 multiplies the objective (in log
+  terms: a ratio of 2 costs as much as a design twice as slow), so detection (arming) is
+  never given up for it.
 * **Trigger** (aux, event_cond): P_o, alpha, beta, gamma of the paper from
   (A - HC)^T P_o + P_o (A - HC) = -q I; Phi = psi dt ||B|| (Proposition, t_d = dt);
   Omega = epsilon - beta Phi^2. The trigger keeps |e| < e_max = sqrt(Omega / gamma) at every
@@ -46,7 +51,7 @@ Array = np.ndarray
 
 METHODS = ("place", "paper-search", "eso", "given")
 #: Bump when a change to the design code changes its results (keys the on-disk cache).
-DESIGN_VERSION = 3
+DESIGN_VERSION = 6
 
 
 @dataclass(frozen=True)
@@ -173,30 +178,37 @@ def _paper_search(model: AgentModel, spec: GainSpec, dt: float) -> Gains:
     m, p = model.m, model.p
     Bp = np.linalg.pinv(model.B)
     h_max = norm_bound(model, dt, spec.kappa)
+    base = SampledLoop.of(model, np.zeros((m, p)), np.zeros((p, p)), dt)
 
     def score(h: Array) -> float:
         H = h.reshape(m, p)
         over = max(0.0, float(np.linalg.norm(H, 2)) / h_max - 1.0)
         try:
-            loop = SampledLoop.of(model, H, Bp @ H, dt)
+            loop = base.with_gains(H, Bp @ H)
             rf = loop.observer_radius()
             rm = loop.estimation_radius() if spec.estimator else 0.0
         except (np.linalg.LinAlgError, ValueError):
             return 1e9
         if rf >= 1.0 or rm >= 1.0 or over > 0:
             return 1e3 + max(rf, rm) + 1e3 * over
-        return float(np.log(step_objective(loop, spec.estimator, spec.arm_weight)))
+        score = float(np.log(step_objective(loop, spec.estimator, spec.arm_weight)))
+        if spec.estimator and not loop.invisible:
+            # in log terms: a noise ratio twice over 1 costs a doubled time. Not for a zero at
+            # s = 0: there the estimate keeps an invisible offset whatever H, and asking its
+            # noise to settle would only slow the observer, i.e. detection
+            score += max(0.0, float(np.log(loop.noise_ratio(cap=1e3))))
+        return score
 
     candidates = []
-    for w in np.geomspace(0.5, 0.5 / dt, 24):
-        try:
-            H = place_observer(model.A, model.C, tuple(-w * np.linspace(1.0, 1.5, m)))
-        except ValueError:
-            continue
-        n = float(np.linalg.norm(H, 2))
-        if n > h_max:
-            H = H * (h_max / n) * (1 - 1e-9)
-        candidates.append(H.ravel())
+    for spread in (0.5, 2.0):
+        for w in np.geomspace(0.5, 0.5 / dt, 20):
+            try:
+                H = place_observer(model.A, model.C,
+                                   tuple(-w * np.linspace(1.0, 1.0 + spread, m)))
+            except ValueError:
+                continue
+            n = float(np.linalg.norm(H, 2))
+            candidates.append((H * min(1.0, h_max / n * (1 - 1e-9))).ravel())
     # output-deadbeat family: one tick's correction removes a fraction s of the innovation
     # (C Gd H = s I), the minimum-norm such H
     _, Gd = zoh_gramian(model.A, dt)
@@ -206,13 +218,14 @@ def _paper_search(model: AgentModel, spec: GainSpec, dt: float) -> Gains:
         n = float(np.linalg.norm(H, 2))
         candidates.append((H * min(1.0, h_max / n * (1 - 1e-9))).ravel())
     rng = np.random.default_rng(spec.seed)
-    candidates += [rng.normal(size=m * p) * 0.3 * h_max / np.sqrt(m * p) for _ in range(4)]
+    candidates += [rng.normal(size=m * p) * 10 ** rng.uniform(-3, 0) * h_max / np.sqrt(m * p)
+                   for _ in range(24)]
     candidates.sort(key=score)
     best = None
     for x0 in candidates[: max(1, spec.starts)]:
         r = sopt.minimize(score, x0, method="Nelder-Mead",
-                          options={"maxiter": 600 * m * p, "xatol": 1e-6 * h_max,
-                                   "fatol": 1e-7})
+                          options={"maxiter": 400 * m * p, "xatol": 1e-5 * h_max,
+                                   "fatol": 1e-5})
         if best is None or r.fun < best.fun:
             best = r
     assert best is not None
@@ -280,6 +293,8 @@ class AgentDesign:
     estimate_ise: float
     #: sine attacks below this (rad/s) are partly removed by the defense (hil.core.loop)
     bandwidth: float
+    #: the estimate's event-noise bound e_max * noise_gain over the release level
+    noise_ratio: float
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -322,8 +337,9 @@ def _paper_constants(model: AgentModel, gains: Gains, trig: TriggerSpec, dt: flo
     if not 0 < trig.c < lam_q / 2:
         notes.append(f"c = {trig.c} is outside (0, lambda_min(Q)/2) = (0, {lam_q / 2:g})")
     alpha = lam_q / lam_p * (1.0 - 2.0 * trig.c / lam_q)
-    beta = float(np.linalg.norm(P_o, 2) ** 2 / trig.c)
-    gamma = float(np.linalg.norm(P_o @ gains.H, 2) ** 2 / trig.c)
+    finite = bool(np.all(np.isfinite(P_o)))
+    beta = float(np.linalg.norm(P_o, 2) ** 2 / trig.c) if finite else float("nan")
+    gamma = float(np.linalg.norm(P_o @ gains.H, 2) ** 2 / trig.c) if finite else float("nan")
     Phi = trig.psi * dt * float(np.linalg.norm(model.B, 2))
     return P_o, Q, float(alpha), beta, gamma, Phi
 
@@ -357,9 +373,11 @@ def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: Trigge
     notes: list[str] = []
     loop = SampledLoop.of(model, gains.H, gains.G, dt)
     P_o, Q, alpha, beta, gamma, Phi = _paper_constants(model, gains, trig, dt, notes)
-    resp: LoopResponses = loop.responses()
     stable = loop.observer_radius() < 1.0
-    l1 = resp.l1 if stable else float("inf")
+    # An unstable observer has no finite response sums: the checks report it as a failure.
+    resp = loop.responses() if stable else LoopResponses(np.array([np.inf]), float("inf"),
+                                                          np.array([0.0]), np.array([0.0]))
+    l1 = resp.l1
     footprint = resp.footprint(max(1, round(res.within_s / dt)))
     derived = trig.epsilon is None
     if derived:
@@ -381,7 +399,7 @@ def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: Trigge
     cut = np.flatnonzero(envelope <= 1e-6 * noise)
     envelope = envelope[: int(cut[0]) + 1] if cut.size else envelope
     peak = resp.step_peak()
-    release = noise / (2.0 * peak) if peak > 0 else float("inf")
+    release = noise / (2.0 * peak) if peak > 0 and np.isfinite(noise) else 0.0
     return AgentDesign(
         gains=gains, loop=loop, storage=storage, trigger=trig, resolution=res, P_o=P_o, Q=Q,
         alpha=alpha, beta=beta, gamma=gamma, Phi=Phi, epsilon=epsilon, epsilon_derived=derived,
@@ -390,4 +408,6 @@ def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: Trigge
         arm_ticks=arm_ticks, release_level=float(release), step_peak=peak,
         observer_radius=loop.observer_radius(), estimation_radius=loop.estimation_radius(),
         defense_radius=loop.defense_radius(k_lii), estimate_ise=loop.estimate_ise(),
-        bandwidth=loop.bandwidth() if loop.estimation_radius() < 1 else 0.0, notes=notes)
+        bandwidth=loop.bandwidth() if loop.estimation_radius() < 1 else 0.0,
+        noise_ratio=loop.noise_ratio() if loop.estimation_radius() < 1 else float("inf"),
+        notes=notes)

@@ -33,10 +33,12 @@ reported apart (``invisible``) and the other modes decide stability.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.linalg as sla
 
+from hil.core.jit import jit
 from hil.core.model import AgentModel, zero_at_origin, zoh_gramian
 
 Array = np.ndarray
@@ -45,6 +47,104 @@ Array = np.ndarray
 UNIT_TOL = 1e-7
 #: Horizon cap of the summed responses (ticks); they are cut once below 1e-14 of their peak.
 MAX_TICKS = 400_000
+
+
+@jit
+def response_sums(F, Hd, Bd, C, M, k_window, k_max):
+    """The summed responses of one agent's loop in one pass, until negligible or ``k_max``
+    ticks (norms are Frobenius, an upper bound of the spectral norm; no allocation inside the
+    loop: the search calls it for every candidate gain):
+
+    l1 = sum_k ||C F^k Hd|| (innovation gain of the event error), peak = max_k
+    ||sum_{j<=k} C F^j Bd|| (the largest innovation a unit step leaves), window = within
+    ``k_window`` ticks, the largest smallest-entry magnitude of that sum (p = 1: the step's
+    footprint). ``M`` is unused (kept for a uniform call)."""
+    m = F.shape[0]
+    p = Bd.shape[1]
+    CF = C.copy()
+    nxt = np.empty_like(CF)
+    acc = np.zeros((p, p))
+    l1 = 0.0
+    peak = 0.0
+    window = 0.0
+    top = 0.0
+    for k in range(k_max):
+        v = 0.0
+        c = 0.0
+        a = 0.0
+        smallest = np.inf
+        for i in range(p):
+            for j in range(p):
+                h = 0.0
+                b = 0.0
+                for r in range(m):
+                    h += CF[i, r] * Hd[r, j]
+                    b += CF[i, r] * Bd[r, j]
+                v += h * h
+                acc[i, j] += b
+                a += acc[i, j] * acc[i, j]
+                if abs(acc[i, j]) < smallest:
+                    smallest = abs(acc[i, j])
+            for r in range(m):
+                c += CF[i, r] * CF[i, r]
+        l1 += np.sqrt(v)
+        a = np.sqrt(a)
+        if a > peak:
+            peak = a
+        if k < k_window and smallest > window:
+            window = smallest
+        c = np.sqrt(c)
+        if c > top:
+            top = c
+        if k > k_window and c < 1e-13 * top:
+            break
+        for i in range(p):
+            for j in range(m):
+                w = 0.0
+                for r in range(m):
+                    w += CF[i, r] * F[r, j]
+                nxt[i, j] = w
+        for i in range(p):
+            for j in range(m):
+                CF[i, j] = nxt[i, j]
+    return l1, peak, window
+
+
+@jit
+def estimate_noise_gain(M, Bin, m, k_max, limit):
+    """sum_k ||[0 I] M^k Bin|| (Frobenius), until negligible, k_max ticks, or the sum passes
+    ``limit`` (the search needs to know only by how much a bound is exceeded, up to a
+    point). No allocation inside the loop: the search calls it for every candidate gain."""
+    n, q = Bin.shape
+    Z = Bin.copy()
+    W = np.empty_like(Z)
+    total = 0.0
+    top = 0.0
+    for k in range(k_max):
+        low = 0.0
+        z = 0.0
+        for i in range(n):
+            for j in range(q):
+                v = Z[i, j] * Z[i, j]
+                z += v
+                if i >= m:
+                    low += v
+        total += np.sqrt(low)
+        z = np.sqrt(z)
+        if z > top:
+            top = z
+        if (k > 10 and z < 1e-12 * top) or total > limit:
+            break
+        for i in range(n):
+            for j in range(q):
+                v = 0.0
+                for r in range(n):
+                    v += M[i, r] * Z[r, j]
+                W[i, j] = v
+        for i in range(n):
+            for j in range(q):
+                Z[i, j] = W[i, j]
+    return total
 
 
 def radius(M: Array) -> float:
@@ -72,11 +172,22 @@ class SampledLoop:
     @classmethod
     def of(cls, model: AgentModel, H: Array, G: Array, dt: float) -> SampledLoop:
         Ad, Gd = zoh_gramian(model.A, dt)
-        Bd = Gd @ model.B
+        return cls._build(dt, Ad, Gd @ model.B, Gd, model.C, H, G, zero_at_origin(model))
+
+    def with_gains(self, H: Array, G: Array) -> SampledLoop:
+        """The same agent and tick with other gains (what the gain search evaluates)."""
+        return self._build(self.dt, self.Ad, self.Bd, self.Gd, self.C, H, G, self.invisible)
+
+    @classmethod
+    def _build(cls, dt: float, Ad: Array, Bd: Array, Gd: Array, C: Array, H: Array, G: Array,
+               invisible: bool) -> SampledLoop:
         Hd = Gd @ H
-        F = Ad - Hd @ model.C
-        M = np.block([[F, Bd], [-G @ model.C, np.eye(model.p)]])
-        return cls(dt, Ad, Bd, Gd, model.C, H, Hd, F, G, M, zero_at_origin(model))
+        F = Ad - Hd @ C
+        p = Bd.shape[1]
+        M = np.empty((F.shape[0] + p, F.shape[0] + p))
+        m = F.shape[0]
+        M[:m, :m], M[:m, m:], M[m:, :m], M[m:, m:] = F, Bd, -G @ C, np.eye(p)
+        return cls(dt, Ad, Bd, Gd, C, H, Hd, F, G, M, invisible)
 
     @property
     def m(self) -> int:
@@ -90,15 +201,23 @@ class SampledLoop:
 
     def observer_radius(self) -> float:
         """rho(F): the normal-mode observer error loop."""
+        return self._observer_radius
+
+    @cached_property
+    def _observer_radius(self) -> float:
         return radius(self.F)
 
     def estimation_radius(self) -> float:
         """rho(M) over the modes that the output sees (the unit mode of a zero at s = 0
         excluded; see ``invisible``)."""
-        eig = np.abs(np.linalg.eigvals(self.M))
+        return self._estimation_radius
+
+    @cached_property
+    def _estimation_radius(self) -> float:
+        eig = np.linalg.eigvals(self.M)
         if self.invisible:
-            eig = eig[np.abs(np.linalg.eigvals(self.M) - 1.0) > UNIT_TOL]
-        return float(eig.max()) if eig.size else 0.0
+            eig = eig[np.abs(eig - 1.0) > UNIT_TOL]
+        return float(np.abs(eig).max()) if eig.size else 0.0
 
     def consensus_radius(self, k_lii: float) -> float:
         """rho(Ad - K L_ii Bd C): the agent's own consensus feedback on exact outputs."""
@@ -114,7 +233,7 @@ class SampledLoop:
         """Integrated squared estimate error after a unit step attack (seconds):
         dt sum_k ||eps_k||^2 from eps_{-1} = unit, averaged over the p input directions.
         Infinite when the loop is unstable or the attack's constant part is invisible."""
-        if self.invisible or radius(self.M) >= 1.0 - 1e-12:
+        if self.invisible or self.estimation_radius() >= 1.0 - 1e-12:
             return float("inf")
         m, p = self.m, self.p
         E = np.hstack([np.zeros((p, m)), np.eye(p)])
@@ -144,6 +263,42 @@ class SampledLoop:
             S = np.linalg.solve(z * eye - self.M, N)[m:] * (z - 1)
             out[k] = np.linalg.svd(S, compute_uv=False).max()
         return out
+
+    def noise_gain(self, limit: float = np.inf) -> float:
+        """The estimate's l1 gain of the event error e: sum_k ||[0 I] M^k [-Hd; -G]||
+        (infinite when M is not stable; the sum stops once past ``limit``)."""
+        if self.estimation_radius() >= 1.0 or self.invisible:
+            return float("inf") if not self.invisible else self._noise_gain_visible(limit)
+        Bin = np.ascontiguousarray(np.vstack([-self.Hd, -self.G]))
+        return float(estimate_noise_gain(np.ascontiguousarray(self.M), Bin, self.m,
+                                         MAX_TICKS, limit))
+
+    def _noise_gain_visible(self, limit: float) -> float:
+        """For a zero at s = 0: the same sum with the invisible unit mode projected out."""
+        w, V = np.linalg.eig(self.M)
+        keep = np.abs(w - 1.0) > UNIT_TOL
+        Vi = np.linalg.inv(V)
+        Bin = np.vstack([-self.Hd, -self.G])
+        Mk = (V[:, keep] * w[keep]) @ Vi[keep]  # M restricted to the visible modes
+        Bk = V[:, keep] @ (Vi[keep] @ Bin)
+        return float(estimate_noise_gain(np.ascontiguousarray(Mk.real),
+                                         np.ascontiguousarray(Bk.real), self.m, MAX_TICKS,
+                                         limit))
+
+    def noise_ratio(self, cap: float = np.inf) -> float:
+        """The estimate's event-noise bound over the release level of the switching law:
+        noise_gain * 2 * peak / (1 + l1) (hil.core.design). Above 1 the estimate, without any
+        attack, may stay above the level at which the agent returns to normal. The sum stops
+        once the ratio passes ``cap`` (then the value returned is just above it)."""
+        if self.observer_radius() >= 1.0:
+            return float("inf")
+        c = np.ascontiguousarray
+        l1, peak, _ = response_sums(c(self.F), c(self.Hd), c(self.Bd), c(self.C), c(self.M),
+                                    1, MAX_TICKS)
+        scale = 2.0 * peak / (1.0 + l1)
+        if scale <= 0:
+            return 0.0
+        return self.noise_gain(cap / scale) * scale
 
     def bandwidth(self) -> float:
         """The largest w (rad/s) below which every sine attack is partly removed by the

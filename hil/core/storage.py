@@ -15,9 +15,11 @@ functions dip to min Re G(jw) of about -1e-3, so no P exists with nu = 0 and the
 supply u^T y is replaced by u^T y + |nu| u^T u). Strictly proper agents cannot have nu > 0.
 
 Solved with cvxpy and its bundled Clarabel solver: first the largest nu the LMI admits
-(``nu_max``), then, at nu backed off from it by ``BACKOFF`` (so that the LMI holds with room
-and D(x, u) = supply - dS/dt >= 0 survives the solver's tolerance), the P of smallest
-largest eigenvalue. The solver's residual (the largest eigenvalue of the LMI matrix, ~1e-9)
+(``nu_max``). A passive agent (nu_max = 0) then gets the KYP storage (P B = C' as an equality,
+A'P + PA <= 0, smallest largest eigenvalue) and the paper's supply u'y; any other agent, at
+nu backed off from nu_max by ``BACKOFF`` (so that the LMI holds with room and
+D(x, u) = supply - dS/dt >= 0 survives the solver's tolerance), the P of smallest largest
+eigenvalue. The solver's residual (the largest eigenvalue of the LMI matrix, ~1e-9)
 is returned so that the detector can add it to its threshold: the bound is then exact.
 """
 
@@ -90,6 +92,24 @@ def identity_is_storage(model: AgentModel) -> bool:
     return _largest_eig(M) <= 1e-9 * max(1.0, float(np.linalg.norm(M, 2)))
 
 
+def _solve_kyp(model: AgentModel) -> Array | None:
+    """The KYP lemma's P for a passive agent: P B = C', A'P + P A <= 0, smallest lambda_max."""
+    import cvxpy as cp
+
+    m = model.m
+    P = cp.Variable((m, m), symmetric=True)
+    lyap = P @ model.A + model.A.T @ P
+    cons = [P >> 1e-6 * np.eye(m), (lyap + lyap.T) / 2 << 0, P @ model.B == model.C.T]
+    problem = cp.Problem(cp.Minimize(cp.lambda_max(P)), cons)
+    try:
+        problem.solve(solver="CLARABEL")
+    except cp.error.SolverError:
+        return None
+    if problem.status not in ("optimal", "optimal_inaccurate") or P.value is None:
+        return None
+    return (P.value + P.value.T) / 2
+
+
 def _solve(model: AgentModel, nu: float | None) -> tuple[Array | None, float]:
     import cvxpy as cp  # imported here: about 1 s, paid only when a design is computed
 
@@ -128,6 +148,11 @@ def find_storage(model: AgentModel, mode: str = "kyp") -> Storage:
     if not np.isfinite(nu_max):
         raise ValueError("the dissipation LMI has no solution (no quadratic storage function)")
     scale = float(np.linalg.norm(model.C, 2) * np.linalg.norm(model.B, 2))
+    if nu_max >= -NU_FLOOR * max(scale, 1e-12):
+        P = _solve_kyp(model)  # passive: the paper's supply u'y with the KYP storage
+        if P is not None:
+            return Storage(P, 0.0, nu_max, "kyp", ident,
+                           _largest_eig(lmi_matrix(model, P, 0.0)))
     nu = min(0.0, nu_max) - max(BACKOFF * abs(nu_max), NU_FLOOR * max(scale, 1e-12))
     P, _ = _solve(model, nu)
     if P is None:

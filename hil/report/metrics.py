@@ -6,11 +6,15 @@ built in memory by the simulator. The same function therefore summarises ``hil s
 
 * attack windows: the segments where the recorded true injection is non-zero, joined across
   gaps shorter than ``join_gap_s`` (a sine crosses zero);
-* a detection is a rising edge of the controller's alarm (status field ``detected``); it is
-  true when it falls inside an attack window of that agent, false otherwise; a window without
-  a true detection is a missed detection;
+* a detection is a rising edge of the controller's alarm (status field ``alarm``); it is
+  true when it falls inside an attack window of that agent or within ``grace_s`` after its
+  end, false otherwise; a window without a true detection is a missed detection. The grace
+  is the agent's arming time (the time its observer needs to forget an initial error, from
+  the design): an attack's end is itself a change of input the observer has to absorb, and
+  without an attack the derived threshold never fires (hil.core.detector);
 * the mode timeline is the list of defense-mode intervals (status field ``mode``); the return
-  to normal is the end of the defense interval entered at (or after) the true detection;
+  to normal is the end of the alarm interval (the switching law's belief that an attack is
+  on, defense enabled or not) opened by the true detection;
 * output spread: max over output channels of (max_i y_i - min_i y_i), sampled on the plant
   ticks, before the first onset, between first onset and last end, and after.
 """
@@ -101,9 +105,11 @@ def _inside(t: float, windows: list[tuple[float, float]]) -> tuple[float, float]
     return None
 
 
-def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25) -> AgentMetrics:
-    """Metrics of agent i (1-based) from its channels."""
+def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25,
+                  grace_s: float = 0.0) -> AgentMetrics:
+    """Metrics of agent i (1-based) from its channels (``grace_s``: the module docstring)."""
     windows = attack_windows(ch.get(f"truth/{i}/ua"), join_gap_s)
+    credit = [(a, b + grace_s) for a, b in windows]
     status = ch.get(f"agent/{i}/status")
     alarms: list[tuple[float, float | None]] = []
     defense: list[tuple[float, float | None]] = []
@@ -114,8 +120,8 @@ def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25) -> Ag
         armed = np.flatnonzero(status.values[:, F["armed"]] > 0.5)
         armed_at = float(status.t_sim[armed[0]]) if armed.size else None
     onset = windows[0][0] if windows else None
-    detected_at = next((a for a, _ in alarms if _inside(a, windows)), None)
-    false_times = [a for a, _ in alarms if not _inside(a, windows)]
+    detected_at = next((a for a, _ in alarms if _inside(a, credit)), None)
+    false_times = [a for a, _ in alarms if not _inside(a, credit)]
     meas = ch.get(f"agent/{i}/meas")
     n_events = len(meas) if meas is not None else 0
     min_iet = None
@@ -131,28 +137,29 @@ def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25) -> Ag
         id=i, attacked=bool(windows), windows=windows, attack_onset_s=onset,
         detected_at_s=detected_at,
         detection_delay_s=None if detected_at is None or onset is None else detected_at - (
-            _inside(detected_at, windows) or (onset, 0))[0],
+            _inside(detected_at, credit) or (onset, 0))[0],
         false_alarms=len(false_times), false_alarm_times_s=false_times, alarms=alarms,
         armed_at_s=armed_at, events=n_events, min_inter_event_s=min_iet, sigma=sigma,
         max_estimation_error=_estimation_error(ch.get(f"truth/{i}/ua"), status),
-        defense_intervals=defense, returned_to_normal_s=_return_to_normal(detected_at, defense),
-        missed_windows=[w for w in windows if not any(_inside(a, [w]) for a, _ in alarms)],
-        detections=_per_window(windows, alarms, defense, ch.get(f"truth/{i}/ua")),
+        defense_intervals=defense, returned_to_normal_s=_return_to_normal(detected_at, alarms),
+        missed_windows=[w for w, c in zip(windows, credit, strict=True)
+                        if not any(_inside(a, [c]) for a, _ in alarms)],
+        detections=_per_window(windows, credit, alarms, ch.get(f"truth/{i}/ua")),
         estimate_rms_ratio=_rms_ratio(ch.get(f"truth/{i}/ua"), status, windows))
 
 
-def _per_window(windows: list[tuple[float, float]], alarms: list[tuple[float, float | None]],
-                defense: list[tuple[float, float | None]], ua: Series | None) -> list[dict]:
+def _per_window(windows: list[tuple[float, float]], credit: list[tuple[float, float]],
+                alarms: list[tuple[float, float | None]], ua: Series | None) -> list[dict]:
     rows = []
-    for w in windows:
-        flag = next((a for a, _ in alarms if _inside(a, [w])), None)
+    for w, c in zip(windows, credit, strict=True):
+        flag = next((a for a, _ in alarms if _inside(a, [c])), None)
         row: dict = {"onset": w[0], "end": w[1], "flagged_at": flag,
                      "delay_s": None if flag is None else flag - w[0], "ua_at_flag": None,
                      "returned_after_s": None}
         if flag is not None and ua is not None and len(ua):
-            k = min(int(np.searchsorted(ua.t_sim, flag)), len(ua) - 1)
+            k = min(int(np.searchsorted(ua.t_sim, min(flag, w[1] - 1e-12))), len(ua) - 1)
             row["ua_at_flag"] = float(np.linalg.norm(ua.values[k]))
-            back = _return_to_normal(flag, defense)
+            back = _return_to_normal(flag, alarms)
             row["returned_after_s"] = None if back is None else max(0.0, back - w[1])
         rows.append(row)
     return rows
@@ -178,11 +185,11 @@ def _rms_ratio(ua: Series | None, status: Series | None,
 
 
 def _return_to_normal(detected_at: float | None,
-                      defense: list[tuple[float, float | None]]) -> float | None:
-    """End of the defense interval the true detection opened (None: never left, or none)."""
+                      alarms: list[tuple[float, float | None]]) -> float | None:
+    """End of the alarm interval the true detection opened (None: never left, or none)."""
     if detected_at is None:
         return None
-    ends = [end for _start, end in defense if end is None or end > detected_at]
+    ends = [end for _start, end in alarms if end is None or end > detected_at]
     return ends[0] if ends else None
 
 

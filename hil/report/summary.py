@@ -30,7 +30,8 @@ def summarise(ch: dict[str, Series], agents: list[int], duration: float,
     given over [tail_from, duration] (one second after the scenario's last attack ends, in
     attacked and attack-free runs alike, so that the two can be compared).
     """
-    metrics = [agent_metrics(i, ch) for i in agents]
+    grace = {i: designs[i - 1].arm_s for i in agents} if designs is not None else {}
+    metrics = [agent_metrics(i, ch, grace_s=grace.get(i, 0.0)) for i in agents]
     phases = phases_of(metrics, duration)
     spread = output_spread(ch, agents, phases)
     rates = event_rates(ch, agents, phases)

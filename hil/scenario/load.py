@@ -79,7 +79,7 @@ class Scenario:
         o = self.observer_cfg(i)
         return GainSpec(method=o.method, kappa=o.kappa, poles=tuple(o.poles),
                         H=None if o.H is None else np.asarray(o.H, dtype=float),
-                        starts=o.starts, seed=i, estimator=self.cfg.control.defense,
+                        starts=o.starts, seed=0, estimator=self.cfg.control.defense,
                         arm_weight=arm_weight(self.models[i], self.initial_error(i),
                                               self.resolution(), self.dt))
 
@@ -103,19 +103,21 @@ class Scenario:
             self.storage_errors[i] = str(exc)
             return Storage(np.eye(m.m), 0.0, float("nan"), "none", False, float("inf"))
 
+    def design(self, i: int) -> AgentDesign:
+        """Gains, storage, trigger and detector constants of agent i (0-based) at this tick."""
+        m = self.models[i]
+        try:
+            gains = cached_gains(m, self.gain_spec(i), self.dt)
+        except ValueError as exc:
+            raise ScenarioError(self.path, f"agents[{i + 1}].observer", str(exc)) from None
+        k_lii = self.cfg.control.K * self.graph.laplacian[i, i]
+        return design_agent(m, gains, self.storage(i), self.trigger_spec(i),
+                            self.resolution(), self.initial_error(i), k_lii)
+
     @cached_property
     def designs(self) -> list[AgentDesign]:
-        """Gains, storage, trigger and detector constants of every agent at this tick."""
-        out = []
-        K, L = self.cfg.control.K, self.graph.laplacian
-        for i, m in enumerate(self.models):
-            try:
-                gains = cached_gains(m, self.gain_spec(i), self.dt)
-            except ValueError as exc:
-                raise ScenarioError(self.path, f"agents[{i + 1}].observer", str(exc)) from None
-            out.append(design_agent(m, gains, self.storage(i), self.trigger_spec(i),
-                                    self.resolution(), self.initial_error(i), K * L[i, i]))
-        return out
+        """The design of every agent (cached on disk where it is expensive)."""
+        return [self.design(i) for i in range(self.n)]
 
     def attacked_agents(self) -> list[int]:
         return sorted({a.agent for a in self.attacks})

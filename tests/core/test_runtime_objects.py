@@ -1,12 +1,12 @@
 """Trigger, estimator, detector and switching law, one behaviour each."""
 
 import numpy as np
+import pytest
 
 from hil.core.attacks import AttackSchedule, AttackSpec
 from hil.core.controller import SwitchingLaw
-from hil.core.detector import PassivityDetector
+from hil.core.detector import DetectorConstants, PassivityDetector
 from hil.core.estimator import AttackEstimator
-from hil.core.model import zoh
 from hil.core.trigger import EventTrigger
 from tests.core.test_model import case_a
 
@@ -36,81 +36,103 @@ def test_dynamic_variable_delays_events():
 
 
 def _estimate(reading: str, steps: int) -> float:
-    """Closed loop of one case-A agent under a constant attack, defense on from t = 0."""
+    """The exact loop of one case-A agent under a constant attack, defense on from t = 0."""
     from hil.core.design import GainSpec, design_gains
+    from hil.core.loop import SampledLoop
 
     m, dt, ua = case_a(2), 1e-3, 3.0
-    g = design_gains(m, GainSpec("paper-search", t_d=dt))
-    Ad, Bd = zoh(m.A, m.B, dt)
-    Ao, Bo = zoh(m.A - g.H @ m.C, np.hstack([m.B, g.H]), dt)
-    est = AttackEstimator([g.G_a * dt], [1])
+    g = design_gains(m, GainSpec("paper-search"), dt)
+    lp = SampledLoop.of(m, g.H, g.G, dt)
+    est = AttackEstimator([g.G])
     x, xh = np.zeros(3), np.zeros(3)
     for _ in range(steps):
         prev = est.uahat[0].copy()
         u = -prev  # u^d = u^n - uahat_{k-1}, with u^n = 0 (one agent)
-        est.step((m.C @ x - m.C @ xh)[None], np.array([True]))
+        r = m.C @ x - m.C @ xh
+        est.step(r[None], np.array([True]))
         if reading == "applied":  # u in (attack_estimate) read as the applied control
             est.uahat[0] += prev
-        xh = Ao @ xh + Bo @ np.concatenate([u + prev, m.C @ x])
-        x = Ad @ x + Bd @ (u + ua)
+        xh = lp.Ad @ xh + lp.Bd @ (u + prev) + lp.Hd @ r
+        x = lp.Ad @ x + lp.Bd @ (u + ua)
     return float(est.uahat[0, 0])
 
 
 def test_causal_estimator_recovers_a_constant_attack_and_the_other_reading_diverges():
-    """DESIGN note 2: with u_k = u^n_k - uahat_{k-1} the estimate converges to u^a; reading
-    u in (attack_estimate) as the applied control doubles the previous estimate each step."""
+    """Note 2: with u_k = u^n_k - uahat_{k-1} the estimate converges to u^a; reading u in
+    (attack_estimate) as the applied control doubles the previous estimate each step."""
     assert abs(_estimate("causal", 3000) - 3.0) < 0.05
     assert abs(_estimate("applied", 60)) > 1e6
 
 
-def test_detector_arms_only_after_the_balance_held_and_then_flags_violations():
-    det = PassivityDetector(1, 1e-3, "instantaneous", 1, np.array([0.5]), np.array([1.0]), 5)
-    z = np.zeros((1, 1))
-    x = np.ones((1, 1))
+def _detector(form: str = "instantaneous", window: int = 1, arm: int = 3,
+              envelope: tuple[float, ...] = (1.0,)) -> PassivityDetector:
+    """A one-state agent (A = -1, B = C = 1, P = 1, H = 2): passive with identity storage."""
+    one = np.ones((1, 1))
+    c = DetectorConstants(A=-one, B=one, H=2 * one, P=one, nu=0.0, noise=0.1,
+                          envelope=np.array(envelope), arm_ticks=arm, residual=0.0)
+    return PassivityDetector([c], 1e-3, form, window)
 
-    def tick(dS: float):
-        return det.step(z, z, x, np.array([[dS]]), z)
 
-    for _ in range(10):
-        assert not tick(5.0).armed[0]  # start-up transient: balance violated, not armed
-    for k in range(5):
-        assert tick(0.0).armed[0] == (k == 4)
-    t = tick(5.0)
+def _tick(det: PassivityDetector, x: float, u: float, r: float):
+    a = lambda v: np.array([[v]])  # noqa: E731
+    return det.step(a(u), a(x), a(x), a(r))
+
+
+def test_statistic_is_the_dissipation_minus_the_innovation_term_and_the_threshold_bounds_it():
+    """statistic = D(xhat, u) - xhat' P H r exactly, D = x^2 here; the threshold is
+    ||H' P xhat|| r_bar (+ rounding), r_bar = noise + the initial-error envelope."""
+    det = _detector(arm=0, envelope=(0.5,))
+    t = _tick(det, x=2.0, u=0.3, r=0.05)
+    assert t.statistic[0] == pytest.approx(2.0**2 - 2.0 * 2.0 * 0.05)
+    assert t.threshold[0] == pytest.approx(2 * 2.0 * (0.1 + 0.5), rel=1e-6)
+    t = _tick(det, x=2.0, u=0.3, r=0.05)  # past the envelope: noise alone
+    assert t.threshold[0] == pytest.approx(2 * 2.0 * 0.1, rel=1e-6)
+
+
+def test_detector_tests_only_from_its_arming_tick_and_flags_an_innovation_beyond_the_bound():
+    det = _detector(arm=3)
+    for _ in range(3):  # an innovation far beyond the bound, before arming: not tested
+        t = _tick(det, x=1.0, u=0.0, r=10.0)
+        assert not t.armed[0] and not t.violation[0]
+    t = _tick(det, x=1.0, u=0.0, r=0.09)  # within the bound: silent
+    assert t.armed[0] and not t.violation[0]
+    t = _tick(det, x=1.0, u=0.0, r=10.0)
     assert t.violation[0] and t.flag[0]
-    assert not tick(0.2).violation[0]  # within the margin
+    assert not _tick(det, x=1.0, u=0.0, r=-10.0).violation[0]  # energy drawn, not supplied
 
 
-def test_windowed_statistic_is_supply_integral_minus_storage_rise():
-    W, dt = 4, 0.1
-    det = PassivityDetector(1, dt, "windowed", W, np.array([0.0]), np.array([10.0]), 1)
+def test_windowed_form_integrates_statistic_and_threshold_over_the_window():
+    W = 4
+    det, inst = _detector("windowed", W, arm=0), _detector(arm=0)
     rng = np.random.default_rng(0)
-    xs = rng.normal(size=20)
-    us = rng.normal(size=20)
-    stats = []
-    for x, u in zip(xs, us, strict=True):
-        t = det.step(np.array([[u]]), np.array([[1.0]]), np.array([[x]]), np.zeros((1, 1)),
-                     np.zeros((1, 1)))
-        stats.append(t.statistic[0])
+    s, th = [], []
+    for x, u, r in rng.normal(size=(12, 3)):
+        a, b = _tick(det, x, u, r), _tick(inst, x, u, r)
+        s.append((a.statistic[0], b.statistic[0]))
+        th.append((a.threshold[0], b.threshold[0]))
     k = 10
-    want = dt * us[k - W + 1:k + 1].sum() - 0.5 * (xs[k] ** 2 - xs[k - W] ** 2)
-    assert np.isclose(stats[k], want)
+    assert s[k][0] == pytest.approx(1e-3 * sum(v for _, v in s[k - W + 1:k + 1]))
+    assert th[k][0] == pytest.approx(1e-3 * sum(v for _, v in th[k - W + 1:k + 1]))
 
 
-def test_hysteresis_releases_only_when_quiet_and_estimate_small():
-    law = SwitchingLaw(1, "hysteresis", 3, 1.0)
+def test_hysteresis_releases_only_after_a_quiet_window_with_a_small_estimate():
+    law = SwitchingLaw(1, "hysteresis", 3, np.array([1.0]))
     on, off, big, small = np.array([True]), np.array([False]), np.array([5.0]), np.array([0.1])
     assert law.update(on, on, big)[0][0] and law.mode[0] == 1
     for _ in range(5):
         law.update(off, off, big)
     assert law.mode[0] == 1  # estimate still large
     law.update(off, off, small)
+    law.update(off, off, small)
+    assert law.mode[0] == 1  # small, but not yet for the whole window
+    law.update(off, off, small)
     assert law.mode[0] == 0
-    latched = SwitchingLaw(1, "latched", 1, 1e9)
+    latched = SwitchingLaw(1, "latched", 1, np.array([1e9]))
     latched.update(on, on, small)
     for _ in range(5):
         latched.update(off, off, small)
     assert latched.mode[0] == 1
-    no_def = SwitchingLaw(1, "latched", 1, 1.0, defense_enabled=False)
+    no_def = SwitchingLaw(1, "latched", 1, np.array([1.0]), defense_enabled=False)
     no_def.update(on, on, small)
     assert no_def.alarm[0] and no_def.mode[0] == 0
 

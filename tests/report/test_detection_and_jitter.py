@@ -21,7 +21,7 @@ def test_detection_times(synthetic: Synthetic) -> None:
     assert a1["attack_onset_s"] == pytest.approx(0.4)
     assert a1["detected_at_s"] == pytest.approx(0.47)
     assert a1["detection_delay_s"] == pytest.approx(0.07)
-    assert a1["returned_to_normal_s"] == pytest.approx(0.95)
+    assert a1["returned_to_normal_s"] == pytest.approx(0.9)  # the end of its alarm
     assert a1["false_alarms"] == 0 and a1["missed_windows"] == []
     assert a1["armed_at_s"] == pytest.approx(synth.ARMED_AT)
     assert not a2["attacked"] and a2["false_alarm_times_s"] == [pytest.approx(0.2)]
