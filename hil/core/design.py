@@ -14,7 +14,8 @@ run's tick ``dt``, and every derivation is returned so that ``hil check`` can pr
   the release level of the switching law: above 1 the agent, attacked once, may never
   return to normal mode. That ratio's excess over 1 multiplies the objective (in log
   terms: a ratio of 2 costs as much as a design twice as slow), so detection (arming) is
-  never given up for it.
+  never given up for it: the detector's arming time (computed exactly as below) must stay
+  within ``arm_within_s``, a constraint, before anything else is weighed.
 * **Trigger** (aux, event_cond): P_o, alpha, beta, gamma of the paper from
   (A - HC)^T P_o + P_o (A - HC) = -q I; Phi = psi dt ||B|| (Proposition, t_d = dt);
   Omega = epsilon - beta Phi^2. The trigger keeps |e| < e_max = sqrt(Omega / gamma) at every
@@ -51,7 +52,7 @@ Array = np.ndarray
 
 METHODS = ("place", "paper-search", "eso", "given")
 #: Bump when a change to the design code changes its results (keys the on-disk cache).
-DESIGN_VERSION = 6
+DESIGN_VERSION = 8
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,13 @@ class GainSpec:
     #: how many observer time constants the detector's arming takes (arm_weight): the
     #: search counts the observer's slowest time constant that many times
     arm_weight: float = 1.0
+    #: the detector must arm within this long (seconds): a constraint of the search, with
+    #: the arming tick computed as hil.core.design.design_agent does, from R0 and the
+    #: resolution (``r0``, ``min_attack``, ``within_s``; r0 = 0: no constraint)
+    arm_within_s: float = 1.5
+    r0: float = 0.0
+    min_attack: float = 1.0
+    within_s: float = 0.025
 
 
 @dataclass(frozen=True)
@@ -191,6 +199,10 @@ def _paper_search(model: AgentModel, spec: GainSpec, dt: float) -> Gains:
             return 1e9
         if rf >= 1.0 or rm >= 1.0 or over > 0:
             return 1e3 + max(rf, rm) + 1e3 * over
+        if spec.r0 > 0:  # detection first: an observer too slow to arm in time is refused
+            arm = loop.arm_ticks(spec.r0, spec.min_attack, spec.within_s) * dt
+            if arm > spec.arm_within_s:
+                return 50.0 + float(np.log(arm / spec.arm_within_s))
         score = float(np.log(step_objective(loop, spec.estimator, spec.arm_weight)))
         if spec.estimator and not loop.invisible:
             # in log terms: a noise ratio twice over 1 costs a doubled time. Not for a zero at

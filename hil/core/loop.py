@@ -50,7 +50,7 @@ MAX_TICKS = 400_000
 
 
 @jit
-def response_sums(F, Hd, Bd, C, M, k_window, k_max):
+def response_sums(F, Hd, Bd, C, M, k_window, k_max, r0=0.0, min_attack=0.0):
     """The summed responses of one agent's loop in one pass, until negligible or ``k_max``
     ticks (norms are Frobenius, an upper bound of the spectral norm; no allocation inside the
     loop: the search calls it for every candidate gain):
@@ -58,7 +58,9 @@ def response_sums(F, Hd, Bd, C, M, k_window, k_max):
     l1 = sum_k ||C F^k Hd|| (innovation gain of the event error), peak = max_k
     ||sum_{j<=k} C F^j Bd|| (the largest innovation a unit step leaves), window = within
     ``k_window`` ticks, the largest smallest-entry magnitude of that sum (p = 1: the step's
-    footprint). ``M`` is unused (kept for a uniform call)."""
+    footprint). With ``r0`` and ``min_attack``, also the detector's arming tick: the first k
+    with r0 sup_{j>=k} ||C F^j|| <= min_attack * window / 2 (the noise bound of
+    hil.core.design). ``M`` is unused (kept for a uniform call)."""
     m = F.shape[0]
     p = Bd.shape[1]
     CF = C.copy()
@@ -68,6 +70,8 @@ def response_sums(F, Hd, Bd, C, M, k_window, k_max):
     peak = 0.0
     window = 0.0
     top = 0.0
+    early = np.zeros(k_window + 1)
+    last = -1  # last tick (after the window) whose initial-error share exceeds the noise
     for k in range(k_max):
         v = 0.0
         c = 0.0
@@ -96,6 +100,10 @@ def response_sums(F, Hd, Bd, C, M, k_window, k_max):
         c = np.sqrt(c)
         if c > top:
             top = c
+        if k <= k_window:
+            early[k] = c
+        elif r0 * c > min_attack * window / 2.0:
+            last = k
         if k > k_window and c < 1e-13 * top:
             break
         for i in range(p):
@@ -107,7 +115,12 @@ def response_sums(F, Hd, Bd, C, M, k_window, k_max):
         for i in range(p):
             for j in range(m):
                 CF[i, j] = nxt[i, j]
-    return l1, peak, window
+    noise = min_attack * window / 2.0
+    if last < 0:
+        for k in range(k_window + 1):
+            if r0 * early[k] > noise:
+                last = k
+    return l1, peak, window, last + 1
 
 
 @jit
@@ -293,12 +306,21 @@ class SampledLoop:
         if self.observer_radius() >= 1.0:
             return float("inf")
         c = np.ascontiguousarray
-        l1, peak, _ = response_sums(c(self.F), c(self.Hd), c(self.Bd), c(self.C), c(self.M),
-                                    1, MAX_TICKS)
+        l1, peak, _, _ = response_sums(c(self.F), c(self.Hd), c(self.Bd), c(self.C),
+                                       c(self.M), 1, MAX_TICKS)
         scale = 2.0 * peak / (1.0 + l1)
         if scale <= 0:
             return 0.0
         return self.noise_gain(cap / scale) * scale
+
+    def arm_ticks(self, r0: float, min_attack: float, within_s: float) -> int:
+        """The detector's arming tick (hil.core.design) with the resolution-derived noise."""
+        if self.observer_radius() >= 1.0:
+            return MAX_TICKS
+        c = np.ascontiguousarray
+        kd = max(1, round(within_s / self.dt))
+        return int(response_sums(c(self.F), c(self.Hd), c(self.Bd), c(self.C), c(self.M), kd,
+                                 MAX_TICKS, r0, min_attack)[3])
 
     def bandwidth(self) -> float:
         """The largest w (rad/s) below which every sine attack is partly removed by the

@@ -61,7 +61,8 @@ def cached_gains(model: AgentModel, spec: GainSpec, dt: float) -> Gains:
         return design_gains(model, spec, dt)
     key = _key("gains", model, method=spec.method, kappa=spec.kappa, starts=spec.starts,
                seed=spec.seed, estimator=spec.estimator,
-               arm_weight=round(spec.arm_weight, 6), dt=dt)
+               arm_weight=round(spec.arm_weight, 6), arm_within=spec.arm_within_s,
+               r0=spec.r0, min_attack=spec.min_attack, within=spec.within_s, dt=dt)
     return _cached(  # type: ignore[return-value]
         key, lambda z: Gains(z["H"], z["G"], float(z["dt"]), str(z["method"]),
                              float(z["h_bound"])),

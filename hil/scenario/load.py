@@ -81,7 +81,10 @@ class Scenario:
                         H=None if o.H is None else np.asarray(o.H, dtype=float),
                         starts=o.starts, seed=0, estimator=self.cfg.control.defense,
                         arm_weight=arm_weight(self.models[i], self.initial_error(i),
-                                              self.resolution(), self.dt))
+                                              self.resolution(), self.dt),
+                        arm_within_s=self.cfg.detector.arm_within_s, r0=self.initial_error(i),
+                        min_attack=self.cfg.detector.min_attack,
+                        within_s=self.cfg.detector.detect_within_s)
 
     def resolution(self) -> Resolution:
         d = self.cfg.detector

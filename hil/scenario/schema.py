@@ -105,6 +105,7 @@ class DetectorCfg(Strict):
     storage: Literal["kyp", "identity"] = "kyp"
     min_attack: Pos = 1.0
     detect_within_s: Pos = 0.025
+    arm_within_s: Pos = 1.5  # the design keeps the observer fast enough to arm by then
     confirm_s: NonNeg = 0.0
 
 
