@@ -49,7 +49,8 @@ psi = 100.0                # Lipschitz bound of uahat in (lipsch); Phi = psi t_d
 [detector]
 form = "{detector_form}"   # or "windowed" (dissipation over window_s)
 window_s = {window}
-storage = "{storage}"          # S = x'Px/2 from the KYP lemma / dissipation LMI ("identity": the paper's)
+storage = "{storage}"          # S = x'Px/2 from the KYP lemma / dissipation LMI
+                           # ("identity": the paper's S = x'x/2, literally)
 min_attack = {min_attack}         # the detector must see an actuator step of this size ...
 detect_within_s = 0.025    # ... within this long: sets the event trigger's resolution
 

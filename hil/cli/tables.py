@@ -47,7 +47,9 @@ def sweep_tables(doc: dict) -> list[Table]:
                 "false alarms", "rms err ratio", "back s"):
         a.add_column(col, justify="right")
     for r in doc["agents"]:
-        a.add_row(str(r["agent"]), f"{r['flagged']}/{r['windows']}" if r["windows"] else "-",
+        flagged = f"{r['flagged']}/{r['windows']}" + (f" +{r['covered']}c" if r["covered"]
+                                                        else "")
+        a.add_row(str(r["agent"]), flagged if r["windows"] else "-",
                   f"{len(r['missed'])} ({len(r['missed_after_arming'])} armed)",
                   ms(r["delay_p50_s"]), ms(r["delay_max_s"]), f(r["ua_at_flag_p50"]),
                   f"{r['false_alarms_attacked']}+{r['false_alarms_attack_free']}",
@@ -55,7 +57,9 @@ def sweep_tables(doc: dict) -> list[Table]:
                   f(r["returned_after_max_s"], "{:.2f}")
                   + (f" ({r['never_returned']} never)" if r["never_returned"] else ""))
     v = doc["verdict"]
-    a.caption = (f"false alarms: in attacked + attack-free runs; rms err ratio: max over seeds "
+    a.caption = (f"flagged: windows with a new alarm (+Nc: started while an earlier attack's "
+                 f"alarm was up, covered); false alarms: in attacked + attack-free runs; "
+                 f"rms err ratio: max over seeds "
                  f"of rms(ua - uahat) / rms(ua); back s: max time from an attack's end to "
                  f"normal mode\nmissed after arming {v['missed_after_arming']}, false alarms "
                  f"{v['false_alarms']}, delay p50 {ms(v['delay_p50_s'])} ms max "

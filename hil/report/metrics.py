@@ -143,7 +143,8 @@ def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25,
         max_estimation_error=_estimation_error(ch.get(f"truth/{i}/ua"), status),
         defense_intervals=defense, returned_to_normal_s=_return_to_normal(detected_at, alarms),
         missed_windows=[w for w, c in zip(windows, credit, strict=True)
-                        if not any(_inside(a, [c]) for a, _ in alarms)],
+                        if not any(_inside(a, [c]) for a, _ in alarms)
+                        and not any(a < w[0] and (b is None or b > w[0]) for a, b in alarms)],
         detections=_per_window(windows, credit, alarms, ch.get(f"truth/{i}/ua")),
         estimate_rms_ratio=_rms_ratio(ch.get(f"truth/{i}/ua"), status, windows))
 
@@ -153,9 +154,12 @@ def _per_window(windows: list[tuple[float, float]], credit: list[tuple[float, fl
     rows = []
     for w, c in zip(windows, credit, strict=True):
         flag = next((a for a, _ in alarms if _inside(a, [c])), None)
+        # an attack that starts while the alarm of an earlier one is still up cannot raise
+        # a new one: the agent is in defense already (covered, neither flagged nor missed)
+        covered = flag is None and any(a < w[0] and (b is None or b > w[0]) for a, b in alarms)
         row: dict = {"onset": w[0], "end": w[1], "flagged_at": flag,
                      "delay_s": None if flag is None else flag - w[0], "ua_at_flag": None,
-                     "returned_after_s": None}
+                     "returned_after_s": None, "covered": covered}
         if flag is not None and ua is not None and len(ua):
             k = min(int(np.searchsorted(ua.t_sim, min(flag, w[1] - 1e-12))), len(ua) - 1)
             row["ua_at_flag"] = float(np.linalg.norm(ua.values[k]))

@@ -100,8 +100,9 @@ def _agent_row(i: int, runs: list[SeedRun]) -> dict:
     windows = [(r.seed, w, a) for r, a in zip(runs, rows, strict=True) for w in a["detections"]]
     armed_first = [(s, w, a) for s, w, a in windows
                    if a["armed_at_s"] is not None and a["armed_at_s"] <= w["onset"]]
-    missed = [(s, w) for s, w, _a in windows if w["flagged_at"] is None]
-    missed_armed = [(s, w) for s, w, _a in armed_first if w["flagged_at"] is None]
+    missed = [(s, w) for s, w, _a in windows if w["flagged_at"] is None and not w["covered"]]
+    missed_armed = [(s, w) for s, w, _a in armed_first
+                    if w["flagged_at"] is None and not w["covered"]]
     delays = [w["delay_s"] for _s, w, _a in windows if w["delay_s"] is not None]
     rate_after = []
     for a, f in zip(rows, free, strict=True):
@@ -112,7 +113,8 @@ def _agent_row(i: int, runs: list[SeedRun]) -> dict:
         "agent": i,
         "attacked_seeds": sum(bool(a["detections"]) for a in rows),
         "windows": len(windows),
-        "flagged": len(windows) - len(missed),
+        "flagged": sum(1 for _s, w, _a in windows if w["flagged_at"] is not None),
+        "covered": sum(1 for _s, w, _a in windows if w["covered"]),
         "missed": [{"seed": s, "onset": w["onset"]} for s, w in missed],
         "missed_after_arming": [{"seed": s, "onset": w["onset"]} for s, w in missed_armed],
         "delay_p50_s": _q(delays, 50),
@@ -196,7 +198,9 @@ def markdown(doc: dict) -> str:
              "p50 | false alarms (attacked + free) | rms(ua-uahat)/rms(ua) max | back to normal "
              "max s | armed by s |", "|---|---|---|---|---|---|---|---|---|"]
     for a in doc["agents"]:
-        flagged = f"{a['flagged']}/{a['windows']}" if a["windows"] else "not attacked"
+        flagged = (f"{a['flagged']}/{a['windows']}" + (f" (+{a['covered']} covered)"
+                                                        if a["covered"] else "")
+                   if a["windows"] else "not attacked")
         back = f(a["returned_after_max_s"], "{:.2f}") + (
             f" ({a['never_returned']} never)" if a["never_returned"] else "")
         lines.append(f"| {a['agent']} | {flagged} | {len(a['missed'])} "

@@ -134,8 +134,8 @@ def test_the_compiled_response_sums_equal_the_stacked_ones(dt):
     lp = SampledLoop.of(m, g.H, g.G, dt)
     c = np.ascontiguousarray
     kd = round(0.025 / dt)
-    l1, peak, window = response_sums(c(lp.F), c(lp.Hd), c(lp.Bd), c(lp.C), c(lp.M), kd,
-                                     MAX_TICKS)
+    l1, peak, window, _ = response_sums(c(lp.F), c(lp.Hd), c(lp.Bd), c(lp.C), c(lp.M), kd,
+                                        MAX_TICKS)
     r = lp.responses()
     assert l1 == pytest.approx(r.l1, rel=1e-9)
     assert peak == pytest.approx(r.step_peak(), rel=1e-9)

@@ -52,7 +52,8 @@ def test_the_loop_the_checks_pass_stays_bounded_and_one_they_fail_diverges():
     bank.estimator.G[4] *= 40.0  # a gain the exact model calls unstable
     from hil.core.loop import SampledLoop
 
-    assert SampledLoop.of(sc.models[4], d.gains.H, bank.estimator.G[4], sc.dt).estimation_radius() > 1
+    worse = SampledLoop.of(sc.models[4], d.gains.H, bank.estimator.G[4], sc.dt)
+    assert worse.estimation_radius() > 1
     tr = bad.run(5.0)
     assert tr is not None
     assert not np.isfinite(tr.y).all() or np.abs(tr.y[:, 4]).max() > 1e3
