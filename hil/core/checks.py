@@ -154,15 +154,18 @@ def _storage_findings(i: int, d: AgentDesign, error: str | None) -> list[Finding
 
 
 def consensus_matrix(models: list[AgentModel], graph: Graph, K: float, dt: float) -> Array:
-    """The sampled normal-mode loop with exact outputs, as it runs at tick dt:
-    x_{k+1} = (Ad - K Bd (L (x) I_p) C) x_k (the observers' errors enter it only as inputs:
-    hil.core.loop)."""
+    """The sampled normal-mode loop with exact outputs, as it runs at tick dt, the command
+    applied one tick later: x_{k+1} = Ad x_k + Bd u_{k-1}, u_k = -K (L (x) I_p) C x_k (the
+    observers' errors enter it only as inputs: hil.core.loop)."""
     pairs = [zoh_gramian(m.A, dt) for m in models]
     Ad = sla.block_diag(*[a for a, _ in pairs])
     Bd = sla.block_diag(*[g @ m.B for (_, g), m in zip(pairs, models, strict=True)])
     C = sla.block_diag(*[m.C for m in models])
     Lx = np.kron(graph.laplacian, np.eye(models[0].p))
-    return Ad - K * Bd @ Lx @ C
+    n, q = Ad.shape[0], Bd.shape[1]
+    Z = np.zeros((n + q, n + q))
+    Z[:n, :n], Z[:n, n:], Z[n:, :n] = Ad, Bd, -K * Lx @ C
+    return Z
 
 
 def network_findings(models: list[AgentModel], graph: Graph, K: float,

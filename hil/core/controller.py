@@ -141,12 +141,14 @@ class SwitchingLaw:
 
 
 @jit
-def controller_step(ybar, un, obs, xhat, G, uahat, det_params, det_state, law_params,
+def controller_step(ybar, un, obs, xhat, u_prev, G, uahat, det_params, det_state, law_params,
                     law_state, defense_enabled, out):
     """One controller tick of every agent (the order of ControllerBank.step), in place.
 
-    obs = (Ad, Bd, Hd, C); law_state = (alarm, quiet, level); out = (u, yhat, uahat_used,
-    mode, S, dS, supply, statistic, threshold, violation, flag, raised, released, armed).
+    obs = (Ad, Bd, Hd, C); u_prev the observer input of the previous tick (what the plant
+    applies over this one, hil.core.observer); law_state = (alarm, quiet, level);
+    out = (u, yhat, uahat_used, mode, S, dS, supply, statistic, threshold, violation, flag,
+    raised, released, armed).
     """
     Ad, Bd, Hd, C = obs
     alarm, quiet, level = law_state
@@ -161,7 +163,7 @@ def controller_step(ybar, un, obs, xhat, G, uahat, det_params, det_state, law_pa
         for j in range(p):
             uahat_used[k, j] = uahat[k, j]
             u[k, j] = un[k, j] - uahat[k, j] if defense[k] else un[k, j]
-    detector_step(un, yhat, xhat, innovation, det_params, det_state,
+    detector_step(u_prev, yhat, xhat, innovation, det_params, det_state,
                   (S, dS, supply, stat, thr, viol, flag, armed))
     estimator_step(G, uahat, innovation, defense)
     nrm = np.empty(n)
@@ -173,7 +175,10 @@ def controller_step(ybar, un, obs, xhat, G, uahat, det_params, det_state, law_pa
     estimator_reset(uahat, changed)
     for k in range(n):
         mode[k] = DEFENSE if (alarm[k] and defense_enabled) else NORMAL
-    observer_step(Ad, Bd, Hd, xhat, un, innovation)
+    observer_step(Ad, Bd, Hd, xhat, u_prev, innovation)
+    for k in range(n):
+        for j in range(p):
+            u_prev[k, j] = un[k, j]
 
 
 class ControllerBank:
@@ -191,7 +196,8 @@ class ControllerBank:
     def kernel_args(self) -> tuple:
         """The arguments of controller_step after (ybar, un), without ``out``."""
         law = self.law
-        return (self.observer.params(), self.observer.xhat, self.estimator.G,
+        return (self.observer.params(), self.observer.xhat, self.observer.u_prev,
+                self.estimator.G,
                 self.estimator.uahat, self.detector.params, self.detector.state, law.params,
                 (law.alarm, law.quiet, law.level), law.defense_enabled)
 
@@ -206,9 +212,10 @@ class ControllerBank:
         """One controller tick given the latest authenticated ybar and u^n of every agent.
 
         Order: the control uses the previous estimate (u = u^n - delta uahat_{k-1}); the
-        detector tests the tick's passivity balance; the estimator steps on ybar - yhat; the
-        law sets delta for the next tick; the observer, driven by u + uahat = u^n and the
-        held innovation, steps last.
+        detector tests the tick's passivity balance (with the input the plant applies over
+        this tick, the previous u^n); the estimator steps on ybar - yhat; the law sets delta
+        for the next tick; the observer, driven by that applied input and the held
+        innovation, steps last.
         """
         out = self.new_out()
         controller_step(np.ascontiguousarray(ybar, dtype=float),

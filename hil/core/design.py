@@ -52,7 +52,7 @@ Array = np.ndarray
 
 METHODS = ("place", "paper-search", "eso", "given")
 #: Bump when a change to the design code changes its results (keys the on-disk cache).
-DESIGN_VERSION = 8
+DESIGN_VERSION = 9
 
 
 @dataclass(frozen=True)

@@ -4,8 +4,9 @@ Definition def_detectable: an attack is detected when the pair (u, yhat) across 
 violates u^T yhat >= d/dt S(xhat). Readings the paper leaves open, each derived in
 hil.core.design and printed by ``hil check``:
 
-* u is the observer's input u + uahat (= u^n in both modes); d/dt S is exact, from
-  (observer) at the tick with the innovation r = ybar - yhat the controller holds;
+* u is the observer's input u + uahat (= u^n in both modes) that the plant applies over the
+  tick, i.e. the previous tick's (hil.core.observer); d/dt S is exact, from (observer) at
+  the tick with the innovation r = ybar - yhat the controller holds;
 * S = (1/2) xhat^T P xhat with P from hil.core.storage (the paper's P = I only with
   ``storage = "identity"``), and the supply u^T yhat - nu u^T u (nu < 0 for an agent with a
   shortage of passivity, 0 otherwise);

@@ -3,27 +3,32 @@
 Every check and every design of the core is made against this model, never against the
 continuous idealisation (docs/design.md, note 8). At the tick dt, for agent i:
 
-* plant (model_complete), u^c held over the tick (exact ZOH):
-  x_{k+1} = Ad x_k + Bd (u_k + u^a_k),  Ad = e^{A dt}, Bd = Gd B, Gd = int_0^dt e^{As} ds;
+* plant (model_complete), u^c held over the tick (exact ZOH), the command of the previous
+  tick (the controller runs after the plant's tick; its command reaches the plant for the
+  next one, in the networked loop and in the simulator alike):
+  x_{k+1} = Ad x_k + Bd (u_{k-1} + u^a_{k-1}),  Ad = e^{A dt}, Bd = Gd B,
+  Gd = int_0^dt e^{As} ds;
 * gateway (event_cond): ybar_k = y_k = C x_k at an event, else ybar_{k-1}; e_k = ybar_k - y_k;
 * observer (observer) with the innovation r_k = ybar_k - C xhat_k held over the tick (the
   controller computes it once per tick, as any digital observer does; with it the error
-  dynamics are exact and independent of the plant's state):
-  xhat_{k+1} = Ad xhat_k + Bd (u_k + uahat_{k-1}) + Hd r_k,  Hd = Gd H;
+  dynamics are exact and independent of the plant's state), driven by the input the plant
+  applies: xhat_{k+1} = Ad xhat_k + Bd (u_{k-1} + uahat_{k-2}) + Hd r_k,  Hd = Gd H;
 * estimator (attack_estimate), causal reading, one step per tick (t_d = dt):
   u_k = u^n_k - uahat_{k-1} in defense mode, then uahat_k = uahat_{k-1} + G r_k, G = B^+ H.
 
-With xi = x - xhat and eps_{k-1} = u^a_k - uahat_{k-1} (the error of the compensation the
-plant receives at tick k), subtracting gives the estimation-error loop exactly:
+With xi = x - xhat, the plant's effective injection v_k = u^a_{k-1} and the compensation
+errors a_k = v_k - uahat_{k-1}, b_k = v_k - uahat_{k-2} (b: what the plant receives beyond
+u^n over tick k), subtracting gives the estimation-error loop exactly:
 
-    [xi_{k+1}]   [ F     Bd ] [xi_k    ]   [-Hd]         [0]
-    [eps_k   ] = [ -G C  I  ] [eps_{k-1}] + [-G ] e_k  +  [I] (u^a_{k+1} - u^a_k),
+    [xi_{k+1}]   [ F     0  Bd ] [xi_k]   [-Hd]         [0]
+    [a_{k+1} ] = [ -G C  I  0  ] [a_k ] + [-G ] e_k  +  [I] (v_{k+1} - v_k),
+    [b_{k+1} ]   [ 0     I  0  ] [b_k ]   [ 0 ]         [I]
 
-F = Ad - Hd C; in normal mode (no estimator) xi_{k+1} = F xi_k + Bd u^a_k - Hd e_k. The
+F = Ad - Hd C; in normal mode (no estimator) xi_{k+1} = F xi_k + Bd v_k - Hd e_k. The
 agent's own consensus feedback u^n_i = -K L_ii C xhat_i + (neighbours) makes, in the
-coordinates (x, xi, eps), a block-triangular defense loop whose radius is
-max(rho(Ad - K L_ii Bd C), rho(M)). So the loop is stable iff rho(M) < 1 and the sampled
-consensus loop is; the event error e is a bounded input (|e| < e_max by the trigger).
+coordinates (x, u_{k-1}, xi, a, b), a block-triangular defense loop whose radius is
+max(rho([[Ad, Bd], [-K L_ii C, 0]]), rho(M)). So the loop is stable iff rho(M) < 1 and the
+sampled consensus loop is; the event error e is a bounded input (|e| < e_max).
 
 A transmission zero at s = 0 (velocity outputs) puts an eigenvalue of M exactly at 1 for
 every H: a constant attack with its steady state is invisible at the output (note 9). It is
@@ -197,10 +202,23 @@ class SampledLoop:
         Hd = Gd @ H
         F = Ad - Hd @ C
         p = Bd.shape[1]
-        M = np.empty((F.shape[0] + p, F.shape[0] + p))
         m = F.shape[0]
-        M[:m, :m], M[:m, m:], M[m:, :m], M[m:, m:] = F, Bd, -G @ C, np.eye(p)
+        M = np.zeros((m + 2 * p, m + 2 * p))
+        M[:m, :m], M[:m, m + p:] = F, Bd
+        M[m:m + p, :m], M[m:m + p, m:m + p] = -G @ C, np.eye(p)
+        M[m + p:, m:m + p] = np.eye(p)
         return cls(dt, Ad, Bd, Gd, C, H, Hd, F, G, M, invisible)
+
+    @property
+    def noise_input(self) -> Array:
+        """How the event error e enters the estimation loop: [-Hd; -G; 0]."""
+        return np.vstack([-self.Hd, -self.G, np.zeros((self.p, self.p))])
+
+    @property
+    def attack_input(self) -> Array:
+        """How a change of the injection enters it: [0; I; I]."""
+        p = self.p
+        return np.vstack([np.zeros((self.m, p)), np.eye(p), np.eye(p)])
 
     @property
     def m(self) -> int:
@@ -233,8 +251,12 @@ class SampledLoop:
         return float(np.abs(eig).max()) if eig.size else 0.0
 
     def consensus_radius(self, k_lii: float) -> float:
-        """rho(Ad - K L_ii Bd C): the agent's own consensus feedback on exact outputs."""
-        return radius(self.Ad - k_lii * self.Bd @ self.C)
+        """The agent's own consensus feedback on exact outputs, with the tick of delay:
+        rho([[Ad, Bd], [-K L_ii C, 0]])."""
+        m, p = self.m, self.p
+        Z = np.zeros((m + p, m + p))
+        Z[:m, :m], Z[:m, m:], Z[m:, :m] = self.Ad, self.Bd, -k_lii * self.C
+        return radius(Z)
 
     def defense_radius(self, k_lii: float) -> float:
         """Radius of the whole defense loop of the agent (block triangular, see above)."""
@@ -249,12 +271,12 @@ class SampledLoop:
         if self.invisible or self.estimation_radius() >= 1.0 - 1e-12:
             return float("inf")
         m, p = self.m, self.p
-        E = np.hstack([np.zeros((p, m)), np.eye(p)])
+        E = np.hstack([np.zeros((p, m + p)), np.eye(p)])  # b: the error the plant receives
         try:
             W = sla.solve_discrete_lyapunov(self.M.T, E.T @ E)
         except (np.linalg.LinAlgError, ValueError):
             return float("inf")
-        Z0 = np.vstack([np.zeros((m, p)), np.eye(p)])
+        Z0 = self.attack_input  # a unit step of the injection, nothing estimated yet
         value = self.dt * float(np.trace(Z0.T @ W @ Z0)) / p
         return value if np.isfinite(value) and value >= 0 else float("inf")
 
@@ -265,15 +287,15 @@ class SampledLoop:
 
     def error_gain(self, w: Array) -> Array:
         """sigma_max of the compensation error's response to a sine attack at w (rad/s):
-        S(z) = [0 I] (z I - M)^-1 [0; I] (z - 1), z = exp(j w dt); below 1 the defense's
+        S(z) = [0 0 I] (z I - M)^-1 [0; I; I] (z - 1), z = exp(j w dt); below 1 the defense's
         estimate removes part of the attack, above 1 it adds to it."""
         m, p = self.m, self.p
-        N = np.vstack([np.zeros((m, p)), np.eye(p)])
+        N = self.attack_input
         out = np.empty(len(w))
-        eye = np.eye(m + p)
+        eye = np.eye(m + 2 * p)
         for k, wk in enumerate(np.asarray(w, dtype=float)):
             z = np.exp(1j * wk * self.dt)
-            S = np.linalg.solve(z * eye - self.M, N)[m:] * (z - 1)
+            S = np.linalg.solve(z * eye - self.M, N)[m + p:] * (z - 1)
             out[k] = np.linalg.svd(S, compute_uv=False).max()
         return out
 
@@ -282,8 +304,8 @@ class SampledLoop:
         (infinite when M is not stable; the sum stops once past ``limit``)."""
         if self.estimation_radius() >= 1.0 or self.invisible:
             return float("inf") if not self.invisible else self._noise_gain_visible(limit)
-        Bin = np.ascontiguousarray(np.vstack([-self.Hd, -self.G]))
-        return float(estimate_noise_gain(np.ascontiguousarray(self.M), Bin, self.m,
+        return float(estimate_noise_gain(np.ascontiguousarray(self.M),
+                                         np.ascontiguousarray(self.noise_input), self.m,
                                          MAX_TICKS, limit))
 
     def _noise_gain_visible(self, limit: float) -> float:
@@ -291,7 +313,7 @@ class SampledLoop:
         w, V = np.linalg.eig(self.M)
         keep = np.abs(w - 1.0) > UNIT_TOL
         Vi = np.linalg.inv(V)
-        Bin = np.vstack([-self.Hd, -self.G])
+        Bin = self.noise_input
         Mk = (V[:, keep] * w[keep]) @ Vi[keep]  # M restricted to the visible modes
         Bk = V[:, keep] @ (Vi[keep] @ Bin)
         return float(estimate_noise_gain(np.ascontiguousarray(Mk.real),
@@ -397,10 +419,11 @@ def simulate_agent(loop: SampledLoop, model: AgentModel, x0: Array, u_ext: Array
     """The exact model of one agent's loop over T ticks, from its exogenous inputs.
 
     ``u_ext[k]`` is the neighbours' share of u^n_k (-K sum_{j != i} L_ij yhat_j), ``ua[k]``
-    the injection, ``events[k]`` whether the gateway fired at tick k and ``defense[k]``
-    whether the agent was in defense mode at tick k (the switching law's output). Written
-    as the linear recursion of the module docstring, independently of the core's kernels,
-    so that a test can hold it against the simulator's trajectory (to round-off).
+    the injection the attacker adds to the command of tick k, ``events[k]`` whether the
+    gateway fired at tick k and ``defense[k]`` whether the agent was in defense mode at
+    tick k (the switching law's output). Written as the recursion of the module docstring,
+    independently of the core's kernels, so that a test can hold it against the simulator's
+    trajectory (to round-off).
     """
     T = len(ua)
     m, p = model.m, model.p
@@ -408,6 +431,8 @@ def simulate_agent(loop: SampledLoop, model: AgentModel, x0: Array, u_ext: Array
     xhat = np.zeros(m)
     uahat = np.zeros(p)
     ybar = np.zeros(p)
+    applied = np.zeros(p)  # the command the plant applies over this tick (fail-safe zero)
+    u_obs_prev = np.zeros(p)
     out = {k: np.zeros((T, p)) for k in ("y", "yhat", "u", "uahat")}
     was_defense = False
     for k in range(T):
@@ -417,15 +442,15 @@ def simulate_agent(loop: SampledLoop, model: AgentModel, x0: Array, u_ext: Array
         yhat = model.C @ xhat
         r = ybar - yhat
         un = -k_lii * yhat + u_ext[k]
-        if defense[k] and not was_defense:
-            uahat = np.zeros(p)  # the estimator starts from zero when the alarm is raised
-        if not defense[k]:
-            uahat = np.zeros(p)
+        if not defense[k] or not was_defense:
+            uahat = np.zeros(p)  # off in normal mode; started from zero at each alarm
         u = un - uahat if defense[k] else un
         out["y"][k], out["yhat"][k], out["u"][k], out["uahat"][k] = y, yhat, u, uahat
         if defense[k]:
             uahat = uahat + loop.G @ r
-        xhat = loop.Ad @ xhat + loop.Bd @ un + loop.Hd @ r
-        x = loop.Ad @ x + loop.Bd @ (u + ua[k])
+        xhat = loop.Ad @ xhat + loop.Bd @ u_obs_prev + loop.Hd @ r
+        u_obs_prev = un
+        x = loop.Ad @ x + loop.Bd @ applied
+        applied = u + ua[k]
         was_defense = bool(defense[k])
     return out

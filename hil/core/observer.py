@@ -11,6 +11,12 @@ observer is then stepped exactly (ZOH of (A, [B, H])):
 the plant's own discretisation, which makes the estimation error dynamics exact and free of
 the plant's state (hil.core.loop). The earlier reading, r evolving inside the tick (ZOH of
 (A - HC, [B, H])), leaves a term (Ad - e^{(A-HC)dt} - Hd' C) x_k that grows with ||H|| dt.
+
+The input the plant applies over tick k is the command computed at tick k - 1: in the
+networked loop the controller runs half a period after the plant's tick and its command
+reaches the plant for the next one (one tick of computation delay, as in any sampled
+controller; the simulator applies the same). So u + uahat in the step above is the previous
+tick's observer input, kept in ``u_prev``.
 """
 
 from __future__ import annotations
@@ -49,6 +55,8 @@ class Observer:
         self.Hd = pad_stack([g @ h for (_, g), h in zip(disc, H, strict=True)], self.M, P)
         self.C = pad_stack([m.C for m in models], P, self.M)
         self.xhat = np.zeros((len(models), self.M))
+        #: the observer input of the previous tick: what the plant applies over this one
+        self.u_prev = np.zeros((len(models), P))
 
     def params(self) -> tuple:
         return (self.Ad, self.Bd, self.Hd, self.C)
@@ -60,7 +68,8 @@ class Observer:
         return y
 
     def step(self, u_obs: Array, ybar: Array) -> None:
-        """Advance one tick holding u_obs = u + uahat and the innovation ybar - yhat."""
+        """Advance one tick with the innovation ybar - yhat held and the input applied over
+        this tick (the previous tick's u + uahat); ``u_obs`` is this tick's, for the next."""
         innovation = np.ascontiguousarray(ybar, dtype=float) - self.output()
-        observer_step(self.Ad, self.Bd, self.Hd, self.xhat,
-                      np.ascontiguousarray(u_obs, dtype=float), innovation)
+        observer_step(self.Ad, self.Bd, self.Hd, self.xhat, self.u_prev, innovation)
+        self.u_prev[:] = np.ascontiguousarray(u_obs, dtype=float)

@@ -1,9 +1,12 @@
 """Drive the core objects of every agent on a virtual clock.
 
-One tick k (t = k dt) mirrors the networked data flow of DESIGN.md:
+One tick k (t = k dt) mirrors the networked data flow (docs/design.md):
 plant output y_k -> gateway trigger (event: ybar <- y_k) -> controller (observer, detector,
-estimator, switching law, u_k) -> attacker (u^c_k = u_k + u^a(t_k)) -> plant step with u^c_k.
-Neighbours' yhat are those of the same tick (no network delay in the reference).
+estimator, switching law, u_k) -> attacker (u^c_k = u_k + u^a(t_k)) -> the plant applies
+u^c_k over tick k + 1, as the networked plant does with the command that reaches it after its
+tick k (one tick of computation delay; before the first command it holds zero, the
+fail-safe). Neighbours' yhat are those of the same tick (no network delay in the
+reference).
 
 Two paths run the same compiled core kernels: a compiled loop over chunks of ticks (fast;
 every schedule that depends on time alone), and a Python loop over ticks through the core
@@ -58,7 +61,7 @@ class Trace:
 
 
 @jit
-def run_ticks(k0, ua, plant, trig, trig_state, cons, ctrl, ctrl_out, buf, record):
+def run_ticks(k0, ua, plant, uc_held, trig, trig_state, cons, ctrl, ctrl_out, buf, record):
     """Ticks k0 .. k0 + len(ua) - 1 of the closed loop (see the module docstring).
 
     buf holds the trace arrays (written at row k - k0 when ``record``), in the order
@@ -68,7 +71,7 @@ def run_ticks(k0, ua, plant, trig, trig_state, cons, ctrl, ctrl_out, buf, record
     Ad, Bd, C, x = plant
     ybar, eta, primed = trig_state
     K, indptr, indices, data = cons
-    (obs, xhat, G, uahat, det_params, det_state, law_params, law_state,
+    (obs, xhat, u_prev, G, uahat, det_params, det_state, law_params, law_state,
      defense_enabled) = ctrl
     (u, yhat, uahat_used, mode, S, dS, supply, stat, thr, viol, flag, _r, _rel,
      armed) = ctrl_out
@@ -86,7 +89,7 @@ def run_ticks(k0, ua, plant, trig, trig_state, cons, ctrl, ctrl_out, buf, record
         consensus_apply(K, indptr, indices, data, yhat_all, un)
         if record:
             buf[1][r, :, :] = x
-        controller_step(ybar, un, obs, xhat, G, uahat, det_params, det_state,
+        controller_step(ybar, un, obs, xhat, u_prev, G, uahat, det_params, det_state,
                         law_params, law_state, defense_enabled, ctrl_out)
         for i in range(n):
             for j in range(P):
@@ -109,7 +112,10 @@ def run_ticks(k0, ua, plant, trig, trig_state, cons, ctrl, ctrl_out, buf, record
             buf[15][r, :] = armed
             buf[16][r, :] = viol
             buf[17][r, :] = mode
-        plant_step(Ad, Bd, x, uc)
+        plant_step(Ad, Bd, x, uc_held)
+        for i in range(n):
+            for j in range(P):
+                uc_held[i, j] = uc[i, j]
 
 
 class Simulation:
@@ -123,6 +129,8 @@ class Simulation:
         self.bank = assemble.controllers(sc, everyone, defense)
         self.schedule = assemble.schedule(sc, None if attacks else [])
         self.consensus = Consensus(sc.cfg.control.K, sc.graph.laplacian)
+        #: the command the plants apply over the current tick (the previous tick's u^c)
+        self.uc_held = np.zeros((sc.n, sc.p))
         self.stepwise = False  # force the Python loop (tests compare the two paths)
 
     def run(self, duration: float | None = None, trace: bool = True) -> Trace | None:
@@ -147,7 +155,7 @@ class Simulation:
             k1 = min(T, k0 + CHUNK)
             ua = self.schedule.inject_many(np.arange(k0, k1) * self.sc.dt)
             rows = _rows(buf, k0, k1) if trace else _rows(buf, 0, 0)
-            run_ticks(k0, ua, plant, tr.params(), (tr.ybar, tr.eta, tr.primed),
+            run_ticks(k0, ua, plant, self.uc_held, tr.params(), (tr.ybar, tr.eta, tr.primed),
                       self.consensus.args(), ctrl, out, rows, trace)
 
     def _stepwise(self, T: int, buf: dict[str, Array], trace: bool) -> None:
@@ -163,7 +171,8 @@ class Simulation:
             uc = step.u + ua
             if trace:
                 _store(buf, k, y, x, step, uc, ua, fired)
-            self.plants.step(uc)
+            self.plants.step(self.uc_held)
+            self.uc_held = uc
 
 
 def _alloc(T: int, n: int, p: int, M: int) -> dict[str, Array]:

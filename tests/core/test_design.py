@@ -77,12 +77,18 @@ def test_velocity_output_keeps_an_eigenvalue_at_one_and_eso_is_refused():
         design_gains(m, GainSpec("eso", poles=(-5, -6, -7)), 1e-3)
 
 
-def test_eso_extension_places_the_exact_loop_eigenvalues():
+def test_eso_extension_places_the_undelayed_augmented_poles_and_stays_stable():
+    """The ESO places [Ad, Bd; 0, I] - L [C, 0] at exp(poles dt); the loop that runs adds the
+    tick of command delay, which keeps it stable here (hil check reports its radius)."""
     m, dt = case_a(3), 1e-3
     poles = (-20.0, -25.0, -30.0, -35.0)
     g = design_gains(m, GainSpec("eso", poles=poles), dt)
-    eig = np.sort(np.linalg.eigvals(SampledLoop.of(m, g.H, g.G, dt).M).real)
+    lp = SampledLoop.of(m, g.H, g.G, dt)
+    Aa = np.block([[lp.Ad, lp.Bd], [np.zeros((1, 3)), np.eye(1)]])
+    L = np.vstack([lp.Hd, g.G])
+    eig = np.sort(np.linalg.eigvals(Aa - L @ np.hstack([m.C, np.zeros((1, 1))])).real)
     assert np.allclose(eig, np.sort(np.exp(np.array(poles) * dt)), atol=1e-9)
+    assert lp.estimation_radius() < 1
     assert not g.paper_form
 
 

@@ -83,6 +83,7 @@ def test_vectorised_bank_equals_one_agent_at_a_time():
     trig = assemble.triggers(sc, [i])
     bank = assemble.controllers(sc, [i])
     m = sc.models[i].m
+    held = np.zeros((1, sc.p))  # the networked plant applies the previous tick's command
     for k in range(len(tr.t)):
         assert np.array_equal(plant.x[0, :m], tr.x[k, i, :m])
         y = plant.output()
@@ -90,7 +91,8 @@ def test_vectorised_bank_equals_one_agent_at_a_time():
         un = consensus_input(sc.cfg.control.K, sc.graph.laplacian[i:i + 1], tr.yhat[k])
         step = bank.step(trig.ybar, un)
         assert step.u[0, 0] == tr.u[k, i, 0]  # bit for bit: the same kernels
-        plant.step(step.u + tr.ua[k, i])
+        plant.step(held)
+        held = step.u + tr.ua[k, i]
 
 
 def test_compiled_loop_equals_the_stepwise_loop():
