@@ -79,7 +79,7 @@ def zoh_gramian(A: Array, dt: float) -> tuple[Array, Array]:
 def zero_at_origin(model: AgentModel, tol: float = 1e-9) -> bool:
     """Whether G(s) has a transmission zero at s = 0: some constant input u0 != 0 has a
     steady state x0 with C x0 = 0 (rank [[A, B], [C, 0]] < m + p). Such an input is invisible
-    at the output once its transient has passed (velocity outputs, DESIGN note 9)."""
+    at the output once its transient has passed (velocity outputs, docs/design.md note 9)."""
     R = np.block([[model.A, model.B], [model.C, np.zeros((model.p, model.p))]])
     scale = max(1.0, float(np.linalg.norm(R, 2)))
     return int(np.linalg.matrix_rank(R, tol=tol * scale)) < model.m + model.p

@@ -5,7 +5,7 @@ when (gamma + d c2) ||e||^2 reaches d c1 eta + Omega. Sampled at the tick, it fi
 first tick where the left side is >= the right side; then ybar <- y and e = 0. Between
 ticks ||e||^2 is held, so (aux) is integrated exactly:
 eta <- exp(-c1 dt) eta + c2 ||e||^2 (1 - exp(-c1 dt)) / c1. The condition uses only e and
-eta, never the observer state (DESIGN note 4).
+eta, never the observer state (docs/design.md, note 4).
 """
 
 from __future__ import annotations
