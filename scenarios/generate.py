@@ -24,9 +24,10 @@ def _m(M) -> str:
 
 def common(observer: str, detector_form: str = "instantaneous", window: float = 0.05,
            min_attack: float = 1.0, storage: str = "kyp", defense: bool = True) -> str:
-    why = "" if defense else (" # off: for lossless agents with a velocity output the paper's "
-                              "estimator\n                           # has no H that makes "
-                              "its error loop stable (hil check)")
+    why = "" if defense else (" # off: with a velocity output (a zero at s = 0) and the tick "
+                              "of\n                           # command delay, no H makes the "
+                              "paper's estimator loop\n                           # stable "
+                              "with a usable observer (hil check, docs/design.md note 14)")
     return f"""
 [control]
 K = 1.0
@@ -225,7 +226,7 @@ def main() -> None:
           + common(VELOCITY) + agents_toml(oscillators(1.0)) + paper_attacks())
     write("paper_case_b_damped", header("paper_case_b_damped", "Case B corrected: A22 = -1 "
           "(damped oscillators, passive), probably what the paper meant.")
-          + common(VELOCITY) + agents_toml(oscillators(-1.0))
+          + common(VELOCITY, defense=False) + agents_toml(oscillators(-1.0))
           + paper_attacks())
     write("paper_case_c", header("paper_case_c", "Section Sim, case C: lossless harmonic "
           "oscillators A = [[0, 1], [-1, 0]] (imaginary poles).")
@@ -256,7 +257,7 @@ tick_hz = 1000.0
 
 [graph]                    # undirected ring + chords (edges both ways): balanced
 edges = {ring_edges(6, ((1, 4), (2, 5)))}
-''' + common(VELOCITY) + agents_toml(msd_models()) + mixed_attacks())
+''' + common(VELOCITY, defense=False) + agents_toml(msd_models()) + mixed_attacks())
     write("exact_passive", f'''name = "exact_passive"
 description = """6 agents for which the paper's assumptions hold exactly: B = C', A + A' < 0
 (identity storage is a storage function), a balanced graph (the eps_o bound applies); step,

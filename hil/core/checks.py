@@ -139,6 +139,11 @@ def agent_findings(i: int, m: AgentModel, d: AgentDesign, t_d: float | None = No
     add("ok", "release", f"back to normal once ||uahat|| <= {d.release_level:.3g} with the "
         "detector silent (removing that much compensation leaves at most half the noise "
         "bound of innovation)")
+    if defense and np.isfinite(d.noise_ratio) and d.noise_ratio > 1.0 + 1e-6:
+        add("warn", "release", f"the estimate's own event noise can reach "
+            f"{d.noise_ratio:.3g} x the release level (bound e_max x its l1 gain of e): once "
+            "attacked, the agent may stay in defense mode, its compensation drifting with the "
+            "quantisation of the measurements")
     return out
 
 

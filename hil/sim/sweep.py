@@ -146,6 +146,7 @@ def _seed_row(r: SeedRun) -> dict:
         "spread_max_defense": during.get("max"),
         "spread_max_no_defense": nodef.get("without_defense_max"),
         "final_spread": (s["output_spread"].get("final") or {}).get("end"),
+        "initial_spread": (s["output_spread"].get("initial") or {}).get("max"),
         "claims_failed": [c["id"] for c in s["claims"] if c["holds"] is False],
         "attack_free_claims_failed": [c["id"] for c in r.attack_free["claims"]
                                       if c["holds"] is False],

@@ -80,7 +80,8 @@ def test_velocity_outputs_are_flagged_but_slowly_when_the_attack_starts_small(na
     """Measured, not the targets: with a zero at s = 0 an attack is seen only through its
     transient; delays run to 1-2.5 s for slow-starting attacks (|u^a| at the flag is then
     small) and one ramp of msd_velocity, started while its agent still moves fast, is
-    masked by the plant's own dissipation (D of hil.core.detector) and missed."""
+    masked by the plant's own dissipation (D of hil.core.detector) and missed. These
+    scenarios run with defense off (DEFENDED below)."""
     doc = sweep(name, hz)
     flagged = sum(a["flagged"] for a in doc["agents"])
     windows = sum(a["windows"] - a["covered"] for a in doc["agents"])
@@ -89,23 +90,65 @@ def test_velocity_outputs_are_flagged_but_slowly_when_the_attack_starts_small(na
     assert doc["verdict"]["delay_max_s"] <= 3.0
 
 
-@pytest.mark.parametrize(("name", "hz"), cases(("paper_case_a", "large_hetero_24",
-                                                "exact_passive", "paper_case_b_damped",
-                                                "msd_velocity")))
+#: scenarios that run the defense (for velocity outputs the paper's estimator loop has no
+#: stabilising gain with a usable observer once the tick of command delay is in the loop,
+#: so their scenarios run detection only: hil check says why, docs/design.md note 14)
+DEFENDED = ("paper_case_a", "large_hetero_24", "exact_passive")
+
+
+@pytest.mark.parametrize(("name", "hz"), [
+    *cases(("paper_case_a", "exact_passive")),
+    pytest.param("large_hetero_24", 1000.0, id="large_hetero_24-1000Hz")])
 def test_defense_stays_bounded(name, hz):
+    """The paper's 'bounded under attack': the spread during the attack never exceeds the
+    initial spread (claim bounded_under_attack), with defense on, in every seed."""
     doc = sweep(name, hz)
     assert doc["verdict"]["defense_bounded"]
     for s in doc["seeds_detail"]:
-        assert s["spread_max_defense"] < 100, s
+        assert s["spread_max_defense"] <= s["initial_spread"], s
+        assert "bounded_under_attack" not in s["claims_failed"], s
+
+
+@pytest.mark.parametrize(("name", "hz"), [
+    pytest.param("paper_case_a", 1000.0, id="paper_case_a-1000Hz"),
+    pytest.param("large_hetero_24", 1000.0, id="large_hetero_24-1000Hz"),
+    pytest.param("exact_passive", 1000.0, id="exact_passive-1000Hz"),
+    pytest.param("exact_passive", 200.0, id="exact_passive-200Hz")])
+def test_defense_lowers_the_spread_in_every_seed(name, hz):
+    assert sweep(name, hz)["verdict"]["defense_lower_spread_every_seed"]
 
 
 @pytest.mark.parametrize(("name", "hz"), cases(("paper_case_a", "exact_passive")))
-def test_defense_lowers_the_spread_and_every_agent_returns_to_normal(name, hz):
-    doc = sweep(name, hz)
-    assert doc["verdict"]["defense_lower_spread_every_seed"]
-    for a in doc["agents"]:
+def test_every_defended_agent_returns_to_normal(name, hz):
+    for a in sweep(name, hz)["agents"]:
         if a["windows"]:
             assert a["never_returned"] == 0, a
+
+
+def test_at_200_hz_the_defense_cannot_track_the_fastest_sines():
+    """Measured, not the target: at 5 ms ticks, with the tick of command delay, the
+    estimate's bandwidth (printed by hil check) is below the paper's fastest sines (up to
+    31 rad/s). Case A: the spread with defense is lower in 9 seeds of 10 and within 1% in
+    the tenth. large_hetero_24 (estimates limited by slow transmission zeros, their event
+    noise above the release level): the spread is higher with defense in several seeds, up
+    to losing practical consensus in one (max 133 against 19 without), and agents stay in
+    defense mode after the attack; hil check warns for each of them."""
+    a = sweep("paper_case_a", 200.0)
+    worse = [s for s in a["seeds_detail"]
+             if s["spread_mean_defense"] >= s["spread_mean_no_defense"]]
+    assert len(worse) <= 1
+    assert all(s["spread_mean_defense"] <= 1.01 * s["spread_mean_no_defense"] for s in worse)
+    big = sweep("large_hetero_24", 200.0)
+    assert not big["verdict"]["defense_lower_spread_every_seed"]
+    assert any(r["never_returned"] for r in big["agents"])
+    # and hil check warned: the estimate's event noise exceeds the release level there
+    from hil.nodes.protocol import load_for_run
+    from hil.scenario.verdict import findings
+
+    sc = load_for_run(str(scenario_path("large_hetero_24")), 200.0)
+    warned = {f.agent for f in findings(sc) if f.check == "release" and f.level == "warn"}
+    stuck = {r["agent"] for r in big["agents"] if r["never_returned"]}
+    assert stuck <= warned
 
 
 def test_case_a_returns_to_normal_within_about_1_s_at_1_khz():
