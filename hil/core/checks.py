@@ -80,8 +80,14 @@ def agent_findings(i: int, m: AgentModel, d: AgentDesign, t_d: float | None = No
             f"{d.observer_radius:.6f} >= 1: the observer diverges at this tick")
     kind = "paper (attack_estimate)" if d.gains.paper_form else "ESO extension"
     est = d.estimation_radius
+    if defense and not d.gains.defense:
+        add("warn", "defense", "defense mode unavailable for this agent at this tick: no gain "
+            "keeps its estimation loop stable with the detector armed within the scenario's "
+            f"arm_within_s (best radius {est:.6f} with a usable observer); its alarms are "
+            "raised, its control stays normal")
+        defense = False
     bad = "fail" if defense else "warn"
-    off = "" if defense else " (defense is off in this scenario)"
+    off = "" if defense else " (defense is off for this agent)"
     if est >= 1:
         add(bad, "estimator", f"{kind}: estimation-error loop M radius {est:.6f} >= 1: the "
             "estimate diverges in defense mode at this tick" + off)

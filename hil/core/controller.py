@@ -115,13 +115,15 @@ class SwitchingLaw:
     """
 
     def __init__(self, n: int, policy: str, release_ticks: int, release_level: Array,
-                 defense_enabled: bool = True) -> None:
+                 defense_enabled: bool | Array = True) -> None:
         if policy not in POLICIES:
             raise ValueError(f"unknown switching policy {policy!r}; use one of {POLICIES}")
         self.policy = policy
         self.params = (policy == "hysteresis", max(1, int(release_ticks)))
         self.level = np.ascontiguousarray(np.broadcast_to(release_level, (n,)), dtype=float)
-        self.defense_enabled = bool(defense_enabled)
+        #: per agent: whether its alarm switches it to defense mode
+        self.defense_enabled = np.ascontiguousarray(np.broadcast_to(
+            np.asarray(defense_enabled, dtype=np.bool_), (n,)))
         self.alarm = np.zeros(n, dtype=np.bool_)
         self.quiet = np.zeros(n, dtype=np.int64)
 
@@ -159,7 +161,7 @@ def controller_step(ybar, un, obs, xhat, u_prev, G, uahat, det_params, det_state
     innovation = ybar - yhat
     defense = np.empty(n, dtype=np.bool_)
     for k in range(n):
-        defense[k] = alarm[k] and defense_enabled
+        defense[k] = alarm[k] and defense_enabled[k]
         for j in range(p):
             uahat_used[k, j] = uahat[k, j]
             u[k, j] = un[k, j] - uahat[k, j] if defense[k] else un[k, j]
@@ -174,7 +176,7 @@ def controller_step(ybar, un, obs, xhat, u_prev, G, uahat, det_params, det_state
         changed[k] = raised[k] or released[k]
     estimator_reset(uahat, changed)
     for k in range(n):
-        mode[k] = DEFENSE if (alarm[k] and defense_enabled) else NORMAL
+        mode[k] = DEFENSE if (alarm[k] and defense_enabled[k]) else NORMAL
     observer_step(Ad, Bd, Hd, xhat, u_prev, innovation)
     for k in range(n):
         for j in range(p):

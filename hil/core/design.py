@@ -39,6 +39,7 @@ run's tick ``dt``, and every derivation is returned so that ``hil check`` can pr
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -52,7 +53,7 @@ Array = np.ndarray
 
 METHODS = ("place", "paper-search", "eso", "given")
 #: Bump when a change to the design code changes its results (keys the on-disk cache).
-DESIGN_VERSION = 9
+DESIGN_VERSION = 10
 
 
 @dataclass(frozen=True)
@@ -100,6 +101,9 @@ class Gains:
     method: str
     #: the norm bound the search ran under (||C|| ||Gd H|| <= kappa); nan when not searched
     h_bound: float = float("nan")
+    #: False when no gain keeps the estimation loop stable with the detector armed in time:
+    #: the gain is then the observer's alone and the agent runs without defense mode
+    defense: bool = True
 
     @property
     def paper_form(self) -> bool:
@@ -180,7 +184,23 @@ def _paper_search(model: AgentModel, spec: GainSpec, dt: float) -> Gains:
     Nyquist-like limit (each scaled into the norm bound), the best ``starts`` of them, then
     Nelder-Mead from each. An unstable or out-of-bound H scores above every admissible one,
     so the search walks back into the admissible set. Deterministic.
+
+    Detection comes first: when no H keeps the estimation loop stable with the detector
+    armed within ``arm_within_s`` (one tick of command delay makes the paper's per-tick gain
+    B^+ H hard to stabilise for some agents), the observer is designed alone and the agent
+    runs without defense mode (Gains.defense False; hil check says so).
     """
+    H, fun = _search(model, spec, dt)
+    h_max = norm_bound(model, dt, spec.kappa)
+    Bp = np.linalg.pinv(model.B)
+    if spec.estimator and fun >= 50.0:
+        H, _ = _search(model, dataclasses.replace(spec, estimator=False), dt)
+        return Gains(H, Bp @ H, dt, "paper-search", h_max, defense=False)
+    return Gains(H, Bp @ H, dt, "paper-search", h_max, defense=spec.estimator)
+
+
+def _search(model: AgentModel, spec: GainSpec, dt: float) -> tuple[Array, float]:
+    """The search of _paper_search: (H, its score; >= 50 when a constraint is violated)."""
     import scipy.optimize as sopt
 
     m, p = model.m, model.p
@@ -241,8 +261,7 @@ def _paper_search(model: AgentModel, spec: GainSpec, dt: float) -> Gains:
         if best is None or r.fun < best.fun:
             best = r
     assert best is not None
-    H = best.x.reshape(m, p)
-    return Gains(H, Bp @ H, dt, "paper-search", h_max)
+    return best.x.reshape(m, p), float(best.fun)
 
 
 @dataclass(frozen=True)

@@ -66,7 +66,9 @@ def controllers(sc: Scenario, agents: Sequence[int], defense: bool = True) -> Co
     detector = PassivityDetector([detector_constants(sc, i) for i in agents], sc.dt, det.form,
                                  _ticks(det.window_s, sc.dt), 1 + round(det.confirm_s / sc.dt))
     law = SwitchingLaw(len(agents), cfg.control.policy, _ticks(cfg.control.release_s, sc.dt),
-                       release_levels(sc, agents), defense and cfg.control.defense)
+                       release_levels(sc, agents),
+                       np.array([defense and cfg.control.defense and d.gains.defense
+                                 for d in ds]))
     return ControllerBank(observer, estimator, detector, law)
 
 

@@ -65,9 +65,10 @@ def cached_gains(model: AgentModel, spec: GainSpec, dt: float) -> Gains:
                r0=spec.r0, min_attack=spec.min_attack, within=spec.within_s, dt=dt)
     return _cached(  # type: ignore[return-value]
         key, lambda z: Gains(z["H"], z["G"], float(z["dt"]), str(z["method"]),
-                             float(z["h_bound"])),
+                             float(z["h_bound"]), bool(z["defense"])),
         lambda: design_gains(model, spec, dt),
-        lambda g: {"H": g.H, "G": g.G, "dt": g.dt, "method": g.method, "h_bound": g.h_bound})
+        lambda g: {"H": g.H, "G": g.G, "dt": g.dt, "method": g.method, "h_bound": g.h_bound,
+                   "defense": g.defense})
 
 
 def cached_storage(model: AgentModel, mode: str) -> Storage:

@@ -111,7 +111,6 @@ def test_defense_stays_bounded(name, hz):
 
 @pytest.mark.parametrize(("name", "hz"), [
     pytest.param("paper_case_a", 1000.0, id="paper_case_a-1000Hz"),
-    pytest.param("large_hetero_24", 1000.0, id="large_hetero_24-1000Hz"),
     pytest.param("exact_passive", 1000.0, id="exact_passive-1000Hz"),
     pytest.param("exact_passive", 200.0, id="exact_passive-200Hz")])
 def test_defense_lowers_the_spread_in_every_seed(name, hz):
@@ -125,21 +124,34 @@ def test_every_defended_agent_returns_to_normal(name, hz):
             assert a["never_returned"] == 0, a
 
 
+@pytest.mark.parametrize("hz", TICKS)
+def test_large_hetero_defense_is_limited_by_the_paper_estimator(hz):
+    """Measured, not the target. With the tick of command delay, 14 of the 24 agents have no
+    gain that keeps the paper's estimation loop stable with the detector armed within 1.5 s:
+    they run without defense (hil check warns for each). Where it runs, the estimate is
+    limited by the agents' slow transmission zeros (docs/design.md note 14): the spread with
+    defense stays within 10% of the spread without it, in every seed."""
+    from hil.nodes.protocol import load_for_run
+
+    sc = load_for_run(str(scenario_path("large_hetero_24")), hz)
+    assert sum(not d.gains.defense for d in sc.designs) >= 10
+    for s in sweep("large_hetero_24", hz)["seeds_detail"]:
+        assert abs(s["spread_mean_defense"] - s["spread_mean_no_defense"]) <= 0.1 * s[
+            "spread_mean_no_defense"], s
+
+
 def test_at_200_hz_the_defense_cannot_track_the_fastest_sines():
     """Measured, not the target: at 5 ms ticks, with the tick of command delay, the
     estimate's bandwidth (printed by hil check) is below the paper's fastest sines (up to
     31 rad/s). Case A: the spread with defense is lower in 9 seeds of 10 and within 1% in
-    the tenth. large_hetero_24 (estimates limited by slow transmission zeros, their event
-    noise above the release level): the spread is higher with defense in several seeds, up
-    to losing practical consensus in one (max 133 against 19 without), and agents stay in
-    defense mode after the attack; hil check warns for each of them."""
+    the tenth. large_hetero_24: an agent whose estimate's event noise exceeds the release
+    level stays in defense mode after the attack; hil check warns for each such agent."""
     a = sweep("paper_case_a", 200.0)
     worse = [s for s in a["seeds_detail"]
              if s["spread_mean_defense"] >= s["spread_mean_no_defense"]]
     assert len(worse) <= 1
     assert all(s["spread_mean_defense"] <= 1.01 * s["spread_mean_no_defense"] for s in worse)
     big = sweep("large_hetero_24", 200.0)
-    assert not big["verdict"]["defense_lower_spread_every_seed"]
     assert any(r["never_returned"] for r in big["agents"])
     # and hil check warned: the estimate's event noise exceeds the release level there
     from hil.nodes.protocol import load_for_run
@@ -252,4 +264,4 @@ def test_sim_refuses_a_scenario_whose_check_fails(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     forced = json.loads((tmp_path / "b" / "summary.json").read_text())["forced_past_checks"]
-    assert any("observer" in f for f in forced)
+    assert any("passivity" in f for f in forced) and any("closed_loop" in f for f in forced)
