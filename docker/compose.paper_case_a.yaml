@@ -182,7 +182,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "1", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "1", "--realtime", "--keys", "/run/secrets"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -192,6 +192,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
   gateway-2:
     image: "hil:latest"
     init: true
@@ -204,7 +206,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "2", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "2", "--realtime", "--keys", "/run/secrets"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -214,6 +216,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
   gateway-3:
     image: "hil:latest"
     init: true
@@ -226,7 +230,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "3", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "3", "--realtime", "--keys", "/run/secrets"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -236,6 +240,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
   gateway-4:
     image: "hil:latest"
     init: true
@@ -248,7 +254,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "4", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "4", "--realtime", "--keys", "/run/secrets"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -258,6 +264,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
   gateway-5:
     image: "hil:latest"
     init: true
@@ -270,7 +278,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "5", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "5", "--realtime", "--keys", "/run/secrets"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -280,6 +288,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
   controller-1:
     image: "hil:latest"
     init: true
@@ -412,7 +422,7 @@ services:
       OPENBLAS_NUM_THREADS: "1"
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
-    command: ["python", "-m", "hil.cli.node", "attacker", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "hil.cli.node", "attacker", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--realtime"]
     volumes:
       - type: "bind"
         source: "../scenarios/paper_case_a.toml"
@@ -421,6 +431,8 @@ services:
     depends_on:
       router:
         condition: "service_healthy"
+    ulimits:
+      rtprio: 30
 secrets:
   agent-1.key:
     file: "../keys/agent-1.key"

@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 import tempfile
 import time
+from collections import deque
 from collections.abc import Callable
 
 import numpy as np
@@ -111,16 +112,37 @@ def _cases(msgs: list[Message], directory: str) -> dict[str, Callable[[int], flo
             for name, f in (("ours", ours), ("ours_raw", ours_raw), ("raw", raw))}
 
 
-class _StubSession:
-    """Stands in for the Zenoh session: keeps the handlers the node declares, so the
-    benchmark can call them with samples as Zenoh's receive thread would."""
+class _StubSubscriber:
+    """Stands in for a subscriber declared with a FIFO channel handler: ``push`` is what
+    Zenoh's receive thread does, ``try_recv`` what the recorder's writer thread calls."""
 
     def __init__(self) -> None:
-        self.handlers: dict[str, Callable[[object], None]] = {}
+        self._fifo: deque[object] = deque()
+        self.push = self._fifo.append
 
-    def declare_subscriber(self, key: str, handler: Callable[[object], None]) -> object:
-        self.handlers[key] = handler
-        return self
+    def try_recv(self) -> object | None:
+        try:
+            return self._fifo.popleft()
+        except IndexError:
+            return None
+
+    def undeclare(self) -> None:
+        pass
+
+
+class _StubSession:
+    """Stands in for the Zenoh session: keeps the subscribers the node declares, so the
+    benchmark can feed them samples as Zenoh's receive thread would."""
+
+    def __init__(self) -> None:
+        self.subscribers: dict[str, _StubSubscriber] = {}
+
+    def zid(self) -> str:
+        return "bench"
+
+    def declare_subscriber(self, key: str, handler: object) -> _StubSubscriber:
+        self.subscribers[key] = sub = _StubSubscriber()
+        return sub
 
     def declare_publisher(self, key: str) -> object:
         return self
@@ -130,14 +152,16 @@ class _StubSession:
 
 
 class _Sample:
-    """What the recorder's callback reads of a zenoh.Sample: ``key_expr`` and
-    ``payload.to_bytes()`` (the sample is its own payload object)."""
+    """What the recorder reads of a zenoh.Sample: ``key_expr``, ``timestamp`` (none here:
+    the recorder then stamps with its own clock) and ``payload.to_bytes()`` (the sample is
+    its own payload object)."""
 
-    __slots__ = ("_bytes", "key_expr", "payload")
+    __slots__ = ("_bytes", "key_expr", "payload", "timestamp")
 
     def __init__(self, key: str, payload: bytes) -> None:
         self.key_expr = key
         self.payload = self
+        self.timestamp = None
         self._bytes = payload
 
     def to_bytes(self) -> bytes:
@@ -148,8 +172,8 @@ def _recorder_rate(msgs: list[Message], directory: str) -> tuple[float, int]:
     """Messages/s through the recorder node's own path, and how many it failed to write.
 
     The node (hil.nodes.recorder.RecorderNode) declares its subscription on a stub session;
-    its callback is then fed every message back to back from this thread while the node's
-    writer thread drains its queue, and the clock stops when ``finish`` returns (queue
+    its FIFO is then fed every message back to back from this thread while the node's
+    writer thread drains it, and the clock stops when ``finish`` returns (queue
     drained, file closed): the same work as in a run, without the network.
     """
     from hil.bench.sim import scenario_dir
@@ -166,9 +190,10 @@ def _recorder_rate(msgs: list[Message], directory: str) -> tuple[float, int]:
     with no_gc():
         t0 = time.perf_counter()
         node.declare()
-        (handler,) = node.session.handlers.values()  # type: ignore[attr-defined]
+        (sub,) = node.session.subscribers.values()  # type: ignore[attr-defined]
+        push = sub.push
         for sample in samples:
-            handler(sample)
+            push(sample)
         node.finish()
         dt = time.perf_counter() - t0
     written = int(node.health().get("written", 0))  # type: ignore[call-overload]
@@ -182,9 +207,9 @@ def _recorder_rows(msgs: list[Message], directory: str, rounds: int,
     results = sorted((_recorder_rate(msgs, directory) for _ in range(rounds)),
                      key=lambda r: r[0])
     rate, lost = results[len(results) // 2]
-    return [Row(SUITE, "recorder node (callback + writer thread)", "msg/s", rate, raw_rate,
+    return [Row(SUITE, "recorder node (FIFO + writer thread)", "msg/s", rate, raw_rate,
                 "raw mcap Writer.add_message", "higher", RATE_TARGET,
-                f"median of {rounds}; callback fed back to back while its writer thread drains; "
+                f"median of {rounds}; FIFO fed back to back while its writer thread drains; "
                 f"{lost} not written")]
 
 

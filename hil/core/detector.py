@@ -173,6 +173,13 @@ class PassivityDetector:
                       np.zeros((W, n)), np.zeros((W, n)), np.zeros(n, dtype=np.int64),
                       np.zeros(1, dtype=np.int64))
 
+    def rearm(self, mask: Array) -> None:
+        """Start the arming of the agents in ``mask`` over: their bound holds again only
+        once an error as large as the initial one would have decayed (a timing fault of
+        the networked loop, hil.nodes.controller)."""
+        self.state[0][np.asarray(mask, dtype=np.bool_)] = 0
+        self.state[1][np.asarray(mask, dtype=np.bool_)] = 0
+
     @property
     def ticks(self) -> Array:
         """Ticks each detector has run (since its controller's first measurement)."""

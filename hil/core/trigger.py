@@ -52,6 +52,12 @@ class EventTrigger:
         self.ybar = np.zeros((len(self.omega), p))
         self.primed = np.zeros(len(self.omega), dtype=np.bool_)
 
+    def force(self, mask: Array) -> None:
+        """Make the next sample of the agents in ``mask`` fire regardless of (event_cond),
+        as a first sample does. An extra event only refreshes ybar: it never weakens the
+        condition's guarantee."""
+        self.primed[np.asarray(mask, dtype=np.bool_)] = False
+
     def params(self) -> tuple:
         return (self.lhs_gain, self.omega, self.dc1, self.decay, self.inflow)
 

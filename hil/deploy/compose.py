@@ -78,9 +78,8 @@ def relative_source(path: str | os.PathLike[str], compose_file: str | os.PathLik
     return rel if rel.startswith("..") else f"./{rel}"
 
 
-#: Node kinds that pace their ticks (hil.nodes.pacing.realtime) and the highest priority
-#: they ask for (plants 30, controllers 20).
-PACED = ("plant", "controller")
+#: The highest SCHED_FIFO priority a node asks for with --realtime (plants 30; every kind
+#: asks: the paced plants and controllers, and the Zenoh threads of the others).
 RTPRIO = 30
 
 
@@ -126,10 +125,9 @@ def node_service(opts: ComposeOptions, spec: NodeSpec) -> dict:
     argv = ["python", *cmd.argv(spec)[1:]]  # the image's python, not this interpreter
     secrets = [key_path("", spec.agent).name] if keyed and spec.agent else None
     svc = _service(opts, spec.name, argv, secrets=secrets)
-    if spec.kind in PACED:
-        # SCHED_FIFO for the image's non-root user: RLIMIT_RTPRIO allows it without
-        # CAP_SYS_NICE (sched(7)); refused anyway, the node says so and paces normally.
-        svc["ulimits"] = {"rtprio": RTPRIO}
+    # SCHED_FIFO for the image's non-root user: RLIMIT_RTPRIO allows it without
+    # CAP_SYS_NICE (sched(7)); refused anyway, the node says so and runs normally.
+    svc["ulimits"] = {"rtprio": RTPRIO}
     return svc
 
 

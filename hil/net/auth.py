@@ -68,9 +68,9 @@ class Signer:
         return ctx.finalize()
 
     def sign(self, seq: int, t_send_ns: int, t_sim: float,
-             ybar: np.ndarray | Sequence[float]) -> bytes:
-        """The complete MEAS payload: encoded body followed by its tag."""
-        body = encode(Kind.MEAS, self.agent, seq, t_send_ns, t_sim, ybar)
+             ybar: np.ndarray | Sequence[float], flags: int = 0) -> bytes:
+        """The complete MEAS payload: encoded body (``flags`` included) followed by its tag."""
+        body = encode(Kind.MEAS, self.agent, seq, t_send_ns, t_sim, ybar, flags)
         return body + self.tag(body)
 
 

@@ -8,7 +8,10 @@ decode and produce messages:
     2      1    version 1
     3      1    kind    see Kind
     4      2    agent   1-based agent id (0: none)
-    6      2    flags   bit 0: UNSIGNED (a measurement without a real tag, simulator only)
+    6      2    flags   bit 0: UNSIGNED (a measurement without a real tag, simulator only);
+                        bit 1: SLIP (Y: the plant applied an older command than the previous
+                        tick's over the tick this sample ends; MEAS: some y since the last
+                        event did; hil.nodes.plant)
     8      8    seq     u64, the sender's sequence number on this key
     16     8    t_send  i64, sender's clock at send, ns (wall clock; virtual in hil sim)
     24     8    t_sim   f64, scenario time of the sample, s since the run's t0
@@ -38,6 +41,7 @@ HEADER_SIZE = HEADER.size
 TAG_SIZE = 32
 MAX_VALUES = 4096
 FLAG_UNSIGNED = 1
+FLAG_SLIP = 2
 
 
 class Kind(IntEnum):

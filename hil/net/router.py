@@ -114,6 +114,10 @@ def router_security(secrets: str | None, tls: str | None) -> Security | None:
     return Security(**fields)  # type: ignore[arg-type]
 
 
+#: The router's threads with --realtime: above the recorder (5), below the loop's nodes.
+ROUTER_RT_PRIORITY = 10
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hil.net.router", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -127,6 +131,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="authenticate clients (users.txt) and enforce acl.json from DIR")
     parser.add_argument("--tls", metavar="DIR", default=None,
                         help="certificate and key (router.pem, router.key) for tls/ endpoints")
+    parser.add_argument("--realtime", action="store_true",
+                        help="run the router's Zenoh threads under SCHED_FIFO 10: discovery, "
+                             "liveliness and every hil attack query cross it, and a normal "
+                             "process waits behind a loaded run's real-time threads")
     args = parser.parse_args(argv)
     stop = threading.Event()
     _install_stop_handlers(stop)
@@ -136,6 +144,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, zenoh.ZError) as e:
         print(f"error: cannot start router: {e}", file=sys.stderr)
         return 2
+    if args.realtime:
+        from hil.nodes.pacing import realtime_threads
+
+        why = realtime_threads(ROUTER_RT_PRIORITY)
+        how = f"under SCHED_FIFO {ROUTER_RT_PRIORITY}" if why is None else why
+        print(f"router: Zenoh threads {how}", flush=True)
     print(f"router {router.zid} listening on {' '.join(router.listen)}", flush=True)
     serve(router, stop)
     return 0

@@ -17,8 +17,22 @@ Choices, measured with eclipse-zenoh 1.10.2 on the 2-core development machine:
   put have no effect. A peer with the default config (QoS on) still connects to a
   lowlatency peer or router: the transport falls back to the universal one, so plain
   Zenoh clients can watch a run;
-- timestamps are off unless asked for: in peer mode samples carry no timestamp unless
-  ``timestamping/enabled`` is set (hil messages carry their own send time anyway);
+- ``transport/shared_memory/enabled: false``: an idle connected session cost 0.16-0.2% of a
+  core with it, 0.02-0.03% without (hil sends small messages over TCP only);
+- not the default for the nodes: the lowlatency transport (``--lowlatency``). With every
+  node and the router on it, 2 of 2 case-A runs left nodes that never became live (hung at
+  start-up; the universal transport: 2 of 2 started);
+- not changed: the process's Zenoh runtime. Handing the receive/transmit pools over to one
+  ``app`` worker (``ZENOH_RUNTIME``) saves a thread wake a message, but a declaration made
+  while a callback waits for the GIL then deadlocks (seen: nodes stuck in
+  ``declare_subscriber`` at start-up), so the default pools stay;
+- timestamps are off unless asked for (explicitly, also for a router, whose Zenoh default
+  is on): a session with ``timestamping/enabled`` stamps what it sends with its own clock,
+  and stamps what it receives unstamped on arrival, in Zenoh's receive path, before any
+  Python runs. The recorder asks for them: it can then drain its queue in batches and
+  still log each message's true receive time, while every other process leaves them off
+  so that what the recorder receives is unstamped (hil messages carry their own send time
+  anyway);
 - ``lease_s`` (``transport/link/tx/lease``, Zenoh's default 10 s, keep-alives 4 per lease):
   the lease a process announces to the other end of each link. A process that sends nothing
   for that long (frozen: SIGSTOP, a hung host) is dropped by its peers and its liveliness
@@ -97,9 +111,9 @@ def make_config(mode: str = "peer", listen: Sequence[str] = (), connect: Sequenc
         "scouting/delay": 0,
         "transport/unicast/lowlatency": lowlatency,
         "transport/unicast/qos/enabled": not lowlatency,
+        "transport/shared_memory/enabled": False,
     }
-    if timestamps:
-        settings["timestamping/enabled"] = True
+    settings["timestamping/enabled"] = bool(timestamps)
     if lease_s is not None:
         settings["transport/link/tx/lease"] = max(1, round(lease_s * 1000))
     if security is not None:

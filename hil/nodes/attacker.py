@@ -84,6 +84,7 @@ class DelayLine:
 
 class AttackerNode(Node):
     kind = "attacker"
+    zenoh_rt_priority = 15
 
     def __init__(self, args: NodeArgs, sc: Scenario) -> None:
         super().__init__(args, sc)
@@ -113,6 +114,8 @@ class AttackerNode(Node):
         # command; remote_only so that the attacker never captures its own forgeries
         self.pub_meas = [self.publisher(self.key("meas", i), remote_only=True)
                          for i in range(1, n + 1)]
+        # declared here, not when the first forge job asks: a declaration made while a
+        # callback (the command's) waits for the GIL deadlocked the attacker (seen)
         capture = self.forger.capture
         self.subscribe(kx.agents_pattern(self.run_id, "meas"),
                        lambda s: capture(s.payload.to_bytes()))

@@ -49,7 +49,7 @@ from hil.net import keyexpr as kx
 from hil.net.acl import CredentialsError, client_security
 from hil.net.keys import KeyFileError, KeyFilePermissionWarning, load_key
 from hil.net.session import Security, make_config
-from hil.nodes.pacing import Pacer, realtime, set_timer_slack
+from hil.nodes.pacing import Pacer, realtime, realtime_threads, set_timer_slack
 from hil.nodes.protocol import StartInfo, node_name, scenario_digest
 from hil.nodes.stats import NodeStats
 from hil.scenario.load import Scenario
@@ -128,6 +128,13 @@ class Node:
     rt_priority: ClassVar[int] = 10
     #: An event-driven node keeps serving this long after the run's end (trailing messages).
     linger_s: ClassVar[float] = 0.2
+    #: The session stamps what it receives (hil.net.session): the recorder's receive times.
+    stamps_receive: ClassVar[bool] = False
+    #: With ``--realtime``, the SCHED_FIFO priority of the node's Zenoh threads, where its
+    #: receive callbacks run (hil.nodes.pacing.realtime_threads): the gateway (the sensor
+    #: path, 25) and the attacker (the actuator hop, 15) work in callbacks; the recorder's
+    #: receive stamps (5) must not wait behind the loop. None: they stay normal.
+    zenoh_rt_priority: ClassVar[int | None] = None
 
     def __init__(self, args: NodeArgs, sc: Scenario) -> None:
         self.args = args
@@ -351,7 +358,7 @@ class Node:
         cfg = make_config(a.mode, connect=a.connect,
                           listen=(a.listen or default_listen(a.connect)) if peer else (),
                           lowlatency=a.lowlatency, lease_s=self.sc.cfg.network.lease_s,
-                          security=security)
+                          security=security, timestamps=self.stamps_receive)
         try:
             return zenoh.open(cfg)
         except zenoh.ZError as exc:
@@ -381,6 +388,11 @@ class Node:
                 return 0
             quiet_gc()
             self._cpu0 = time.process_time()
+            if self.args.realtime and self.zenoh_rt_priority is not None:
+                why = realtime_threads(self.zenoh_rt_priority)
+                self.rt_active = why is None
+                how = f"under SCHED_FIFO {self.zenoh_rt_priority}" if why is None else why
+                print(f"{self.name}: Zenoh threads {how}", flush=True)
             self.started(start)
             beat = threading.Thread(target=self._health_loop, args=(health_pub,),
                                     name="health", daemon=True)

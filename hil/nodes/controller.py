@@ -37,7 +37,7 @@ import numpy as np
 
 from hil.core.controller import ControlStep, consensus_input
 from hil.net.auth import Verifier
-from hil.net.codec import STATUS_FIELDS, CodecError, Kind, decode, encode
+from hil.net.codec import FLAG_SLIP, STATUS_FIELDS, CodecError, Kind, decode, encode
 from hil.nodes.base import Node, NodeArgs
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
@@ -81,11 +81,17 @@ class ControllerNode(Node):
         self.yhat_all = np.zeros((sc.n, sc.p))
         self.yhat_seq = [-1] * sc.n
         self.ybar: Array | None = None
+        self.ybar_tick: int | None = None  # the plant tick of the sample ybar holds
+        #: verified measurements not yet used: (plant tick, values, slip flag), in order
+        self.meas_ahead: deque[tuple[int, Array, bool]] = deque()
+        self.tick_hz = sc.cfg.tick_hz
+        self.late_meas = 0
         self.meas_in: deque[tuple[bytes, int]] = deque()
         self.yhat_in: deque[tuple[int, bytes, int]] = deque()
         self.status_every = sc.cfg.record.status_every
         self.seq = 0
         self.waiting_ticks = 0
+        self.rearms = 0
         self.alarms = 0
         self.last: ControlStep | None = None
 
@@ -107,7 +113,16 @@ class ControllerNode(Node):
         step = bank.step(np.zeros((1, self.sc.p)), un)
         encode(Kind.STATUS, self.agent, 0, 0, 0.0, status_vector(step, self.verifier.counts))
 
-    def _take_meas(self) -> None:
+    def _take_meas(self, k: int) -> None:
+        """Verify what arrived; use, in order, the measurements of plant ticks up to k.
+
+        A measurement is for the plant tick whose sample fired it (its t_sim): one of a
+        later tick (this controller woke late) waits for that tick, as in the simulator.
+        One of an earlier tick arrived after the tick that should have used it, which then
+        ran on the previous ybar: a model error of the observer (``late_meas``), after
+        which, as after a command slip (FLAG_SLIP, see hil.nodes.plant), the detector's
+        bound does not hold and it arms again (``rearms``).
+        """
         while self.meas_in:
             payload, rx = self.meas_in.popleft()
             self.stats.msgs_in += 1
@@ -115,7 +130,18 @@ class ControllerNode(Node):
             if msg is None:
                 continue  # counted by the verifier (a wrong size too); never reaches the observer
             self.stats.received("meas", msg.t_send_ns, rx)
-            self.ybar = msg.values.copy()
+            self.meas_ahead.append((round(msg.t_sim * self.tick_hz), msg.values.copy(),
+                                    bool(msg.flags & FLAG_SLIP)))
+        ahead, fault = self.meas_ahead, False
+        while ahead and ahead[0][0] <= k:
+            k_y, self.ybar, slip = ahead.popleft()
+            late = k_y < k and self.ybar_tick is not None
+            self.late_meas += int(late)
+            fault = fault or slip or late
+            self.ybar_tick = k_y
+        if fault:
+            self.bank.detector.rearm(np.ones(1, dtype=np.bool_))
+            self.rearms += 1
 
     def _take_yhat(self) -> None:
         while self.yhat_in:
@@ -135,7 +161,7 @@ class ControllerNode(Node):
                 self.yhat_all[j] = msg.values
 
     def tick(self, k: int, t: float) -> None:
-        self._take_meas()
+        self._take_meas(k)
         self._take_yhat()
         if self.ybar is None:
             self.waiting_ticks += 1
@@ -159,7 +185,7 @@ class ControllerNode(Node):
         """Verify (and count) what arrived after the last tick, so that the final health
         accounts for every measurement the gateway sent (none reaches the observer)."""
         time.sleep(DRAIN_S)
-        self._take_meas()
+        self._take_meas(-1)
         self._take_yhat()
 
     def health(self) -> dict[str, object]:
@@ -169,7 +195,8 @@ class ControllerNode(Node):
         rejected.update({r: c for r, c in counts.items() if r != "ok" and c})
         doc: dict[str, object] = {"accepted": counts["ok"], "rejected": rejected,
                                   "steps": self.seq, "waiting_ticks": self.waiting_ticks,
-                                  "alarms": self.alarms}
+                                  "alarms": self.alarms, "rearms": self.rearms,
+                                  "late_meas": self.late_meas}
         if last is not None:
             doc.update(mode=int(last.mode[0]), alarm=bool(last.alarm[0]),
                        armed=bool(last.terms.armed[0]))

@@ -17,7 +17,9 @@ A controller restarted mid-run has no ybar until the next event, and in steady s
 trigger may stay silent for seconds: the gateway watches its controller's liveliness token
 and, when it appears (again), fires on the next y regardless of the condition (as the
 trigger does on its very first sample). An extra event only refreshes ybar; it never
-weakens (event_cond).
+weakens (event_cond). A y flagged FLAG_SLIP (its plant applied an older command than the
+observer assumes, hil.nodes.plant) fires too, and its measurement carries the flag: the
+controller must re-arm its detector at the tick the model error reaches it.
 
 The work is a few microseconds, so it runs in the Zenoh callback: a thread hand-over would
 add latency to the sensor path for nothing. A y older than the last one seen (duplicate,
@@ -36,14 +38,18 @@ from zenoh.handlers import Callback
 
 from hil.net import keyexpr as kx
 from hil.net.auth import Signer
-from hil.net.codec import CodecError, Kind, decode
+from hil.net.codec import FLAG_SLIP, CodecError, Kind, decode
 from hil.nodes.base import Node, NodeArgs
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
 
+#: The mask of this gateway's one trigger.
+FIRE = np.ones(1, dtype=np.bool_)
+
 
 class GatewayNode(Node):
     kind = "gateway"
+    zenoh_rt_priority = 25
 
     def __init__(self, args: NodeArgs, sc: Scenario) -> None:
         super().__init__(args, sc)
@@ -67,7 +73,7 @@ class GatewayNode(Node):
         """The controller's token appeared: make the next y an event (a fresh ybar)."""
         if sample.kind == zenoh.SampleKind.PUT:
             with self.lock:
-                self.trigger.primed[0] = False  # unprimed: the next sample fires
+                self.trigger.force(FIRE)
                 self.resyncs += 1
 
     def warm_up(self) -> None:
@@ -95,9 +101,12 @@ class GatewayNode(Node):
             self.y_seq = msg.seq
             if self.seq is None:
                 self.seq = msg.seq
+            if msg.flags & FLAG_SLIP:
+                self.trigger.force(FIRE)  # the controller must know at this very tick
             if not self.trigger.step(msg.values[None, :])[0]:
                 return
-            payload = self.signer.sign(self.seq, time.time_ns(), msg.t_sim, self.trigger.ybar[0])
+            payload = self.signer.sign(self.seq, time.time_ns(), msg.t_sim, self.trigger.ybar[0],
+                                       msg.flags & FLAG_SLIP)
             self.seq += 1
             self.events += 1
             self.pub_meas.put(payload)  # under the lock: sent in sequence order

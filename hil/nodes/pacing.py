@@ -60,6 +60,40 @@ def realtime(priority: int) -> str | None:
     return None
 
 
+#: Zenoh's runtime threads, by the names they give themselves (``rx-0``, ``tx-0``, ...).
+ZENOH_THREADS = ("rx-", "tx-", "net-", "acc-", "app-")
+
+
+def realtime_threads(priority: int) -> str | None:
+    """Put Zenoh's threads of this process under SCHED_FIFO at ``priority``; None, or why
+    not. For the recorder (priority 5, below every node of the loop): its receive stamps
+    are taken in Zenoh's receive threads (hil.nodes.recorder), and a normal thread waits
+    behind the loop's real-time threads on a loaded machine, which made every recorded
+    latency a backlog (three-host run at 250 Hz: p50 25-90 ms against the receivers' 1-3
+    ms). Its Python threads (the writer) stay normal, so that the recorder's bulk work never
+    delays a normal-priority node such as the attacker hop. Not for the loop's nodes: with
+    all their threads real-time, ticks kept time worse (case A at 100 Hz: 1.9% of
+    deadlines missed against 1.0%)."""
+    if not hasattr(os, "sched_setscheduler"):
+        return "SCHED_FIFO is not available on this platform"
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError as exc:
+        return f"cannot list the process's threads ({exc.strerror})"
+    for tid in tids:
+        try:
+            with open(f"/proc/self/task/{tid}/comm") as f:
+                if not f.read().startswith(ZENOH_THREADS):
+                    continue
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except (ProcessLookupError, FileNotFoundError):
+            continue  # the thread ended meanwhile
+        except (OSError, ValueError) as exc:
+            return (f"SCHED_FIFO refused ({exc.strerror or exc}); needs CAP_SYS_NICE or an "
+                    f"RLIMIT_RTPRIO of at least {priority} (ulimit -r)")
+    return None
+
+
 class Pacer:
     """Waits for the deadlines of one node's ticks; returns how late each wake-up was."""
 

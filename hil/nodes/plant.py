@@ -1,12 +1,19 @@
 """Plant i: the agent's true dynamics, stepped at the tick against the wall clock.
 
-Tick k (due at t0 + k dt, measured for lateness): take the newest actuator value u^c that
+Tick k (due at t0 + k dt, measured for lateness): take the actuator values u^c that
 arrived (older or malformed ones are dropped and counted), apply the watchdog, publish
 y_k = C x_k on ``agent/i/y`` and, every ``record.truth_every`` ticks, x_k on ``truth/i/x``,
-then step x_{k+1} = Ad x_k + Bd u^c (PlantBank: exact zero-order hold over one tick). The
-u^c applied over [k, k+1) is the last one received before tick k; in the simulator it is
-the one computed from y_k itself, so the networked loop has one more tick of delay plus the
-hop latencies (the controller runs half a tick after the plant, see controller.py).
+then step x_{k+1} = Ad x_k + Bd u^c (PlantBank: exact zero-order hold over one tick).
+
+The u^c applied over [k, k+1) is the one computed at controller tick k - 1, as in the
+simulator and in the observer's model (hil.core.loop: one tick of command delay): a command
+is chosen by its sequence number (the controller's tick index), not by when it arrived, so
+a plant that wakes late does not apply a command computed after its tick (it waits in
+``pending``). When k - 1's command has not arrived, the newest older one applies: that is
+a slip, a model error of the observer; the next y carries FLAG_SLIP, the gateway sends it
+at once, and the controller's detector arms again (hil.nodes.controller). The controller
+runs half a tick after the plant (controller.py), so a slip means a hop took more than half
+a period.
 
 Watchdog: when no u^c has arrived for ``network.watchdog_s``, the fail-safe
 ``network.failsafe`` applies ("zero": u^c = 0 until the next actuator message; "hold":
@@ -37,7 +44,7 @@ import numpy as np
 
 from hil.core.plant import propagate
 from hil.net import keyexpr as kx
-from hil.net.codec import CodecError, Kind, decode, encode
+from hil.net.codec import FLAG_SLIP, CodecError, Kind, decode, encode
 from hil.nodes.base import Node, NodeArgs
 from hil.nodes.protocol import StartInfo
 from hil.runtime import runfile
@@ -45,6 +52,9 @@ from hil.scenario import assemble
 from hil.scenario.load import Scenario
 
 Array = np.ndarray
+#: Commands held for a later tick, at most this many seconds' worth: a plant that lags its
+#: controller by a tick or two holds one or two; one that lags by a second is broken anyway.
+PENDING_S = 1.0
 
 
 class PlantNode(Node):
@@ -59,7 +69,13 @@ class PlantNode(Node):
         self.m = sc.models[self.i0].m
         self.uc = np.zeros((1, sc.p))
         self.uc_seq = -1
+        #: seq of the command applied over the current tick (None before the first one)
+        self.applied_seq: int | None = None
+        self.slips = 0
         self.inbox: deque[tuple[bytes, int]] = deque()
+        #: commands that arrived before the tick they are for: seq -> values
+        self.pending: dict[int, Array] = {}
+        self.max_pending = max(8, round(PENDING_S * sc.cfg.tick_hz))
         net = sc.cfg.network
         self.watchdog_ns = round(net.watchdog_s * 1e9)
         self.failsafe = net.failsafe
@@ -113,8 +129,9 @@ class PlantNode(Node):
         print(f"{self.name}: carried its state on from tick {kc} over {gap:.3f} s "
               f"(fail-safe {self.failsafe})", flush=True)
 
-    def _take_uc(self) -> None:
-        """Drain the actuator inbox, keeping the newest well-formed value."""
+    def _take_uc(self, due: int) -> None:
+        """Drain the actuator inbox into ``pending`` and apply the newest command whose seq
+        is at most ``due`` (see the module docstring)."""
         while self.inbox:
             payload, rx = self.inbox.popleft()
             self.stats.msgs_in += 1
@@ -127,13 +144,21 @@ class PlantNode(Node):
                 self.stats.reject("malformed")
                 continue
             self.stats.received("uc", msg.t_send_ns, rx)
-            if msg.seq <= self.uc_seq:
-                self.stats.reject("stale")  # overtaken by a newer value (jitter)
+            if msg.seq <= self.uc_seq or msg.seq in self.pending:
+                self.stats.reject("stale")  # overtaken by a newer value (jitter), or again
                 continue
-            self.uc_seq = msg.seq
-            self.uc[0] = msg.values
             self.last_uc_ns = rx
             self.in_failsafe = False
+            if len(self.pending) >= self.max_pending:  # a hop sending far ahead: keep the nearest
+                del self.pending[max(self.pending)]
+                self.stats.reject("ahead")
+            self.pending[msg.seq] = msg.values
+        ready = [q for q in self.pending if q <= due]
+        if ready:
+            self.uc_seq = max(ready)
+            self.uc[0] = self.pending[self.uc_seq]
+            for q in ready:
+                del self.pending[q]
 
     def _watchdog(self, now_ns: int) -> None:
         if not self.in_failsafe and now_ns - self.last_uc_ns > self.watchdog_ns:
@@ -148,11 +173,17 @@ class PlantNode(Node):
         if k % self.ckpt_every == 0:
             self._ckpt = {"k": k, "x": self.bank.x[0, : self.m].tolist(),
                           "uc": self.uc[0].tolist()}
-        self._take_uc()
+        self._take_uc(k - 1)
         now = time.time_ns()
         self._watchdog(now)
         bank = self.bank
-        self.pub_y.put(encode(Kind.Y, self.agent, k, now, t, bank.output()[0]))
+        # the command applied over the tick that ends now was not k - 2's, which the
+        # controller's observer assumed (it was computed earlier: k - 2's arrived late)
+        slip = self.applied_seq is not None and self.applied_seq != k - 2
+        self.slips += int(slip)
+        self.pub_y.put(encode(Kind.Y, self.agent, k, now, t, bank.output()[0],
+                              FLAG_SLIP if slip else 0))
+        self.applied_seq = self.uc_seq if self.uc_seq >= 0 else None
         if k % self.truth_every == 0:
             self.pub_x.put(encode(Kind.TRUTH_X, self.agent, k // self.truth_every, now, t,
                                   bank.x[0, : self.m]))
@@ -176,5 +207,6 @@ class PlantNode(Node):
 
     def health(self) -> dict[str, object]:
         self._write_checkpoint()  # the health thread, once a second: off the tick path
-        return {"failsafe": self.failsafe, "failsafe_entries": self.failsafe_entries,
-                "in_failsafe": self.in_failsafe, "resumed_gap_s": self.resumed_gap_s}
+        return {"slips": self.slips, "failsafe": self.failsafe,
+                "failsafe_entries": self.failsafe_entries, "in_failsafe": self.in_failsafe,
+                "resumed_gap_s": self.resumed_gap_s}

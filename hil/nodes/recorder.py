@@ -1,9 +1,12 @@
 """The recorder: every message of the run, byte for byte, into one MCAP file.
 
-Subscribes to ``hil/<run>/**``. The Zenoh callback only appends (key, payload, receive
-time) to a deque; a writer thread drains it in batches every few milliseconds (no wake-up
-per message) and writes with RecordingWriter: topic = the key after ``hil/<run>/``,
-``log_time`` = receive wall time (ns), ``publish_time`` = the message's ``t_send``,
+Subscribes to ``hil/<run>/**`` into a Zenoh FIFO channel: no Python runs per message on
+arrival. The session stamps every sample on arrival, in Zenoh's receive path
+(hil.net.session: the recorder alone has timestamping on, so what it receives is
+unstamped), and a writer thread drains the channel in batches every few milliseconds and
+writes with RecordingWriter: topic = the key after ``hil/<run>/``, ``log_time`` = that
+receive stamp (ns; a sample stamped elsewhere, which a plain client with timestamps on
+could send, is logged at its drain time), ``publish_time`` = the message's ``t_send``,
 ``sequence`` = its ``seq`` (read from the codec header only; payloads are stored as sent,
 even malformed ones on a known topic, which are evidence). The writer flushes at least once
 a second, so a killed recorder loses at most the last second.
@@ -24,6 +27,8 @@ import threading
 import time
 from collections import deque
 
+import zenoh
+
 from hil.net import keyexpr as kx
 from hil.net.codec import HEADER, MAGIC, Kind
 from hil.nodes.base import Node, NodeArgs, NodeError
@@ -38,6 +43,9 @@ KIND_OF = {("agent", "y"): Kind.Y, ("agent", "meas"): Kind.MEAS, ("agent", "yhat
 #: Queue marker of the run metadata (compared by identity: no key can be this object).
 RUN_META = "\0run"
 FLUSH_NS = 1_000_000_000
+#: Samples the FIFO channel holds; when full, Zenoh's receive path waits (nothing is lost
+#: at the recorder; publishers' congestion control decides upstream).
+CHANNEL_CAPACITY = 1 << 18
 IDLE_S = 0.002
 #: After the run's end the recorder stops once nothing has arrived for this long.
 QUIET_NS = 300_000_000
@@ -118,7 +126,10 @@ class StallWatch:
 
 class RecorderNode(Node):
     kind = "recorder"
+    rt_priority = 5
     linger_s = 1.0
+    stamps_receive = True
+    zenoh_rt_priority = 5  # its receive stamps must not wait, but below every loop node
 
     def __init__(self, args: NodeArgs, sc: Scenario) -> None:
         super().__init__(args, sc)
@@ -143,25 +154,40 @@ class RecorderNode(Node):
         self._thread = threading.Thread(target=self._write_loop, name="writer", daemon=True)
 
     def declare(self) -> None:
-        q = self.queue
-        self.subscribe(kx.run_pattern(self.run_id),
-                       lambda s: q.append((str(s.key_expr), s.payload.to_bytes(),
-                                           time.time_ns())))
+        assert self.session is not None
+        self._zid = str(self.session.zid())
+        self._sub = self.session.declare_subscriber(
+            kx.run_pattern(self.run_id), zenoh.handlers.FifoChannel(CHANNEL_CAPACITY))
+        self._decls.append(self._sub)
         self._thread.start()
 
     def started(self, start: StartInfo) -> None:
-        """Queue the ``run`` metadata: only the writer thread touches the writer."""
+        """Queue the ``run`` metadata: only the writer thread touches the writer. With
+        ``--realtime`` the recorder's Zenoh threads go under SCHED_FIFO 5 (its receive
+        stamps must not wait behind the loop: hil.nodes.pacing.realtime_threads)."""
         with self._stall_lock:
             self.stall.start(start.t0_ns, start.end_ns)
         self.queue.append((RUN_META, start.to_json(), 0))
 
+    def _drain(self) -> int:
+        """Write everything that has arrived; returns how many messages that was."""
+        q, zid, n = self.queue, self._zid, 0
+        while q:  # the run metadata, queued by another thread
+            self._write(*q.popleft())
+        try_recv = self._sub.try_recv
+        while (sample := try_recv()) is not None:
+            ts = sample.timestamp
+            rx = (ts.get_time_as_ntp64().as_nanos()
+                  if ts is not None and str(ts.get_id()) == zid else time.time_ns())
+            self._write(str(sample.key_expr), sample.payload.to_bytes(), rx)
+            n += 1
+        return n
+
     def _write_loop(self) -> None:
-        q, last_flush = self.queue, time.time_ns()
+        last_flush = time.time_ns()
         while True:
-            n = len(q)
+            n = self._drain()
             self.max_queue = max(self.max_queue, n)
-            for _ in range(n):
-                self._write(*q.popleft())
             now = time.time_ns()
             if now - last_flush >= FLUSH_NS:
                 self.writer.flush()
@@ -243,10 +269,10 @@ class RecorderNode(Node):
         self.writer.close()
 
     def busy(self) -> bool:
-        return bool(self.queue) or time.time_ns() - self.last_rx < QUIET_NS
+        return time.time_ns() - self.last_rx < QUIET_NS
 
     def health(self) -> dict[str, object]:
         with self._stall_lock:
             stalls = self.stall.summary(time.time_ns())
-        return {"written": self.writer.count, "queue": len(self.queue),
-                "max_queue": self.max_queue, "ignored": self.ignored, **stalls}
+        return {"written": self.writer.count, "max_queue": self.max_queue,
+                "ignored": self.ignored, **stalls}

@@ -3,8 +3,12 @@
 Read from the nodes' final health (node/<name>/health): a run kept real time when no paced
 node (plant, controller) missed more than MISS_LIMIT of its deadlines or woke later than
 LATE_P99 of a period at the 99th percentile (the targets of the networked runtime), no
-message went unrecorded and the recorder never stalled. A run that did not keep real time
-is not wrong, but its detection figures are those of a late loop, not of the scenario.
+message went unrecorded, the recorder never stalled, and every command reached its plant
+for the tick it was computed for and every measurement reached its controller for the tick
+it was taken at (plant health ``slips``, controller health ``late_meas``: either is a model
+error of the observer, after which the controller's detector arms again). A run that did
+not keep real time is not wrong, but its detection figures are those of a late loop, not
+of the scenario.
 """
 
 from __future__ import annotations
@@ -33,16 +37,22 @@ def timing(nodes: dict[str, dict], links: dict[str, dict], tick_hz: float) -> di
                                       _late_periods(paced[n], period_us)), default=None)
     missing = sum(int(v.get("missing", 0)) for v in links.values())
     stalls = int((nodes.get("recorder") or {}).get("stalls", 0) or 0)
+    slips = sum(int(d.get("slips", 0) or 0) for d in nodes.values())
+    rearms = sum(int(d.get("rearms", 0) or 0) for d in nodes.values())
+    late = sum(int(d.get("late_meas", 0) or 0) for d in nodes.values())
     out = {"kept": False, "period_us": period_us, "miss_limit": MISS_LIMIT,
            "late_p99_limit": LATE_P99, "missing_messages": missing,
-           "recorder_stalls": stalls, "worst_node": worst}
+           "recorder_stalls": stalls, "command_slips": slips, "late_measurements": late,
+           "detector_rearms": rearms,
+           "worst_node": worst}
     if worst is None:
         return out
     d = paced[worst]
     on_time = all(_late_periods(v, period_us) <= LATE_P99 for v in paced.values())
     out.update(worst_miss_ratio=_miss_ratio(d),
                worst_late_p99_periods=_late_periods(d, period_us),
-               kept=_miss_ratio(d) <= MISS_LIMIT and on_time and missing == 0 and stalls == 0)
+               kept=(_miss_ratio(d) <= MISS_LIMIT and on_time and missing == 0 and stalls == 0
+                     and slips == 0 and late == 0))
     return out
 
 
@@ -54,9 +64,19 @@ def timing_line(t: dict) -> str:
             f"p99 lateness {t['worst_late_p99_periods']:.0%} of the {t['period_us']:g} us "
             f"period; {t['missing_messages']} messages not recorded"
             + (f"; the recorder stalled {t['recorder_stalls']} time(s)"
-               if t.get("recorder_stalls") else ""))
+               if t.get("recorder_stalls") else "")
+            + _loop_faults(t))
     if t["kept"]:
         return f"timing: real time kept ({head})"
     return (f"warning: the run did NOT keep real time ({head}); its detection figures are "
             "those of a late loop, not of the scenario: see README 'Timing on a small "
             "machine' (--tick-hz, --realtime, more cores or hosts)")
+
+
+def _loop_faults(t: dict) -> str:
+    slips, late = t.get("command_slips", 0), t.get("late_measurements", 0)
+    if not (slips or late):
+        return ""
+    return (f"; {slips} commands reached their plant and {late} measurements their "
+            f"controller after their tick (the detectors armed again "
+            f"{t.get('detector_rearms', 0)} times)")

@@ -92,7 +92,7 @@ class NodeCommand:
             a += ["--credentials", str(RunSecrets(Path(self.secrets)).user_file(spec.name))]
         if self.tls_ca:
             a += ["--tls-ca", self.tls_ca]
-        if self.realtime and spec.kind in ("plant", "controller"):
+        if self.realtime:
             a.append("--realtime")
         if spec.kind == "plant" and self.spin_us is not None:
             a += ["--spin-us", repr(self.spin_us)]

@@ -232,7 +232,7 @@ class Supervisor:
         listen, protect = self._protect(cfg.listen or tcp_endpoint("127.0.0.1", free_port()))
         self.router = Child("router", [sys.executable, "-m", "hil.net.router", "--listen",
                                        listen, *([] if cfg.lowlatency else ["--no-lowlatency"]),
-                                       *protect],
+                                       *(["--realtime"] if cfg.realtime else []), *protect],
                             self.log_dir / "router.log")
         self.router.start()
         deadline = time.monotonic() + ROUTER_READY_S

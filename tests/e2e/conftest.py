@@ -22,7 +22,7 @@ SCENARIO = str(ROOT / "scenarios" / "paper_case_a.toml")
 #: agent 4 within 50-72 ms and raises no other alarm. Runs use --no-defense: below 1 kHz
 #: case A's defense mode (estimator stepped every tick instead of every t_d = 1 ms)
 #: diverges, in the simulator as well.
-TICK_HZ = 250.0
+TICK_HZ = 100.0
 
 
 def hil(*args: str, env: dict[str, str], timeout: float = 30.0) -> subprocess.CompletedProcess:

@@ -135,7 +135,7 @@ def test_a_signed_measurement_of_the_wrong_size_spends_no_sequence_number(sc, tm
     sign = Signer(load_key(tmp_path / "keys", 3), "r", 3).sign
     now = time.time_ns()
     ctl.meas_in.extend([(sign(1000, now, 0.0, [1.0, 2.0]), now), (sign(1, now, 0.0, [4.0]), now)])
-    ctl._take_meas()
+    ctl._take_meas(0)
     assert ctl.verifier.counts["malformed"] == 1 and ctl.verifier.counts["ok"] == 1
     assert ctl.ybar is not None and ctl.ybar.tolist() == [4.0]
 

@@ -195,18 +195,23 @@ def _node(kind: str, sc: Scenario, tmp_path: Path, agent: int | None = 1) -> Nod
     return node_class(kind)(NodeArgs(kind, SCENARIO, "r", agent, keys=str(keys)), sc)
 
 
-def test_plant_keeps_the_newest_actuator_value_and_has_a_watchdog(sc, tmp_path) -> None:
+def test_plant_applies_commands_by_their_tick_and_has_a_watchdog(sc, tmp_path) -> None:
     from hil.net.codec import Kind, encode
 
     plant = _node("plant", sc, tmp_path)
     plant.started(StartInfo("r", 0, 1.0, 1000.0, "x", "d"))
-    for seq, v in ((0, 1.0), (2, 3.0), (1, 2.0)):  # the late seq 1 is older than seq 2
+    for seq, v in ((0, 1.0), (2, 3.0), (1, 2.0), (4, 5.0)):  # seq 1 arrives after seq 2
         plant.inbox.append((encode(Kind.UC, 1, seq, 0, 0.0, [v]), 10))
     plant.inbox.append((b"junk", 10))
-    plant._take_uc()
-    assert plant.uc[0, 0] == 3.0 and plant.stats.rejected == {"stale": 1, "malformed": 1}
+    plant._take_uc(1)  # tick 2 applies controller tick 1's command, not the later ones
+    assert plant.uc[0, 0] == 2.0 and plant.uc_seq == 1 and sorted(plant.pending) == [2, 4]
+    plant._take_uc(3)  # tick 4: 3's never came, the newest older one applies (a slip)
+    assert plant.uc[0, 0] == 3.0 and list(plant.pending) == [4]
+    plant.inbox.append((encode(Kind.UC, 1, 2, 0, 0.0, [9.0]), 10))  # a duplicate, too late
+    plant._take_uc(4)
+    assert plant.uc[0, 0] == 5.0 and plant.stats.rejected == {"stale": 1, "malformed": 1}
     plant._watchdog(10 + plant.watchdog_ns // 2)
-    assert not plant.in_failsafe and plant.uc[0, 0] == 3.0
+    assert not plant.in_failsafe and plant.uc[0, 0] == 5.0
     plant._watchdog(11 + plant.watchdog_ns)
     assert plant.in_failsafe and plant.failsafe_entries == 1 and plant.uc[0, 0] == 0.0  # zero
 
@@ -240,7 +245,7 @@ def test_controller_rejections_never_reach_the_observer(sc, tmp_path) -> None:
     ctl.meas_in.extend([(forged.sign(5, now, 0.0, [99.0]), now),
                         (good.sign(0, now, 0.0, [1.5]), now),
                         (good.sign(0, now, 0.0, [7.0]), now)])  # replayed seq
-    ctl._take_meas()
+    ctl._take_meas(0)
     assert ctl.ybar is not None and ctl.ybar.tolist() == [1.5]
     assert ctl.verifier.counts["tag"] == 1 and ctl.verifier.counts["replay"] == 1
     sent: list[bytes] = []
@@ -248,6 +253,29 @@ def test_controller_rejections_never_reach_the_observer(sc, tmp_path) -> None:
     ctl.pub_u = ctl.pub_yhat = ctl.pub_status = sink
     ctl.tick(0, 0.0005)
     assert len(sent) == 3 and ctl.seq == 1
+
+
+def test_controller_uses_measurements_by_their_tick_and_rearms_after_a_late_one(
+        sc, tmp_path) -> None:
+    from hil.net.auth import Signer
+    from hil.net.codec import FLAG_SLIP
+    from hil.net.keys import load_key
+
+    ctl = _node("controller", sc, tmp_path, agent=1)
+    sign, dt, now = Signer(load_key(tmp_path / "keys", 1), "r", 1).sign, sc.dt, time.time_ns()
+    ctl.meas_in.extend([(sign(0, now, 0.0, [1.0]), now), (sign(1, now, 6 * dt, [6.0]), now)])
+    ctl._take_meas(5)  # tick 6's measurement waits for tick 6 (this controller woke early)
+    assert ctl.ybar.tolist() == [1.0] and ctl.rearms == 0 and len(ctl.meas_ahead) == 1
+    ctl._take_meas(6)
+    assert ctl.ybar.tolist() == [6.0] and ctl.rearms == 0
+    ctl.bank.detector.state[0][:] = 500  # armed
+    ctl.meas_in.append((sign(2, now, 7 * dt, [7.0]), now))
+    ctl._take_meas(9)  # tick 7's measurement at tick 9: ticks 7, 8 ran on tick 6's
+    assert ctl.ybar.tolist() == [7.0] and ctl.late_meas == 1 and ctl.rearms == 1
+    assert ctl.bank.detector.ticks[0] == 0  # arming starts over
+    ctl.meas_in.append((sign(3, now, 10 * dt, [8.0], FLAG_SLIP), now))
+    ctl._take_meas(10)  # on time, but its plant applied an older command than assumed
+    assert ctl.late_meas == 1 and ctl.rearms == 2
 
 
 def test_a_loose_key_file_is_one_warning_line_in_the_node_log(sc, tmp_path, capsys) -> None:
