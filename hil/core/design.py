@@ -314,6 +314,9 @@ class AgentDesign:
     noise_bound: float
     r0: float
     envelope: Array
+    #: sup_{j>=k} ||C F^j|| until negligible: the innovation share a unit estimation error
+    #: leaves k ticks later (model errors of the networked loop, hil.core.detector)
+    unit_envelope: Array
     arm_ticks: int
     release_level: float
     step_peak: float
@@ -424,7 +427,8 @@ def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: Trigge
     if trig.eta0 > trig.c2 * Omega / (trig.c1 * gamma) and derived:
         notes.append("eta0 is above (c2/c1) Omega/gamma: e_max holds only once eta has decayed")
     noise = e_max * (1.0 + l1)
-    envelope = resp.transient_envelope(r0) if stable else np.array([np.inf])
+    unit = resp.transient_envelope(1.0) if stable else np.array([np.inf])
+    envelope = r0 * unit
     below = np.flatnonzero(envelope <= noise)
     arm_ticks = int(below[0]) if below.size else len(envelope)
     cut = np.flatnonzero(envelope <= 1e-6 * noise)
@@ -436,7 +440,7 @@ def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: Trigge
         alpha=alpha, beta=beta, gamma=gamma, Phi=Phi, epsilon=epsilon, epsilon_derived=derived,
         Omega=float(Omega), e_max=float(e_max), e_threshold=e_thr, l1=float(l1),
         footprint=footprint, noise_bound=float(noise), r0=r0, envelope=envelope,
-        arm_ticks=arm_ticks, release_level=float(release), step_peak=peak,
+        unit_envelope=unit, arm_ticks=arm_ticks, release_level=float(release), step_peak=peak,
         observer_radius=loop.observer_radius(), estimation_radius=loop.estimation_radius(),
         defense_radius=loop.defense_radius(k_lii), estimate_ise=loop.estimate_ise(),
         bandwidth=loop.bandwidth() if loop.estimation_radius() < 1 else 0.0,

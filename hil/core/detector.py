@@ -20,7 +20,12 @@ hil.core.design and printed by ``hil check``:
   not tuned; ``res`` is the storage solver's residual, rounding 1e-9 of the terms' size);
 * arming (Assumption assum_obs): the detector tests from tick ``arm_ticks`` (counted from the
   controller's first measurement) on, when the initial error's share of r_bar has decayed
-  below its noise share: a fixed time of the design, which no event can reset.
+  below its noise share: a fixed time of the design, which no event can reset;
+* a model error the loop learns of after the fact (the networked loop's timing faults,
+  hil.nodes.controller; docs/design.md, note 15), an extra estimation error Delta injected
+  at a known tick, adds its own share ||Delta|| sup_{j>=k-k_f} ||C F^j|| to r_bar (the same
+  unit envelope as the initial error's, by linearity of the error loop): ``model_error``.
+  Only an error of unknown size starts the arming over (``rearm``).
 
 Two forms: ``instantaneous`` (the test at every tick) and ``windowed`` (dissipation form: the
 statistic and its threshold integrated over the last W ticks). A detection is ``confirm``
@@ -60,17 +65,19 @@ class DetectorTerms:
 def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
     """One tick of the passivity test for every agent (see the module docstring).
 
-    params = (form, W, dt, confirm, A, B, H, P, nu, noise, env, env_len, arm_ticks, res),
-    form 0 instantaneous and 1 windowed; state = (ticks, streak, stat_ring, thr_ring,
-    filled, kk) is updated in place; out = (S, dS, supply, statistic, threshold, violation,
-    flag, armed).
+    params = (form, W, dt, confirm, A, B, H, P, nu, noise, env, env_len, arm_ticks, res,
+    unit_len), form 0 instantaneous and 1 windowed; state = (ticks, streak, stat_ring,
+    thr_ring, filled, kk, faults) is updated in place (``faults[k, kk % unit_len[k]]``: the
+    model errors' share of r_bar at this tick, consumed); out = (S, dS, supply, statistic,
+    threshold, violation, flag, armed).
     """
-    form, W, dt, confirm, A, B, H, P, nu, noise, env, env_len, arm_ticks, res = params
-    ticks, streak, stat_ring, thr_ring, filled, kk = state
+    form, W, dt, confirm, A, B, H, P, nu, noise, env, env_len, arm_ticks, res, unit_len = params
+    ticks, streak, stat_ring, thr_ring, filled, kk, faults = state
     S, dS, supply, stat, thr, violation, flag, armed = out
     n, m = xhat.shape
     p = yhat.shape[1]
-    slot = kk[0] % W
+    now = kk[0]
+    slot = now % W
     kk[0] += 1
     xdot = np.empty(m)
     px = np.empty(m)
@@ -105,6 +112,10 @@ def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
         g = np.sqrt(g)
         t = ticks[k]
         r_bar = noise[k] + (env[k, t] if t < env_len[k] else 0.0)
+        if unit_len[k] > 0:
+            q = now % unit_len[k]
+            r_bar += faults[k, q]
+            faults[k, q] = 0.0
         th = g * r_bar + res[k] * (xx + uu) + 1e-9 * (abs(w) + abs(ds)) + 1e-300
         st = w - ds
         S[k], dS[k], supply[k] = 0.5 * s, ds, w
@@ -142,6 +153,9 @@ class DetectorConstants:
     envelope: Array
     arm_ticks: int
     residual: float
+    #: sup_{j>=k} ||C F^j||, k = 0.. (the share a unit error leaves); none: a model error
+    #: of the loop starts the arming over
+    unit_envelope: Array | None = None
 
 
 class PassivityDetector:
@@ -159,6 +173,12 @@ class PassivityDetector:
         W = max(1, int(window_ticks)) if form == "windowed" else 1
         f = lambda v: np.ascontiguousarray(v, dtype=float)  # noqa: E731
         env_len = np.array([len(a.envelope) for a in agents], dtype=np.int64)
+        units = [np.zeros(0) if a.unit_envelope is None else np.asarray(a.unit_envelope, float)
+                 for a in agents]
+        unit_len = np.array([len(u) for u in units], dtype=np.int64)
+        self.unit = np.zeros((n, max(1, int(unit_len.max()))))
+        for k, u in enumerate(units):
+            self.unit[k, : len(u)] = u
         env = np.zeros((n, int(env_len.max())))
         for k, a in enumerate(agents):
             env[k, : len(a.envelope)] = a.envelope
@@ -168,10 +188,10 @@ class PassivityDetector:
             pad_stack([a.H for a in agents], M, p), pad_stack([a.P for a in agents], M, M),
             f([a.nu for a in agents]), f([a.noise for a in agents]), env, env_len,
             np.array([a.arm_ticks for a in agents], dtype=np.int64),
-            f([max(0.0, a.residual) for a in agents]))
+            f([max(0.0, a.residual) for a in agents]), unit_len)
         self.state = (np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
                       np.zeros((W, n)), np.zeros((W, n)), np.zeros(n, dtype=np.int64),
-                      np.zeros(1, dtype=np.int64))
+                      np.zeros(1, dtype=np.int64), np.zeros((n, max(1, int(unit_len.max())))))
 
     def rearm(self, mask: Array) -> None:
         """Start the arming of the agents in ``mask`` over: their bound holds again only
@@ -179,6 +199,26 @@ class PassivityDetector:
         the networked loop, hil.nodes.controller)."""
         self.state[0][np.asarray(mask, dtype=np.bool_)] = 0
         self.state[1][np.asarray(mask, dtype=np.bool_)] = 0
+
+    def model_error(self, sizes: Array) -> None:
+        """Account for estimation errors injected by model errors the loop learned of at
+        this tick, ``sizes[k]`` = ||Delta_k|| for agent k (0: none; inf: unknown).
+
+        From this tick on, agent k's r_bar includes ||Delta_k|| sup_{j>=t-now} ||C F^j||
+        (module docstring): an upper bound of what Delta_k leaves in the innovation at
+        every later tick t, if it was injected at this tick or earlier (the envelope does
+        not increase). Beyond the unit envelope's length its share is below 1e-14 of its
+        peak, the cut of every summed response of the design. An agent without a unit
+        envelope, or with an error of unknown size, arms again.
+        """
+        sizes = np.asarray(sizes, dtype=float)
+        unit_len, faults, now = self.params[-1], self.state[6], int(self.state[5][0])
+        unknown = ~np.isfinite(sizes) | ((sizes > 0) & (unit_len == 0))
+        for k in np.flatnonzero(~unknown & (sizes > 0)):
+            L = int(unit_len[k])
+            faults[k, :L] += sizes[k] * np.roll(self.unit[k, :L], now % L)
+        if unknown.any():
+            self.rearm(unknown)
 
     @property
     def ticks(self) -> Array:

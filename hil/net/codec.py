@@ -10,8 +10,10 @@ decode and produce messages:
     4      2    agent   1-based agent id (0: none)
     6      2    flags   bit 0: UNSIGNED (a measurement without a real tag, simulator only);
                         bit 1: SLIP (Y: the plant applied an older command than the previous
-                        tick's over the tick this sample ends; MEAS: some y since the last
-                        event did; hil.nodes.plant)
+                        tick's over the tick this sample ends; MEAS: this sample's y did;
+                        hil.nodes.plant); bits 8-15: LAG of a SLIP, how many ticks older
+                        the applied command was (1..253), 254: older still, 255: none
+                        (fail-safe zero)
     8      8    seq     u64, the sender's sequence number on this key
     16     8    t_send  i64, sender's clock at send, ns (wall clock; virtual in hil sim)
     24     8    t_sim   f64, scenario time of the sample, s since the run's t0
@@ -21,6 +23,12 @@ decode and produce messages:
 
 Values per kind: Y, MEAS (ybar), YHAT, U, UC: the p-vector; TRUTH_X: the true state (m);
 TRUTH_UA: the true injection (p); STATUS: STATUS_FIELDS followed by uahat (p).
+
+A pack is one or more whole messages back to back (``pack``/``split``): the messages that
+only the recorder reads (TRUTH_X, TRUTH_UA, STATUS) are put a pack at a time, every
+``record.pack_s``, because on a small machine each put and each receive costs a thread
+wake-up; the recorder stores each message of a pack as its own MCAP message, with its own
+seq and t_send. A single message is a pack of one.
 """
 
 from __future__ import annotations
@@ -42,6 +50,26 @@ TAG_SIZE = 32
 MAX_VALUES = 4096
 FLAG_UNSIGNED = 1
 FLAG_SLIP = 2
+LAG_SHIFT = 8
+#: the LAG of a slip whose command was older than 253 ticks, and of one where none applied
+LAG_OLDER, LAG_NONE = 254, 255
+#: the flags a gateway carries from a y into its measurement
+SLIP_BITS = FLAG_SLIP | (0xFF << LAG_SHIFT)
+
+
+def slip_flags(lag: int | None) -> int:
+    """The flags of a y whose plant applied a command ``lag`` ticks older than assumed
+    (None: it applied none, u^c = 0)."""
+    code = LAG_NONE if lag is None else min(max(1, lag), LAG_OLDER)
+    return FLAG_SLIP | (code << LAG_SHIFT)
+
+
+def slip_lag(flags: int) -> int | None:
+    """The lag of a slip's flags: ticks, or None when no command applied; 0: no slip."""
+    if not flags & FLAG_SLIP:
+        return 0
+    code = (flags >> LAG_SHIFT) & 0xFF
+    return None if code == LAG_NONE else code
 
 
 class Kind(IntEnum):
@@ -132,3 +160,26 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
     vals = np.frombuffer(b, dtype=_F8, count=n, offset=HEADER_SIZE)
     tag = b[HEADER_SIZE + 8 * n:] if tag_len else b""
     return Message(k, agent, seq, t_send, t_sim, vals, flags, tag)
+
+
+def pack(messages: list[bytes]) -> bytes:
+    """Whole encoded messages as one payload (see the module docstring)."""
+    return b"".join(messages)
+
+
+def split(buf: bytes) -> list[bytes]:
+    """The messages of a pack, each as it was encoded; CodecError if the payload is not a
+    sequence of whole messages (the headers' sizes are checked, not the values)."""
+    out, at, end = [], 0, len(buf)
+    while at < end:
+        if end - at < HEADER_SIZE:
+            raise CodecError(f"pack ends in {end - at} bytes that are not a whole header")
+        magic, _, kind, *_, n = HEADER.unpack_from(buf, at)
+        if magic != MAGIC or n > MAX_VALUES:
+            raise CodecError(f"pack: no message header at byte {at}")
+        size = HEADER_SIZE + 8 * n + (TAG_SIZE if kind == Kind.MEAS else 0)
+        if at + size > end:
+            raise CodecError(f"pack: the message at byte {at} runs past the payload's end")
+        out.append(buf[at: at + size])
+        at += size
+    return out

@@ -3,7 +3,8 @@
 For every controller output u_i on ``agent/i/u`` it computes, at the current scenario time
 t, the injection u^a_i(t) of the attack book (the scenario's attacks unless --no-attack,
 plus commanded ones), publishes u^c_i = u_i + u^a_i on ``agent/i/uc`` and the true u^a_i on
-``truth/i/ua`` (every ``record.truth_every`` messages; only the recorder reads it). It
+``truth/i/ua`` (every ``record.truth_every`` messages, a pack every ``record.pack_s``;
+only the recorder reads it). It
 also applies the scenario's ``network`` conditions of this hop, seeded by the scenario's
 seed: each message is lost with probability ``loss`` (its sequence number is used anyway,
 so the recorder sees the loss as a gap) or delayed by ``latency_ms + U(0, jitter_ms)``
@@ -119,7 +120,9 @@ class AttackerNode(Node):
         capture = self.forger.capture
         self.subscribe(kx.agents_pattern(self.run_id, "meas"),
                        lambda s: capture(s.payload.to_bytes()))
-        self.pub_ua = [self.publisher(kx.truth_key(self.run_id, i, "ua")) for i in range(1, n + 1)]
+        rate = self.sc.cfg.tick_hz / self.truth_every
+        self.pub_ua = [self.packed(kx.truth_key(self.run_id, i, "ua"), rate)
+                       for i in range(1, n + 1)]
         self.subscribe(kx.agents_pattern(self.run_id, "u"), self._on_u)
         if self.y_last is not None:  # condition-triggered attacks watch the outputs
             self.subscribe(kx.agents_pattern(self.run_id, "y"), self._on_y)
@@ -221,7 +224,7 @@ class AttackerNode(Node):
 
     def _truth(self, a: int, k: int, rx: int, t: float, ua: Array) -> None:
         if k % self.truth_every == 0:
-            self.pub_ua[a - 1].put(encode(Kind.TRUTH_UA, a, k // self.truth_every, rx, t, ua))
+            self.pub_ua[a - 1].add(encode(Kind.TRUTH_UA, a, k // self.truth_every, rx, t, ua))
 
     def _send_uc(self, a: int, seq: int, t: float, uc: Array) -> None:
         """Publish u^c (t_send is stamped now: after the emulated delay, if any)."""

@@ -50,6 +50,7 @@ from hil.net.acl import CredentialsError, client_security
 from hil.net.keys import KeyFileError, KeyFilePermissionWarning, load_key
 from hil.net.session import Security, make_config
 from hil.nodes.pacing import Pacer, realtime, realtime_threads, set_timer_slack
+from hil.nodes.packer import Packer, pack_size
 from hil.nodes.protocol import StartInfo, node_name, scenario_digest
 from hil.nodes.stats import NodeStats
 from hil.scenario.load import Scenario
@@ -109,9 +110,10 @@ class Outlet:
     def __init__(self, pub: zenoh.Publisher, stats: NodeStats, label: str) -> None:
         self._pub, self._stats, self.label = pub, stats, label
 
-    def put(self, payload: bytes) -> None:
+    def put(self, payload: bytes, count: int = 1) -> None:
+        """Put one payload holding ``count`` messages (a pack, hil.nodes.packer)."""
         self._pub.put(payload)
-        self._stats.sent(self.label)
+        self._stats.sent(self.label, count)
 
 
 class Node:
@@ -153,6 +155,7 @@ class Node:
         self.start: StartInfo | None = None
         self.session: zenoh.Session | None = None
         self._decls: list[object] = []
+        self._packers: list[Packer] = []
         self._start_seen = threading.Event()
         self._start_payload = b""
         self._callback_errors = 0
@@ -175,6 +178,14 @@ class Node:
             key, allowed_destination=zenoh.Locality.REMOTE if remote_only else None)
         self._decls.append(pub)
         return Outlet(pub, self.stats, key.rsplit("/", 1)[-1])
+
+    def packed(self, key: str, rate_hz: float) -> Packer:
+        """A publisher on ``key`` (sent at about ``rate_hz``) whose messages are put a pack
+        at a time, every ``record.pack_s`` (hil.nodes.packer); flushed when the node
+        stops."""
+        p = Packer(self.publisher(key), pack_size(self.sc.cfg.record.pack_s, rate_hz))
+        self._packers.append(p)
+        return p
 
     def subscribe(self, key: str, fn: Callable[[zenoh.Sample], None]) -> None:
         """Run ``fn(sample)`` in Zenoh's receive thread for every sample on ``key``.
@@ -405,6 +416,8 @@ class Node:
             self.stop.set()
             try:
                 self.finish()
+                for p in self._packers:
+                    p.flush()
             finally:
                 if health_pub is not None:
                     health_pub.put(json.dumps(self.health_doc(final=True)).encode())

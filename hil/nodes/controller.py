@@ -15,7 +15,8 @@ tick, in the simulator's order (hil.sim.engine):
 3. u^n_i = consensus_input(K, L[i], yhat_all) with this agent's own current observer
    output in row i;
 4. ControllerBank.step(ybar, u^n): observer, detector, estimator, switching law;
-5. publish u and yhat every tick and status every ``record.status_every`` ticks (the
+5. publish u and yhat every tick and status every ``record.status_every`` ticks (a pack
+   every ``record.pack_s``, hil.nodes.packer; the
    STATUS_FIELDS layout of hil.net.codec, values as hil.sim.record writes them, with the
    verifier's counters). Their sequence number is the tick index k, so that a controller
    restarted mid-run (a fresh process: fresh observer, and a detector that must re-arm
@@ -37,7 +38,7 @@ import numpy as np
 
 from hil.core.controller import ControlStep, consensus_input
 from hil.net.auth import Verifier
-from hil.net.codec import FLAG_SLIP, STATUS_FIELDS, CodecError, Kind, decode, encode
+from hil.net.codec import LAG_OLDER, STATUS_FIELDS, CodecError, Kind, decode, encode, slip_lag
 from hil.nodes.base import Node, NodeArgs
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
@@ -82,8 +83,13 @@ class ControllerNode(Node):
         self.yhat_seq = [-1] * sc.n
         self.ybar: Array | None = None
         self.ybar_tick: int | None = None  # the plant tick of the sample ybar holds
-        #: verified measurements not yet used: (plant tick, values, slip flag), in order
-        self.meas_ahead: deque[tuple[int, Array, bool]] = deque()
+        #: verified measurements not yet used: (plant tick, values, slip lag), in order
+        self.meas_ahead: deque[tuple[int, Array, int | None]] = deque()
+        loop = sc.designs[self.i0].loop
+        self.Bd, self.Hd = loop.Bd, loop.Hd
+        #: the commands sent, by seq (the last LAG_OLDER ticks): what a slip applied
+        self.u_sent: dict[int, Array] = {}
+        self.model_errors = 0
         self.tick_hz = sc.cfg.tick_hz
         self.late_meas = 0
         self.meas_in: deque[tuple[bytes, int]] = deque()
@@ -98,7 +104,7 @@ class ControllerNode(Node):
     def declare(self) -> None:
         self.pub_u = self.publisher(self.key("u"))
         self.pub_yhat = self.publisher(self.key("yhat"))
-        self.pub_status = self.publisher(self.key("status"))
+        self.pub_status = self.packed(self.key("status"), self.sc.cfg.tick_hz / self.status_every)
         meas_in, yhat_in = self.meas_in, self.yhat_in
         self.subscribe(self.key("meas"),
                        lambda s: meas_in.append((s.payload.to_bytes(), time.time_ns())))
@@ -118,10 +124,20 @@ class ControllerNode(Node):
 
         A measurement is for the plant tick whose sample fired it (its t_sim): one of a
         later tick (this controller woke late) waits for that tick, as in the simulator.
-        One of an earlier tick arrived after the tick that should have used it, which then
-        ran on the previous ybar: a model error of the observer (``late_meas``), after
-        which, as after a command slip (FLAG_SLIP, see hil.nodes.plant), the detector's
-        bound does not hold and it arms again (``rearms``).
+        Two timing faults are model errors of the observer, learned after the fact, whose
+        size the controller knows; it adds their share to its detector's bound
+        (PassivityDetector.model_error; docs/design.md, note 15):
+
+        * a late measurement (of a tick before k, ``late_meas``): the ticks since its own
+          ran on the previous ybar, each an extra Hd (ybar_new - ybar_held) of estimation
+          error;
+        * a slip (FLAG_SLIP, hil.nodes.plant): its plant applied the command of ``lag``
+          ticks earlier (or none) over the tick the sample ends, an extra Bd (u_applied -
+          u_assumed), both commands this controller's own (the attacker's share is the
+          attack's).
+
+        An error of unknown size (a command older than this controller remembers) starts
+        the arming over (``rearms``).
         """
         while self.meas_in:
             payload, rx = self.meas_in.popleft()
@@ -131,17 +147,38 @@ class ControllerNode(Node):
                 continue  # counted by the verifier (a wrong size too); never reaches the observer
             self.stats.received("meas", msg.t_send_ns, rx)
             self.meas_ahead.append((round(msg.t_sim * self.tick_hz), msg.values.copy(),
-                                    bool(msg.flags & FLAG_SLIP)))
-        ahead, fault = self.meas_ahead, False
+                                    slip_lag(msg.flags)))
+        ahead, used = self.meas_ahead, []
         while ahead and ahead[0][0] <= k:
-            k_y, self.ybar, slip = ahead.popleft()
-            late = k_y < k and self.ybar_tick is not None
-            self.late_meas += int(late)
-            fault = fault or slip or late
-            self.ybar_tick = k_y
-        if fault:
-            self.bank.detector.rearm(np.ones(1, dtype=np.bool_))
-            self.rearms += 1
+            used.append(ahead.popleft())
+        if not used:
+            return
+        size, held = 0.0, self.ybar
+        for i, (k_y, y, lag) in enumerate(used):
+            if lag != 0:
+                size += self._slip_size(k_y, lag)
+            stale = (used[i + 1][0] if i + 1 < len(used) else k) - k_y
+            if held is not None and stale > 0:
+                self.late_meas += 1
+                size += stale * float(np.linalg.norm(self.Hd @ (y - held)))
+        self.ybar_tick, self.ybar = used[-1][0], used[-1][1]
+        if size > 0.0:
+            self.bank.detector.model_error(np.array([size]))
+            if np.isfinite(size):
+                self.model_errors += 1
+            else:
+                self.rearms += 1
+
+    def _slip_size(self, k_y: int, lag: int | None) -> float:
+        """||Bd (u_applied - u_assumed)|| of a slip over the tick plant sample k_y ends."""
+        assumed = self.u_sent.get(k_y - 2)
+        if lag is None:  # fail-safe zero
+            applied = None if assumed is None else np.zeros_like(assumed)
+        else:
+            applied = self.u_sent.get(k_y - 2 - lag) if lag < LAG_OLDER else None
+        if assumed is None or applied is None:
+            return float("inf")
+        return float(np.linalg.norm(self.Bd @ (applied - assumed)))
 
     def _take_yhat(self) -> None:
         while self.yhat_in:
@@ -175,9 +212,11 @@ class ControllerNode(Node):
         now = time.time_ns()
         a, seq = self.agent, k  # the tick index: a restarted controller continues it
         self.pub_u.put(encode(Kind.U, a, seq, now, t, step.u[0]))
+        self.u_sent[seq] = step.u[0].copy()
+        self.u_sent.pop(seq - LAG_OLDER - 2, None)
         self.pub_yhat.put(encode(Kind.YHAT, a, seq, now, t, step.yhat[0]))
         if seq % self.status_every == 0:
-            self.pub_status.put(encode(Kind.STATUS, a, seq // self.status_every, now, t,
+            self.pub_status.add(encode(Kind.STATUS, a, seq // self.status_every, now, t,
                                        status_vector(step, self.verifier.counts)))
         self.seq += 1
 
@@ -196,6 +235,7 @@ class ControllerNode(Node):
         doc: dict[str, object] = {"accepted": counts["ok"], "rejected": rejected,
                                   "steps": self.seq, "waiting_ticks": self.waiting_ticks,
                                   "alarms": self.alarms, "rearms": self.rearms,
+                                  "model_errors": self.model_errors,
                                   "late_meas": self.late_meas}
         if last is not None:
             doc.update(mode=int(last.mode[0]), alarm=bool(last.alarm[0]),

@@ -18,8 +18,8 @@ trigger may stay silent for seconds: the gateway watches its controller's liveli
 and, when it appears (again), fires on the next y regardless of the condition (as the
 trigger does on its very first sample). An extra event only refreshes ybar; it never
 weakens (event_cond). A y flagged FLAG_SLIP (its plant applied an older command than the
-observer assumes, hil.nodes.plant) fires too, and its measurement carries the flag: the
-controller must re-arm its detector at the tick the model error reaches it.
+observer assumes, hil.nodes.plant) fires too, and its measurement carries the flag and its
+lag: the controller must account for the model error at the tick it reaches the innovation.
 
 The work is a few microseconds, so it runs in the Zenoh callback: a thread hand-over would
 add latency to the sensor path for nothing. A y older than the last one seen (duplicate,
@@ -38,7 +38,7 @@ from zenoh.handlers import Callback
 
 from hil.net import keyexpr as kx
 from hil.net.auth import Signer
-from hil.net.codec import FLAG_SLIP, CodecError, Kind, decode
+from hil.net.codec import FLAG_SLIP, SLIP_BITS, CodecError, Kind, decode
 from hil.nodes.base import Node, NodeArgs
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
@@ -106,7 +106,7 @@ class GatewayNode(Node):
             if not self.trigger.step(msg.values[None, :])[0]:
                 return
             payload = self.signer.sign(self.seq, time.time_ns(), msg.t_sim, self.trigger.ybar[0],
-                                       msg.flags & FLAG_SLIP)
+                                       msg.flags & SLIP_BITS)
             self.seq += 1
             self.events += 1
             self.pub_meas.put(payload)  # under the lock: sent in sequence order

@@ -2,7 +2,8 @@
 
 Tick k (due at t0 + k dt, measured for lateness): take the actuator values u^c that
 arrived (older or malformed ones are dropped and counted), apply the watchdog, publish
-y_k = C x_k on ``agent/i/y`` and, every ``record.truth_every`` ticks, x_k on ``truth/i/x``,
+y_k = C x_k on ``agent/i/y`` and, every ``record.truth_every`` ticks, x_k on ``truth/i/x``
+(a pack every ``record.pack_s``, hil.nodes.packer),
 then step x_{k+1} = Ad x_k + Bd u^c (PlantBank: exact zero-order hold over one tick).
 
 The u^c applied over [k, k+1) is the one computed at controller tick k - 1, as in the
@@ -10,8 +11,10 @@ simulator and in the observer's model (hil.core.loop: one tick of command delay)
 is chosen by its sequence number (the controller's tick index), not by when it arrived, so
 a plant that wakes late does not apply a command computed after its tick (it waits in
 ``pending``). When k - 1's command has not arrived, the newest older one applies: that is
-a slip, a model error of the observer; the next y carries FLAG_SLIP, the gateway sends it
-at once, and the controller's detector arms again (hil.nodes.controller). The controller
+a slip, a model error of the observer; the next y carries FLAG_SLIP and how many ticks
+older the applied command was (its LAG, or none applied: fail-safe zero), the gateway sends
+it at once, and the controller accounts for the error it made in its detector's bound
+(hil.nodes.controller). The controller
 runs half a tick after the plant (controller.py), so a slip means a hop took more than half
 a period.
 
@@ -44,7 +47,7 @@ import numpy as np
 
 from hil.core.plant import propagate
 from hil.net import keyexpr as kx
-from hil.net.codec import FLAG_SLIP, CodecError, Kind, decode, encode
+from hil.net.codec import CodecError, Kind, decode, encode, slip_flags
 from hil.nodes.base import Node, NodeArgs
 from hil.nodes.protocol import StartInfo
 from hil.runtime import runfile
@@ -71,6 +74,7 @@ class PlantNode(Node):
         self.uc_seq = -1
         #: seq of the command applied over the current tick (None before the first one)
         self.applied_seq: int | None = None
+        self.applied_zero = False  # ... or u^c = 0 (fail-safe zero) over it
         self.slips = 0
         self.inbox: deque[tuple[bytes, int]] = deque()
         #: commands that arrived before the tick they are for: seq -> values
@@ -92,7 +96,8 @@ class PlantNode(Node):
 
     def declare(self) -> None:
         self.pub_y = self.publisher(self.key("y"))
-        self.pub_x = self.publisher(kx.truth_key(self.run_id, self.agent, "x"))
+        self.pub_x = self.packed(kx.truth_key(self.run_id, self.agent, "x"),
+                                 self.sc.cfg.tick_hz / self.truth_every)
         inbox = self.inbox
         self.subscribe(self.key("uc"),
                        lambda s: inbox.append((s.payload.to_bytes(), time.time_ns())))
@@ -179,13 +184,15 @@ class PlantNode(Node):
         bank = self.bank
         # the command applied over the tick that ends now was not k - 2's, which the
         # controller's observer assumed (it was computed earlier: k - 2's arrived late)
-        slip = self.applied_seq is not None and self.applied_seq != k - 2
+        applied = self.applied_seq
+        slip = applied is not None and (self.applied_zero or applied != k - 2)
         self.slips += int(slip)
-        self.pub_y.put(encode(Kind.Y, self.agent, k, now, t, bank.output()[0],
-                              FLAG_SLIP if slip else 0))
+        flags = slip_flags(None if self.applied_zero else k - 2 - applied) if slip else 0
+        self.pub_y.put(encode(Kind.Y, self.agent, k, now, t, bank.output()[0], flags))
         self.applied_seq = self.uc_seq if self.uc_seq >= 0 else None
+        self.applied_zero = self.in_failsafe and self.failsafe == "zero"
         if k % self.truth_every == 0:
-            self.pub_x.put(encode(Kind.TRUTH_X, self.agent, k // self.truth_every, now, t,
+            self.pub_x.add(encode(Kind.TRUTH_X, self.agent, k // self.truth_every, now, t,
                                   bank.x[0, : self.m]))
         bank.step(self.uc)
 

@@ -8,7 +8,10 @@ writes with RecordingWriter: topic = the key after ``hil/<run>/``, ``log_time`` 
 receive stamp (ns; a sample stamped elsewhere, which a plain client with timestamps on
 could send, is logged at its drain time), ``publish_time`` = the message's ``t_send``,
 ``sequence`` = its ``seq`` (read from the codec header only; payloads are stored as sent,
-even malformed ones on a known topic, which are evidence). The writer flushes at least once
+even malformed ones on a known topic, which are evidence). A pack (truth, status:
+hil.nodes.packer) is split into its messages, each recorded as its own MCAP message with
+its own seq and publish time, the bytes of each as encoded; a payload that is not a whole
+pack is stored as it came. The writer flushes at least once
 a second, so a killed recorder loses at most the last second.
 
 Health documents (JSON, not codec messages) go to JSON channels ``node/<name>/health``
@@ -30,7 +33,7 @@ from collections import deque
 import zenoh
 
 from hil.net import keyexpr as kx
-from hil.net.codec import HEADER, MAGIC, Kind
+from hil.net.codec import HEADER, MAGIC, CodecError, Kind, split
 from hil.nodes.base import Node, NodeArgs, NodeError
 from hil.nodes.protocol import StartInfo
 from hil.recording.writer import RecordingWriter
@@ -40,6 +43,8 @@ from hil.scenario.load import Scenario
 KIND_OF = {("agent", "y"): Kind.Y, ("agent", "meas"): Kind.MEAS, ("agent", "yhat"): Kind.YHAT,
            ("agent", "u"): Kind.U, ("agent", "uc"): Kind.UC, ("agent", "status"): Kind.STATUS,
            ("truth", "x"): Kind.TRUTH_X, ("truth", "ua"): Kind.TRUTH_UA}
+#: Kinds put a pack at a time (hil.nodes.packer): each message of a pack is recorded alone.
+PACKED = frozenset({Kind.TRUTH_X, Kind.TRUTH_UA, Kind.STATUS})
 #: Queue marker of the run metadata (compared by identity: no key can be this object).
 RUN_META = "\0run"
 FLUSH_NS = 1_000_000_000
@@ -144,7 +149,7 @@ class RecorderNode(Node):
         self.prefix = f"{kx.ROOT}/{self.run_id}/"
         self.queue: deque[tuple[str, bytes, int]] = deque()
         self.health_docs: dict[str, str] = {}
-        self._channels: dict[str, tuple[int, bool]] = {}
+        self._channels: dict[str, tuple[int, bool, bool]] = {}
         self.ignored = 0
         self.max_queue = 0
         self.last_rx = 0
@@ -197,16 +202,19 @@ class RecorderNode(Node):
                     return
                 time.sleep(IDLE_S)
 
-    def _channel(self, key: str) -> tuple[int, bool]:
-        """(MCAP channel id, is JSON) of a key; (-1, False) for keys that are not recorded."""
+    def _channel(self, key: str) -> tuple[int, bool, bool]:
+        """(MCAP channel id, is JSON, carries packs) of a key; (-1, False, False) for keys
+        that are not recorded."""
         topic = key[len(self.prefix):] if key.startswith(self.prefix) else key
         parts = topic.split("/")
         if len(parts) != 3:
-            return -1, False
+            return -1, False, False
         if parts[0] == "node" and parts[2] == "health":
-            return self.writer.json_channel(topic), True
+            return self.writer.json_channel(topic), True, False
         kind = KIND_OF.get((parts[0], parts[2]))
-        return (-1, False) if kind is None else (self.writer.channel(topic, kind), False)
+        if kind is None:
+            return -1, False, False
+        return self.writer.channel(topic, kind), False, kind in PACKED
 
     def _write(self, key: str, payload: bytes, rx: int) -> None:
         if key is RUN_META:
@@ -221,23 +229,44 @@ class RecorderNode(Node):
         chan = self._channels.get(key)
         if chan is None:
             chan = self._channels[key] = self._channel(key)
-        cid, is_json = chan
+        cid, is_json, packed = chan
         if cid < 0:
             self.ignored += 1
             return
-        seq, t_send = 0, rx
-        if is_json:
-            text = payload.decode("utf-8", "replace")
-            self.health_docs[key.split("/")[-2]] = text
+        if packed:
             try:
-                doc = json.loads(text)
-                seq, t_send = int(doc.get("seq", 0)), int(doc.get("t_send_ns", rx))
-            except (ValueError, TypeError, AttributeError, RecursionError, OverflowError):
-                pass
-        elif len(payload) >= HEADER.size:
+                messages = split(payload)
+            except CodecError:
+                messages = [payload]  # stored as it came: evidence
+            for m in messages:
+                self._write_one(cid, m, rx)
+            return
+        if is_json:
+            self._write_json(key, cid, payload, rx)
+            return
+        self._write_one(cid, payload, rx)
+
+    def _write_json(self, key: str, cid: int, payload: bytes, rx: int) -> None:
+        seq, t_send = 0, rx
+        text = payload.decode("utf-8", "replace")
+        self.health_docs[key.split("/")[-2]] = text
+        try:
+            doc = json.loads(text)
+            seq, t_send = int(doc.get("seq", 0)), int(doc.get("t_send_ns", rx))
+        except (ValueError, TypeError, AttributeError, RecursionError, OverflowError):
+            pass
+        self._put(cid, payload, rx, t_send, seq)
+
+    def _write_one(self, cid: int, payload: bytes, rx: int) -> None:
+        """One codec message: seq and publish time from its header (none: 0, rx)."""
+        seq, t_send = 0, rx
+        if len(payload) >= HEADER.size:
             head = HEADER.unpack_from(payload)
             if head[0] == MAGIC:
                 seq, t_send = head[5], head[6]
+        self._put(cid, payload, rx, t_send, seq)
+
+    def _put(self, cid: int, payload: bytes, rx: int, t_send: int, seq: int) -> None:
         if not 0 <= t_send < 1 << 64:  # MCAP's u64 (a forged header would kill the writer)
             t_send = rx
         self.writer.write_raw(cid, payload, rx, t_send, seq)

@@ -96,10 +96,11 @@ class NodeStats:
         if lateness_ns > period_ns:
             self.deadline_misses += 1
 
-    def sent(self, label: str) -> None:
-        """One message published on the key labelled ``label`` (its last segment)."""
-        self.msgs_out += 1
-        self.sent_by[label] = self.sent_by.get(label, 0) + 1
+    def sent(self, label: str, count: int = 1) -> None:
+        """``count`` messages (one put, a pack of them) published on the key labelled
+        ``label`` (its last segment)."""
+        self.msgs_out += count
+        self.sent_by[label] = self.sent_by.get(label, 0) + count
 
     def received(self, link: str, t_send_ns: int, t_recv_ns: int) -> None:
         h = self.rx.get(link)

@@ -6,9 +6,10 @@ LATE_P99 of a period at the 99th percentile (the targets of the networked runtim
 message went unrecorded, the recorder never stalled, and every command reached its plant
 for the tick it was computed for and every measurement reached its controller for the tick
 it was taken at (plant health ``slips``, controller health ``late_meas``: either is a model
-error of the observer, after which the controller's detector arms again). A run that did
-not keep real time is not wrong, but its detection figures are those of a late loop, not
-of the scenario.
+error of the observer, which the controller adds to its detector's bound, ``model_errors``,
+or, of unknown size, after which the detector arms again, ``rearms``). A run that did not
+keep real time is not wrong, but its detection figures are those of a late loop, not of
+the scenario: its detectors were less sensitive for a while after each fault.
 """
 
 from __future__ import annotations
@@ -39,11 +40,12 @@ def timing(nodes: dict[str, dict], links: dict[str, dict], tick_hz: float) -> di
     stalls = int((nodes.get("recorder") or {}).get("stalls", 0) or 0)
     slips = sum(int(d.get("slips", 0) or 0) for d in nodes.values())
     rearms = sum(int(d.get("rearms", 0) or 0) for d in nodes.values())
+    errors = sum(int(d.get("model_errors", 0) or 0) for d in nodes.values())
     late = sum(int(d.get("late_meas", 0) or 0) for d in nodes.values())
     out = {"kept": False, "period_us": period_us, "miss_limit": MISS_LIMIT,
            "late_p99_limit": LATE_P99, "missing_messages": missing,
            "recorder_stalls": stalls, "command_slips": slips, "late_measurements": late,
-           "detector_rearms": rearms,
+           "detector_rearms": rearms, "model_errors": errors,
            "worst_node": worst}
     if worst is None:
         return out
@@ -78,5 +80,6 @@ def _loop_faults(t: dict) -> str:
     if not (slips or late):
         return ""
     return (f"; {slips} commands reached their plant and {late} measurements their "
-            f"controller after their tick (the detectors armed again "
+            f"controller after their tick (the detectors' bounds took "
+            f"{t.get('model_errors', 0)} model errors in; they armed again "
             f"{t.get('detector_rearms', 0)} times)")

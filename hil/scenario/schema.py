@@ -144,10 +144,13 @@ class NetworkCfg(Strict):
 
 
 class RecordCfg(Strict):
-    """Decimation of the high-rate channels (every k-th tick is recorded)."""
+    """Decimation of the high-rate channels (every k-th tick is recorded), and how long the
+    messages only the recorder reads (truth x and u^a, status) are packed before they are
+    put, as one payload (hil.net.codec.pack): 0 puts each on its own."""
 
     truth_every: Annotated[int, Field(ge=1)] = 1
     status_every: Annotated[int, Field(ge=1)] = 1
+    pack_s: Annotated[float, Field(ge=0.0, le=1.0)] = 0.05
 
 
 Scalar = float | Range

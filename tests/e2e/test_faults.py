@@ -118,7 +118,7 @@ def test_a_restarted_plant_carries_its_state_on_over_the_gap(tmp_path, monkeypat
     (tmp_path / "rt" / "runs").mkdir(parents=True)
     sc = load_scenario(SCENARIO)
     start = StartInfo("r", time.time_ns(), 60.0, sc.cfg.tick_hz, sc.name, "d")
-    sink = type("P", (), {"put": lambda _self, b: None})()
+    sink = type("P", (), {"put": lambda _self, b: None, "add": lambda _self, b: None})()
     first = _node("plant", sc, tmp_path, agent=2)
     first.started(start)
     first.pub_y = first.pub_x = sink

@@ -149,7 +149,8 @@ def test_the_attacker_forwards_a_u_only_on_its_own_agents_key(sc, tmp_path) -> N
     sent: list[tuple[int, bytes]] = []
 
     def sink(a: int):
-        return type("P", (), {"put": lambda _self, b: sent.append((a, b))})()
+        return type("P", (), {"put": lambda _self, b: sent.append((a, b)),
+                              "add": lambda _self, b: sent.append((a, b))})()
 
     att.pub_uc = [sink(a) for a in range(1, sc.n + 1)]
     att.pub_ua = [sink(-a) for a in range(1, sc.n + 1)]

@@ -216,6 +216,27 @@ def test_plant_applies_commands_by_their_tick_and_has_a_watchdog(sc, tmp_path) -
     assert plant.in_failsafe and plant.failsafe_entries == 1 and plant.uc[0, 0] == 0.0  # zero
 
 
+def test_plant_flags_a_slip_with_the_lag_of_the_command_it_applied(sc, tmp_path) -> None:
+    from hil.net.codec import Kind, decode, encode, slip_lag
+
+    plant = _node("plant", sc, tmp_path)
+    plant.started(StartInfo("r", time.time_ns(), 1.0, 1000.0, "x", "d"))
+    ys: list[int | None] = []
+    sink = type("P", (), {"put": lambda _self, b: ys.append(slip_lag(decode(b).flags)),
+                          "add": lambda _self, b: None})()
+    plant.pub_y, plant.pub_x = sink, sink
+    for k in range(8):  # commands 0..6 (command q arrives at tick q + 1), but 3 and 4 never
+        if k >= 1 and k - 1 not in (3, 4):
+            plant.inbox.append((encode(Kind.UC, 1, k - 1, 0, 0.0, [float(k)]), time.time_ns()))
+        plant.tick(k, k * sc.dt)
+    # tick k's y reports the command applied over [k-1, k): 2's over [4, 5), [5, 6)
+    assert ys == [0, 0, 0, 0, 0, 1, 2, 0] and plant.slips == 2
+    plant._watchdog(time.time_ns() + plant.watchdog_ns + 1)  # fail-safe zero from tick 8 on
+    plant.tick(8, 8 * sc.dt)
+    plant.tick(9, 9 * sc.dt)
+    assert ys[-2:] == [0, None]  # over [8, 9): none applied
+
+
 def test_gateway_signs_events_and_drops_bad_samples(sc, tmp_path) -> None:
     from hil.net.auth import Verifier
     from hil.net.codec import Kind, encode
@@ -249,33 +270,50 @@ def test_controller_rejections_never_reach_the_observer(sc, tmp_path) -> None:
     assert ctl.ybar is not None and ctl.ybar.tolist() == [1.5]
     assert ctl.verifier.counts["tag"] == 1 and ctl.verifier.counts["replay"] == 1
     sent: list[bytes] = []
-    sink = type("P", (), {"put": lambda _self, b: sent.append(b)})()
+    sink = type("P", (), {"put": lambda _self, b: sent.append(b),
+                          "add": lambda _self, b: sent.append(b)})()  # a Packer's add, too
     ctl.pub_u = ctl.pub_yhat = ctl.pub_status = sink
     ctl.tick(0, 0.0005)
     assert len(sent) == 3 and ctl.seq == 1
 
 
-def test_controller_uses_measurements_by_their_tick_and_rearms_after_a_late_one(
+def test_controller_uses_measurements_by_their_tick_and_bounds_the_model_error_of_a_late_one(
         sc, tmp_path) -> None:
+    """A late measurement or a slip is a model error of known size: it raises the detector's
+    bound by exactly that size times the unit envelope; one of unknown size re-arms."""
     from hil.net.auth import Signer
-    from hil.net.codec import FLAG_SLIP
+    from hil.net.codec import LAG_OLDER, slip_flags
     from hil.net.keys import load_key
 
     ctl = _node("controller", sc, tmp_path, agent=1)
+    det = ctl.bank.detector
     sign, dt, now = Signer(load_key(tmp_path / "keys", 1), "r", 1).sign, sc.dt, time.time_ns()
+
+    def pending_bound() -> float:  # the model errors' share of r_bar at the next tick
+        return float(det.state[6][0, int(det.state[5][0]) % det.params[-1][0]])
+
     ctl.meas_in.extend([(sign(0, now, 0.0, [1.0]), now), (sign(1, now, 6 * dt, [6.0]), now)])
     ctl._take_meas(5)  # tick 6's measurement waits for tick 6 (this controller woke early)
-    assert ctl.ybar.tolist() == [1.0] and ctl.rearms == 0 and len(ctl.meas_ahead) == 1
+    assert ctl.ybar.tolist() == [1.0] and len(ctl.meas_ahead) == 1
     ctl._take_meas(6)
-    assert ctl.ybar.tolist() == [6.0] and ctl.rearms == 0
-    ctl.bank.detector.state[0][:] = 500  # armed
+    assert ctl.ybar.tolist() == [6.0] and ctl.model_errors == 0 and pending_bound() == 0.0
+    det.state[0][:] = 500  # armed
     ctl.meas_in.append((sign(2, now, 7 * dt, [7.0]), now))
     ctl._take_meas(9)  # tick 7's measurement at tick 9: ticks 7, 8 ran on tick 6's
-    assert ctl.ybar.tolist() == [7.0] and ctl.late_meas == 1 and ctl.rearms == 1
-    assert ctl.bank.detector.ticks[0] == 0  # arming starts over
-    ctl.meas_in.append((sign(3, now, 10 * dt, [8.0], FLAG_SLIP), now))
-    ctl._take_meas(10)  # on time, but its plant applied an older command than assumed
-    assert ctl.late_meas == 1 and ctl.rearms == 2
+    size = 2 * float(np.linalg.norm(ctl.Hd @ np.array([1.0])))
+    assert ctl.ybar.tolist() == [7.0] and ctl.late_meas == 1 and ctl.model_errors == 1
+    assert pending_bound() == pytest.approx(size * det.unit[0, 0], rel=1e-12)
+    assert det.ticks[0] == 500 and ctl.rearms == 0  # still armed: the bound took it in
+    ctl.u_sent.update({7: np.array([0.5]), 8: np.array([2.0])})
+    ctl.meas_in.append((sign(3, now, 10 * dt, [8.0], slip_flags(1)), now))
+    ctl._take_meas(10)  # on time, but its plant applied tick 7's command instead of 8's
+    slip = float(np.linalg.norm(ctl.Bd @ np.array([0.5 - 2.0])))
+    assert ctl.model_errors == 2 and det.ticks[0] == 500
+    assert pending_bound() == pytest.approx(size * det.unit[0, 0] + slip * det.unit[0, 0],
+                                            rel=1e-12)
+    ctl.meas_in.append((sign(4, now, 11 * dt, [8.0], slip_flags(LAG_OLDER)), now))
+    ctl._take_meas(11)  # a command older than the controller remembers: unknown, re-armed
+    assert ctl.rearms == 1 and det.ticks[0] == 0
 
 
 def test_a_loose_key_file_is_one_warning_line_in_the_node_log(sc, tmp_path, capsys) -> None:
@@ -359,3 +397,27 @@ def test_supervisor_takes_health_only_from_the_node_it_names() -> None:
     assert _health_doc(key, b"[" * 100_000 + b"]" * 100_000) is None  # too deep
     assert _health_doc(key, b"[1, 2]") is None
     assert _health_doc("hil/r1/node/health", good) is None  # no node in the key
+
+
+def test_recorder_stores_each_message_of_a_pack_as_its_own(sc, tmp_path) -> None:
+    """Truth and status come a pack at a time (hil.nodes.packer): the recording holds every
+    message of a pack with its own seq and publish time, as encoded; a payload that is no
+    whole pack is kept as it came (evidence)."""
+    from hil.net.codec import Kind, encode, pack
+    from hil.nodes import node_class
+    from hil.nodes.base import NodeArgs
+    from hil.recording.reader import read_recording
+
+    out = tmp_path / "r.mcap"
+    rec = node_class("recorder")(NodeArgs("recorder", SCENARIO, "r", None, out=str(out)), sc)
+    msgs = [encode(Kind.STATUS, 2, s, 1000 + s, s * sc.dt, np.zeros(18)) for s in range(5)]
+    rec._write("hil/r/agent/2/status", pack(msgs[:3]), 7)
+    rec._write("hil/r/agent/2/status", pack(msgs[3:]), 8)
+    rec._write("hil/r/truth/1/x", b"HL-not-a-pack", 9)
+    rec.writer.close()
+    got = read_recording(out, keep_raw=True)
+    status = got.series["agent/2/status"]
+    assert status.seq.tolist() == [0, 1, 2, 3, 4] and status.log_time.tolist() == [7] * 3 + [8] * 2
+    assert got.raw["agent/2/status"] == msgs
+    assert status.publish_time.tolist() == [1000, 1001, 1002, 1003, 1004]
+    assert got.undecodable == 1 and got.raw["truth/1/x"] == [b"HL-not-a-pack"]

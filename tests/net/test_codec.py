@@ -78,3 +78,26 @@ def test_malformed_payloads_raise_codec_error(name: str) -> None:
 
 def test_codec_error_is_a_value_error() -> None:
     assert issubclass(CodecError, ValueError)
+
+
+def test_slip_flags_carry_the_lag_of_the_applied_command() -> None:
+    assert codec.slip_lag(0) == 0 and codec.slip_lag(codec.FLAG_UNSIGNED) == 0
+    for lag in (1, 2, 17, 253):
+        assert codec.slip_lag(codec.slip_flags(lag)) == lag
+    assert codec.slip_lag(codec.slip_flags(1000)) == codec.LAG_OLDER  # older still: unknown
+    assert codec.slip_lag(codec.slip_flags(None)) is None  # none applied (fail-safe zero)
+    flags = codec.slip_flags(5)
+    assert flags & codec.FLAG_SLIP and flags & ~codec.SLIP_BITS == 0
+    assert decode(encode(Kind.Y, 1, 3, 0, 0.0, [1.0], flags)).flags == flags
+
+
+def test_a_pack_splits_into_the_messages_put_in_it() -> None:
+    msgs = [encode(Kind.STATUS, 2, s, 10 * s, 0.01 * s, np.arange(s + 1.0)) for s in range(4)]
+    msgs.append(encode(Kind.MEAS, 1, 9, 0, 0.0, [1.0], tag=b"t" * TAG_SIZE))
+    assert codec.split(codec.pack(msgs)) == msgs
+    assert codec.split(msgs[0]) == [msgs[0]]  # a single message is a pack of one
+    assert codec.split(b"") == []
+    whole = codec.pack(msgs)
+    for bad in (whole[:-1], whole + b"HL", b"XX" + whole[2:]):
+        with pytest.raises(CodecError):
+            codec.split(bad)
