@@ -175,11 +175,12 @@ def test_live_run_attack_forgery_and_recording(start_run: Callable[..., LiveRun]
     timing = summary["timing"]
     delay = a4["detection_delay_s"]
     print(f"detection delay agent 4: hil {delay} s, sim {sim_delay} s (onset {onset:.3f}); "
-          f"{timing['command_slips']} slips, {timing['detector_rearms']} re-arms")
+          f"{timing['command_slips']} slips, {timing['model_errors']} model errors, "
+          f"{timing['detector_rearms']} re-arms")
     if timing["kept"]:  # the loop the design assumed: the simulator's delay, within a hop
         assert sim_delay is not None and delay is not None
         assert delay <= sim_delay + 2 / TICK_HZ + 0.05, (delay, sim_delay)
-    else:  # a late loop: its detectors armed again after each slip, and it says so
+    else:  # a late loop: its detectors took each slip's model error in, and it says so
         assert timing["command_slips"] > 0 or timing["worst_miss_ratio"] > 0
         assert delay is None or 0 <= delay <= DURATION
 
