@@ -21,6 +21,10 @@ hil.core.design and printed by ``hil check``:
 * arming (Assumption assum_obs): the detector tests from tick ``arm_ticks`` (counted from the
   controller's first measurement) on, when the initial error's share of r_bar has decayed
   below its noise share: a fixed time of the design, which no event can reset;
+* a decision delay (``delay_ticks``, networked runs only: ``network.settle_s``): the
+  violation of tick k is decided at tick k + delay, so that a measurement that reaches the
+  controller late can withdraw the violations of the ticks that ran without it (their
+  innovation used an older ybar than the gateway's, an event error beyond e_max): ``void``;
 * a model error the loop learns of after the fact (the networked loop's timing faults,
   hil.nodes.controller; docs/design.md, note 15), an extra estimation error Delta injected
   at a known tick, adds its own share ||Delta|| sup_{j>=k-k_f} ||C F^j|| to r_bar (the same
@@ -66,13 +70,15 @@ def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
     """One tick of the passivity test for every agent (see the module docstring).
 
     params = (form, W, dt, confirm, A, B, H, P, nu, noise, env, env_len, arm_ticks, res,
-    unit_len), form 0 instantaneous and 1 windowed; state = (ticks, streak, stat_ring,
-    thr_ring, filled, kk, faults) is updated in place (``faults[k, kk % unit_len[k]]``: the
-    model errors' share of r_bar at this tick, consumed); out = (S, dS, supply, statistic,
-    threshold, violation, flag, armed).
+    unit_len, delay), form 0 instantaneous and 1 windowed; state = (ticks, streak, stat_ring,
+    thr_ring, filled, kk, faults, pending) is updated in place (``faults[k, kk % unit_len[k]]``:
+    the model errors' share of r_bar at this tick, consumed; ``pending[kk % (delay + 1), k]``:
+    the violations not yet decided); out = (S, dS, supply, statistic, threshold, violation,
+    flag, armed), ``violation`` the one decided at this tick (the tick's own when delay = 0).
     """
-    form, W, dt, confirm, A, B, H, P, nu, noise, env, env_len, arm_ticks, res, unit_len = params
-    ticks, streak, stat_ring, thr_ring, filled, kk, faults = state
+    (form, W, dt, confirm, A, B, H, P, nu, noise, env, env_len, arm_ticks, res, unit_len,
+     delay) = params
+    ticks, streak, stat_ring, thr_ring, filled, kk, faults, pending = state
     S, dS, supply, stat, thr, violation, flag, armed = out
     n, m = xhat.shape
     p = yhat.shape[1]
@@ -133,7 +139,8 @@ def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
         stat[k], thr[k] = st, th
         arm = t >= arm_ticks[k]
         armed[k] = arm
-        v = arm and full and st < -th
+        pending[now % (delay + 1), k] = arm and full and st < -th
+        v = pending[(now - delay) % (delay + 1), k] if now >= delay else False
         violation[k] = v
         streak[k] = streak[k] + 1 if v else 0
         flag[k] = streak[k] >= confirm
@@ -162,7 +169,7 @@ class PassivityDetector:
     """N detectors sharing a form; per-agent constants from hil.core.design."""
 
     def __init__(self, agents: Sequence[DetectorConstants], dt: float, form: str,
-                 window_ticks: int, confirm_ticks: int = 1) -> None:
+                 window_ticks: int, confirm_ticks: int = 1, delay_ticks: int = 0) -> None:
         if form not in FORMS:
             raise ValueError(f"unknown detector form {form!r}; use one of {FORMS}")
         n = len(agents)
@@ -188,10 +195,11 @@ class PassivityDetector:
             pad_stack([a.H for a in agents], M, p), pad_stack([a.P for a in agents], M, M),
             f([a.nu for a in agents]), f([a.noise for a in agents]), env, env_len,
             np.array([a.arm_ticks for a in agents], dtype=np.int64),
-            f([max(0.0, a.residual) for a in agents]), unit_len)
+            f([max(0.0, a.residual) for a in agents]), unit_len, max(0, int(delay_ticks)))
         self.state = (np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
                       np.zeros((W, n)), np.zeros((W, n)), np.zeros(n, dtype=np.int64),
-                      np.zeros(1, dtype=np.int64), np.zeros((n, max(1, int(unit_len.max())))))
+                      np.zeros(1, dtype=np.int64), np.zeros((n, max(1, int(unit_len.max())))),
+                      np.zeros((max(0, int(delay_ticks)) + 1, n), dtype=np.bool_))
 
     def rearm(self, mask: Array) -> None:
         """Start the arming of the agents in ``mask`` over: their bound holds again only
@@ -212,13 +220,29 @@ class PassivityDetector:
         envelope, or with an error of unknown size, arms again.
         """
         sizes = np.asarray(sizes, dtype=float)
-        unit_len, faults, now = self.params[-1], self.state[6], int(self.state[5][0])
+        unit_len, faults, now = self.params[-2], self.state[6], int(self.state[5][0])
         unknown = ~np.isfinite(sizes) | ((sizes > 0) & (unit_len == 0))
         for k in np.flatnonzero(~unknown & (sizes > 0)):
             L = int(unit_len[k])
             faults[k, :L] += sizes[k] * np.roll(self.unit[k, :L], now % L)
         if unknown.any():
             self.rearm(unknown)
+
+    def void(self, first_back: int, last_back: int) -> int:
+        """Withdraw the violations of the ticks ``first_back..last_back`` ticks before this
+        one (1: the previous tick), whose innovation is now known to be wrong (they ran on a
+        ybar older than the gateway's, a measurement late). Only violations not yet decided
+        (within ``delay_ticks``) can be withdrawn; returns how many of those ticks were
+        decided already (their test stood on a wrong innovation)."""
+        delay, now, pending = int(self.params[-1]), int(self.state[5][0]), self.state[7]
+        first_back, last_back = max(1, first_back), min(last_back, now)
+        decided = 0
+        for back in range(first_back, last_back + 1):
+            if back <= delay:
+                pending[(now - back) % (delay + 1)] = False
+            else:
+                decided += 1
+        return decided
 
     @property
     def ticks(self) -> Array:

@@ -73,7 +73,10 @@ class ControllerNode(Node):
 
     def __init__(self, args: NodeArgs, sc: Scenario) -> None:
         super().__init__(args, sc)
-        self.bank = assemble.controllers(sc, [self.i0], args.defense)
+        #: the detector decides a tick's test this many ticks after it (network.settle_s)
+        self.settle_ticks = round(sc.cfg.network.settle_s * sc.cfg.tick_hz)
+        self.bank = assemble.controllers(sc, [self.i0], args.defense, self.settle_ticks)
+        self.unsettled = 0
         self.verifier = Verifier(self.load_key(), self.run_id, self.agent,
                                  sc.cfg.network.freshness_s, n_values=sc.p)
         self.K = sc.cfg.control.K
@@ -130,7 +133,9 @@ class ControllerNode(Node):
 
         * a late measurement (of a tick before k, ``late_meas``): the ticks since its own
           ran on the previous ybar, each an extra Hd (ybar_new - ybar_held) of estimation
-          error;
+          error; and their own tests stood on an event error beyond e_max, so they are
+          withdrawn where not yet decided (``settle_ticks``; those decided already are
+          counted, ``unsettled``);
         * a slip (FLAG_SLIP, hil.nodes.plant): its plant applied the command of ``lag``
           ticks earlier (or none) over the tick the sample ends, an extra Bd (u_applied -
           u_assumed), both commands this controller's own (the attacker's share is the
@@ -161,6 +166,7 @@ class ControllerNode(Node):
             if held is not None and stale > 0:
                 self.late_meas += 1
                 size += stale * float(np.linalg.norm(self.Hd @ (y - held)))
+                self.unsettled += self.bank.detector.void(k - k_y - stale + 1, k - k_y)
         self.ybar_tick, self.ybar = used[-1][0], used[-1][1]
         if size > 0.0:
             self.bank.detector.model_error(np.array([size]))
@@ -236,6 +242,7 @@ class ControllerNode(Node):
                                   "steps": self.seq, "waiting_ticks": self.waiting_ticks,
                                   "alarms": self.alarms, "rearms": self.rearms,
                                   "model_errors": self.model_errors,
+                                  "unsettled": self.unsettled,
                                   "late_meas": self.late_meas}
         if last is not None:
             doc.update(mode=int(last.mode[0]), alarm=bool(last.alarm[0]),

@@ -1,17 +1,44 @@
 """Bounded-memory statistics a node keeps about itself and reports as health.
 
 Every tick and every received message adds a sample, for runs of any length, so the
-statistics are fixed-size histograms (1 us bins up to 50 ms, one overflow bin) with an
-exact maximum, not lists of samples. Recording a sample is one array increment (about
-0.2 us); percentiles come from one cumulative sum (about 50 us) when health is published.
+statistics are fixed-size log-linear histograms (HDR-style: 1 us bins up to 1 ms, then
+512 bins per octave, a relative resolution of 0.2%, up to 2^32 us, about 70 minutes) with
+an exact maximum, not lists of samples: a percentile is exact to 1 us below 1 ms and to
+0.2% above, never clipped (a p99 of 0.7 s reads 0.7 s). Recording a sample is a few
+integer operations and one array increment (about 0.3 us); percentiles come from one
+cumulative sum when health is published.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-BIN_NS = 1_000
-BINS = 50_000  # 50 ms in 1 us bins; anything slower lands in the overflow bin
+LINEAR_US = 1024  # 1 us bins below this
+SUB_BITS = 9  # 2**9 = 512 bins per octave above it
+TOP_OCTAVE = 32  # the last octave ends at 2**32 us; slower samples share its last bin
+BINS = LINEAR_US + (TOP_OCTAVE - 10) * (1 << SUB_BITS)
+
+
+def bin_of(us: int) -> int:
+    """The bin of a sample of ``us`` microseconds (negative: the first)."""
+    if us < LINEAR_US:
+        return us if us > 0 else 0
+    e = us.bit_length() - 1  # 2**e <= us < 2**(e+1), e >= 10
+    b = LINEAR_US + ((e - 10) << SUB_BITS) + (us >> (e - SUB_BITS)) - (1 << SUB_BITS)
+    return b if b < BINS else BINS - 1
+
+
+def _upper_edges_us() -> np.ndarray:
+    """Each bin's upper edge (us): what a percentile in that bin reads."""
+    edges = np.empty(BINS)
+    edges[:LINEAR_US] = np.arange(1, LINEAR_US + 1)
+    k = np.arange(BINS - LINEAR_US)
+    e, sub = 10 + (k >> SUB_BITS), (k & ((1 << SUB_BITS) - 1)) + (1 << SUB_BITS)
+    edges[LINEAR_US:] = (sub + 1) * np.exp2(e - SUB_BITS)
+    return edges
+
+
+UPPER_US = _upper_edges_us()
 
 
 class Histogram:
@@ -25,15 +52,14 @@ class Histogram:
     __slots__ = ("_bins", "count", "max_ns", "min_ns", "sum_ns")
 
     def __init__(self) -> None:
-        self._bins = np.zeros(BINS + 1, dtype=np.int64)
+        self._bins = np.zeros(BINS, dtype=np.int64)
         self.count = 0
         self.max_ns = 0
         self.min_ns = 0
         self.sum_ns = 0
 
     def add(self, ns: int) -> None:
-        b = ns // BIN_NS
-        self._bins[b if 0 <= b < BINS else (0 if b < 0 else BINS)] += 1
+        self._bins[bin_of(ns // 1000)] += 1
         if self.count == 0 or ns < self.min_ns:
             self.min_ns = ns
         self.count += 1
@@ -42,13 +68,15 @@ class Histogram:
             self.max_ns = ns
 
     def percentiles_us(self, qs: tuple[float, ...] = (50.0, 99.0)) -> list[float | None]:
-        """Nearest-rank percentiles in microseconds (bin upper edges), None when empty."""
+        """Nearest-rank percentiles in microseconds: the upper edge of the bin, or the exact
+        maximum where that is lower; None when empty."""
         if self.count == 0:
             return [None for _ in qs]
         cum = np.cumsum(self._bins)
         ranks = np.maximum(1, np.ceil(np.asarray(qs) * self.count / 100.0))
         idx = np.minimum(np.searchsorted(cum, ranks), BINS - 1)
-        return [float((b + 1) * BIN_NS) / 1e3 for b in idx]
+        top = max(self.max_ns / 1e3, 1.0)
+        return [float(min(UPPER_US[b], top)) for b in idx]
 
     def merge(self, other: Histogram) -> None:
         """Add another histogram's samples (totals over the nodes of a run)."""

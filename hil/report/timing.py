@@ -41,11 +41,12 @@ def timing(nodes: dict[str, dict], links: dict[str, dict], tick_hz: float) -> di
     slips = sum(int(d.get("slips", 0) or 0) for d in nodes.values())
     rearms = sum(int(d.get("rearms", 0) or 0) for d in nodes.values())
     errors = sum(int(d.get("model_errors", 0) or 0) for d in nodes.values())
+    unsettled = sum(int(d.get("unsettled", 0) or 0) for d in nodes.values())
     late = sum(int(d.get("late_meas", 0) or 0) for d in nodes.values())
     out = {"kept": False, "period_us": period_us, "miss_limit": MISS_LIMIT,
            "late_p99_limit": LATE_P99, "missing_messages": missing,
            "recorder_stalls": stalls, "command_slips": slips, "late_measurements": late,
-           "detector_rearms": rearms, "model_errors": errors,
+           "detector_rearms": rearms, "model_errors": errors, "unsettled_tests": unsettled,
            "worst_node": worst}
     if worst is None:
         return out
@@ -82,4 +83,5 @@ def _loop_faults(t: dict) -> str:
     return (f"; {slips} commands reached their plant and {late} measurements their "
             f"controller after their tick (the detectors' bounds took "
             f"{t.get('model_errors', 0)} model errors in; they armed again "
-            f"{t.get('detector_rearms', 0)} times)")
+            f"{t.get('detector_rearms', 0)} times; {t.get('unsettled_tests', 0)} tests stood on "
+            f"a measurement later than network.settle_s)")

@@ -127,3 +127,16 @@ def pid_alive(pid: int) -> bool:
             return f.read().split(")")[-1].split()[0] != "Z"
     except OSError:
         return True
+
+
+def process_start_ns(default_ns: int) -> int:
+    """When this process was started (wall clock, ns), from /proc; ``default_ns`` elsewhere
+    (the start-up time ``hil run`` prints counts from the launch, imports included)."""
+    try:
+        with open("/proc/self/stat", encoding="ascii") as f:
+            start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/stat", encoding="ascii") as f:
+            btime = next(int(line.split()[1]) for line in f if line.startswith("btime "))
+    except (OSError, ValueError, IndexError, StopIteration):
+        return default_ns
+    return round((btime + start_ticks / os.sysconf("SC_CLK_TCK")) * 1e9)

@@ -113,7 +113,7 @@ def summarise(cfg: RunConfig, outcome: RunOutcome) -> dict:
         interrupted=outcome.interrupted, recording_truncated=rec.truncated,
         messages=rec.messages, links=links, nodes=node_totals(health),
         timing=timing(health, links, sc.cfg.tick_hz),
-        restarts=dict(outcome.restarts))
+        restarts=dict(outcome.restarts), startup_s=outcome.startup_s)
 
 
 def _f(v: object, fmt: str = "{:.0f}") -> str:

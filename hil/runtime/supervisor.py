@@ -54,7 +54,7 @@ from hil.nodes.protocol import StartInfo, scenario_digest
 from hil.runtime import runfile
 from hil.runtime.control import zenoh_reason
 from hil.runtime.plan import NodeCommand, NodeSpec, plan
-from hil.runtime.procs import Child, stop_all
+from hil.runtime.procs import Child, process_start_ns, stop_all
 from hil.runtime.progress import Progress
 from hil.scenario.load import Scenario
 
@@ -123,6 +123,8 @@ class RunOutcome:
     restarts: dict[str, int] = field(default_factory=dict)
     #: node -> the last health document of each of its earlier (dead) processes.
     previous_health: dict[str, list[dict]] = field(default_factory=dict)
+    #: from ``hil run``'s launch to the run's t0 (s): imports, designs, sessions, liveliness
+    startup_s: float | None = None
 
 
 def local_endpoint(listen: str) -> str:
@@ -483,6 +485,7 @@ class Supervisor:
         previous = _install_stop_handlers(self._stop)
         endpoint = cfg.connect[0] if cfg.connect else (cfg.listen or "")
         message, code, interrupted = "", 0, False
+        launched_ns, startup_s = process_start_ns(time.time_ns()), None
         try:
             cfg.sc.designs  # noqa: B018 - fill the design cache before 10 nodes need it
             keys = self._keys()
@@ -492,6 +495,9 @@ class Supervisor:
             self._spawn(endpoint, keys)
             nodes = self._wait_live()
             self.start = self._send_start(nodes) if cfg.leader else self._await_start()
+            startup_s = (self.start.t0_ns - launched_ns) / 1e9
+            self.console.print(f"start-up: {len(self.children)} node processes live, t0 "
+                               f"{startup_s:.1f} s after launch", highlight=False)
             self._monitor(self.start)
             self._finish_recorder()
             if self.foreign:
@@ -509,7 +515,7 @@ class Supervisor:
             _restore_handlers(previous)
         return RunOutcome(code, endpoint, self.start, dict(self.health), self.recording,
                           message, interrupted, pids, self._restarts(),
-                          {k: list(v) for k, v in self.previous_health.items()})
+                          {k: list(v) for k, v in self.previous_health.items()}, startup_s)
 
     def _shutdown(self) -> None:
         """Nodes first (the recorder flushes what it has), then our session, the router."""

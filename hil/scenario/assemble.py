@@ -56,15 +56,18 @@ def release_levels(sc: Scenario, agents: Sequence[int]) -> np.ndarray:
     return np.array([sc.designs[i].release_level if given is None else given for i in agents])
 
 
-def controllers(sc: Scenario, agents: Sequence[int], defense: bool = True) -> ControllerBank:
-    """Observer + estimator + detector + switching law of the given agents."""
+def controllers(sc: Scenario, agents: Sequence[int], defense: bool = True,
+                delay_ticks: int = 0) -> ControllerBank:
+    """Observer + estimator + detector + switching law of the given agents; ``delay_ticks``
+    the detector's decision delay (a networked controller's, hil.core.detector)."""
     cfg = sc.cfg
     ds = [sc.designs[i] for i in agents]
     observer = Observer([sc.models[i] for i in agents], [d.gains.H for d in ds], sc.dt)
     estimator = AttackEstimator([d.gains.G for d in ds])
     det = cfg.detector
     detector = PassivityDetector([detector_constants(sc, i) for i in agents], sc.dt, det.form,
-                                 _ticks(det.window_s, sc.dt), 1 + round(det.confirm_s / sc.dt))
+                                 _ticks(det.window_s, sc.dt), 1 + round(det.confirm_s / sc.dt),
+                                 delay_ticks)
     law = SwitchingLaw(len(agents), cfg.control.policy, _ticks(cfg.control.release_s, sc.dt),
                        release_levels(sc, agents),
                        np.array([defense and cfg.control.defense and d.gains.defense

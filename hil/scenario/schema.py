@@ -130,6 +130,10 @@ class NetworkCfg(Strict):
     ``max_restarts`` bounds the restarts per node (a crash loop still fails the run).
     ``lease_s``: the Zenoh lease every process announces; a frozen process loses its
     liveliness, and so is reported, within about this long (Zenoh's default, 10 s).
+    ``settle_s``: a networked controller decides the detector's test of a tick this long
+    after it (hil.core.detector, ``delay_ticks``), so that a measurement up to that late can
+    withdraw the tests that ran without it; the simulator, whose measurements are never
+    late, decides at once.
     """
 
     latency_ms: NonNeg = 0.0
@@ -141,6 +145,7 @@ class NetworkCfg(Strict):
     restart: list[Literal["plant", "gateway", "controller", "attacker"]] = []
     max_restarts: Annotated[int, Field(ge=0, le=100)] = 3
     lease_s: Annotated[float, Field(ge=0.2, le=3600)] = 10.0
+    settle_s: Annotated[float, Field(ge=0, le=1)] = 0.05
 
 
 class RecordCfg(Strict):

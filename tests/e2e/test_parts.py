@@ -103,6 +103,19 @@ def test_histogram_percentiles_and_merge() -> None:
     assert g.count == 102
 
 
+def test_histogram_percentiles_do_not_clip_at_any_latency() -> None:
+    """Slow hops (a recorder behind by 0.7 s) read as they were, to 0.2%, not as a cap."""
+    rng = np.random.default_rng(0)
+    for scale_ns in (3e4, 2e6, 7e8, 4e10):
+        v = rng.exponential(scale_ns, 5000).astype(np.int64)
+        h = Histogram()
+        for x in v:
+            h.add(int(x))
+        exact = np.percentile(v, [50, 99], method="inverted_cdf") / 1e3
+        for got, want in zip(h.percentiles_us(), exact, strict=True):
+            assert want <= got <= max(want * 1.002, want + 1.0), (scale_ns, got, want)
+
+
 def test_node_stats_count_misses_and_links() -> None:
     st = NodeStats()
     st.tick(10_000, 1_000_000)
@@ -111,7 +124,7 @@ def test_node_stats_count_misses_and_links() -> None:
     st.reject("tag")
     d = st.as_dict()
     assert d["ticks"] == 2 and d["deadline_misses"] == 1
-    assert d["rx_latency"]["y"]["p50_us"] == 301.0 and d["rejected"] == {"tag": 1}
+    assert d["rx_latency"]["y"]["p50_us"] == 300.0 and d["rejected"] == {"tag": 1}
 
 
 def test_pacer_deadlines_are_absolute() -> None:
@@ -290,7 +303,7 @@ def test_controller_uses_measurements_by_their_tick_and_bounds_the_model_error_o
     sign, dt, now = Signer(load_key(tmp_path / "keys", 1), "r", 1).sign, sc.dt, time.time_ns()
 
     def pending_bound() -> float:  # the model errors' share of r_bar at the next tick
-        return float(det.state[6][0, int(det.state[5][0]) % det.params[-1][0]])
+        return float(det.state[6][0, int(det.state[5][0]) % det.params[-2][0]])
 
     ctl.meas_in.extend([(sign(0, now, 0.0, [1.0]), now), (sign(1, now, 6 * dt, [6.0]), now)])
     ctl._take_meas(5)  # tick 6's measurement waits for tick 6 (this controller woke early)

@@ -11,6 +11,7 @@ no process outlived the run.
 from __future__ import annotations
 
 import json
+import re
 import secrets
 import threading
 import time
@@ -162,6 +163,10 @@ def test_live_run_attack_forgery_and_recording(start_run: Callable[..., LiveRun]
     summary = json.loads((run.out / "summary.json").read_text())
     rec = read_recording(run.out / "run.mcap")
     assert summary["mode"] == "hil" and summary["run_id"] == run.run_id
+    # the start-up (launch to t0) is said and kept
+    assert 0.0 < summary["startup_s"] < 180.0, summary["startup_s"]
+    assert re.search(r"start-up: \d+ node processes live, t0 [\d.]+ s after launch",
+                     output_of(start_run.tmp, run.run_id))
     assert not rec.truncated
 
     # detection: agent 4 flagged within the bound after the injection, nobody before it
@@ -176,10 +181,11 @@ def test_live_run_attack_forgery_and_recording(start_run: Callable[..., LiveRun]
     delay = a4["detection_delay_s"]
     print(f"detection delay agent 4: hil {delay} s, sim {sim_delay} s (onset {onset:.3f}); "
           f"{timing['command_slips']} slips, {timing['model_errors']} model errors, "
-          f"{timing['detector_rearms']} re-arms")
+          f"{timing['detector_rearms']} re-arms, {timing['unsettled_tests']} unsettled tests")
     if timing["kept"]:  # the loop the design assumed: the simulator's delay, within a hop
-        assert sim_delay is not None and delay is not None
-        assert delay <= sim_delay + 2 / TICK_HZ + 0.05, (delay, sim_delay)
+        assert sim_delay is not None and delay is not None  # (and the decision delay)
+        settle = load_for_run(SCENARIO, TICK_HZ).cfg.network.settle_s
+        assert delay <= sim_delay + 2 / TICK_HZ + 0.05 + settle, (delay, sim_delay)
     else:  # a late loop: its detectors took each slip's model error in, and it says so
         assert timing["command_slips"] > 0 or timing["worst_miss_ratio"] > 0
         assert delay is None or 0 <= delay <= DURATION
