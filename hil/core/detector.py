@@ -71,14 +71,17 @@ def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
 
     params = (form, W, dt, confirm, A, B, H, P, nu, noise, env, env_len, arm_ticks, res,
     unit_len, delay), form 0 instantaneous and 1 windowed; state = (ticks, streak, stat_ring,
-    thr_ring, filled, kk, faults, pending) is updated in place (``faults[k, kk % unit_len[k]]``:
-    the model errors' share of r_bar at this tick, consumed; ``pending[kk % (delay + 1), k]``:
-    the violations not yet decided); out = (S, dS, supply, statistic, threshold, violation,
-    flag, armed), ``violation`` the one decided at this tick (the tick's own when delay = 0).
+    thr_ring, filled, kk, faults, pending, decide, settled) is updated in place
+    (``faults[k, kk % unit_len[k]]``: the model errors' share of r_bar at this tick,
+    consumed; ``pending[i % (delay + 1), k]``: the violation of tick i, decided in tick
+    order from ``decide[k]`` on, up to tick ``settled[0]`` (the caller knows no measurement
+    can change their tests) and at the latest ``delay`` ticks after their own); out = (S, dS,
+    supply, statistic, threshold, violation, flag, armed), ``violation`` and ``flag`` of the
+    ticks decided at this one (with delay 0: this tick's own).
     """
     (form, W, dt, confirm, A, B, H, P, nu, noise, env, env_len, arm_ticks, res, unit_len,
      delay) = params
-    ticks, streak, stat_ring, thr_ring, filled, kk, faults, pending = state
+    ticks, streak, stat_ring, thr_ring, filled, kk, faults, pending, decide, settled = state
     S, dS, supply, stat, thr, violation, flag, armed = out
     n, m = xhat.shape
     p = yhat.shape[1]
@@ -140,10 +143,16 @@ def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
         arm = t >= arm_ticks[k]
         armed[k] = arm
         pending[now % (delay + 1), k] = arm and full and st < -th
-        v = pending[(now - delay) % (delay + 1), k] if now >= delay else False
-        violation[k] = v
-        streak[k] = streak[k] + 1 if v else 0
-        flag[k] = streak[k] >= confirm
+        last = max(now - delay, min(settled[0], now))
+        v_any, f_any = False, False
+        while decide[k] <= last:
+            v = pending[decide[k] % (delay + 1), k]
+            streak[k] = streak[k] + 1 if v else 0
+            v_any = v_any or v
+            f_any = f_any or streak[k] >= confirm
+            decide[k] += 1
+        violation[k] = v_any
+        flag[k] = f_any
         ticks[k] = t + 1
 
 
@@ -199,7 +208,8 @@ class PassivityDetector:
         self.state = (np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
                       np.zeros((W, n)), np.zeros((W, n)), np.zeros(n, dtype=np.int64),
                       np.zeros(1, dtype=np.int64), np.zeros((n, max(1, int(unit_len.max())))),
-                      np.zeros((max(0, int(delay_ticks)) + 1, n), dtype=np.bool_))
+                      np.zeros((max(0, int(delay_ticks)) + 1, n), dtype=np.bool_),
+                      np.zeros(n, dtype=np.int64), np.full(1, -1, dtype=np.int64))
 
     def rearm(self, mask: Array) -> None:
         """Start the arming of the agents in ``mask`` over: their bound holds again only
@@ -228,18 +238,26 @@ class PassivityDetector:
         if unknown.any():
             self.rearm(unknown)
 
+    def settle(self, back: int) -> None:
+        """The tests of the ticks up to ``back`` ticks before this one (0: this one too) are
+        final: no measurement still on its way can change them (the caller has one of a
+        later or the same tick; measurements arrive in order)."""
+        self.state[9][0] = int(self.state[5][0]) - max(0, back)
+
     def void(self, first_back: int, last_back: int) -> int:
         """Withdraw the violations of the ticks ``first_back..last_back`` ticks before this
         one (1: the previous tick), whose innovation is now known to be wrong (they ran on a
-        ybar older than the gateway's, a measurement late). Only violations not yet decided
-        (within ``delay_ticks``) can be withdrawn; returns how many of those ticks were
-        decided already (their test stood on a wrong innovation)."""
-        delay, now, pending = int(self.params[-1]), int(self.state[5][0]), self.state[7]
+        ybar older than the gateway's, a measurement late). Only tests not yet decided can be
+        withdrawn; returns how many of those ticks were decided already (their test stood on
+        a wrong innovation)."""
+        delay, now = int(self.params[-1]), int(self.state[5][0])
+        pending, decide = self.state[7], self.state[8]
         first_back, last_back = max(1, first_back), min(last_back, now)
         decided = 0
         for back in range(first_back, last_back + 1):
-            if back <= delay:
-                pending[(now - back) % (delay + 1)] = False
+            i = now - back
+            if i >= int(decide.min()) and back <= delay:
+                pending[i % (delay + 1)] = False
             else:
                 decided += 1
         return decided

@@ -77,6 +77,7 @@ class ControllerNode(Node):
         self.settle_ticks = round(sc.cfg.network.settle_s * sc.cfg.tick_hz)
         self.bank = assemble.controllers(sc, [self.i0], args.defense, self.settle_ticks)
         self.unsettled = 0
+        self.newest_meas = -1  # the newest plant tick a measurement has come for
         self.verifier = Verifier(self.load_key(), self.run_id, self.agent,
                                  sc.cfg.network.freshness_s, n_values=sc.p)
         self.K = sc.cfg.control.K
@@ -134,8 +135,9 @@ class ControllerNode(Node):
         * a late measurement (of a tick before k, ``late_meas``): the ticks since its own
           ran on the previous ybar, each an extra Hd (ybar_new - ybar_held) of estimation
           error; and their own tests stood on an event error beyond e_max, so they are
-          withdrawn where not yet decided (``settle_ticks``; those decided already are
-          counted, ``unsettled``);
+          withdrawn where not yet decided (a test is decided once a measurement of its tick
+          or a later one has come, which shows none is still on its way, and at the latest
+          ``settle_ticks`` after it; those decided already are counted, ``unsettled``);
         * a slip (FLAG_SLIP, hil.nodes.plant): its plant applied the command of ``lag``
           ticks earlier (or none) over the tick the sample ends, an extra Bd (u_applied -
           u_assumed), both commands this controller's own (the attacker's share is the
@@ -151,8 +153,9 @@ class ControllerNode(Node):
             if msg is None:
                 continue  # counted by the verifier (a wrong size too); never reaches the observer
             self.stats.received("meas", msg.t_send_ns, rx)
-            self.meas_ahead.append((round(msg.t_sim * self.tick_hz), msg.values.copy(),
-                                    slip_lag(msg.flags)))
+            k_y = round(msg.t_sim * self.tick_hz)
+            self.meas_ahead.append((k_y, msg.values.copy(), slip_lag(msg.flags)))
+            self.newest_meas = max(self.newest_meas, k_y)
         ahead, used = self.meas_ahead, []
         while ahead and ahead[0][0] <= k:
             used.append(ahead.popleft())
@@ -210,6 +213,8 @@ class ControllerNode(Node):
             self.waiting_ticks += 1
             return
         bank = self.bank
+        # measurements arrive in order: every test up to the newest one's tick is final
+        bank.detector.settle(k - self.newest_meas)
         self.yhat_all[self.i0] = bank.observer.output()[0]
         un = consensus_input(self.K, self.L, self.yhat_all)
         step = bank.step(self.ybar[None, :], un)

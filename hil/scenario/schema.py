@@ -130,10 +130,14 @@ class NetworkCfg(Strict):
     ``max_restarts`` bounds the restarts per node (a crash loop still fails the run).
     ``lease_s``: the Zenoh lease every process announces; a frozen process loses its
     liveliness, and so is reported, within about this long (Zenoh's default, 10 s).
-    ``settle_s``: a networked controller decides the detector's test of a tick this long
-    after it (hil.core.detector, ``delay_ticks``), so that a measurement up to that late can
-    withdraw the tests that ran without it; the simulator, whose measurements are never
-    late, decides at once.
+    ``settle_s``: a networked controller decides the detector's test of a tick once a
+    measurement of that tick or a later one has come, and at the latest this long after it
+    (hil.core.detector, ``delay_ticks``), so that a measurement up to that late can withdraw
+    the tests that ran without it; the simulator, whose measurements are never late,
+    decides at once. It must exceed the sensor path's worst latency (plant -> gateway ->
+    controller), a property of the platform: on the 2-core development machine at 100 Hz
+    that reached 0.12-0.24 s in four runs of case A, hence 0.25 s; each run counts the
+    tests that stood on a later measurement (``unsettled_tests`` of its timing verdict).
     """
 
     latency_ms: NonNeg = 0.0
@@ -145,7 +149,7 @@ class NetworkCfg(Strict):
     restart: list[Literal["plant", "gateway", "controller", "attacker"]] = []
     max_restarts: Annotated[int, Field(ge=0, le=100)] = 3
     lease_s: Annotated[float, Field(ge=0.2, le=3600)] = 10.0
-    settle_s: Annotated[float, Field(ge=0, le=1)] = 0.05
+    settle_s: Annotated[float, Field(ge=0, le=5)] = 0.25
 
 
 class RecordCfg(Strict):

@@ -120,7 +120,8 @@ def test_a_model_error_raises_the_bound_by_its_size_times_the_unit_envelope():
 
 
 def test_a_decision_delay_lets_a_late_measurement_withdraw_the_tests_it_invalidates():
-    """delay_ticks = 2: a tick's violation is decided two ticks later, unless withdrawn."""
+    """delay_ticks = 2: a tick's violation is decided two ticks later, unless withdrawn or
+    settled earlier (a measurement of its tick or a later one has come)."""
     det = _detector(arm=0, delay=2)
     seen = [_tick(det, x=1.0, u=0.0, r=r).violation[0] for r in (0.0, 10.0, 0.0, 0.0)]
     assert seen == [False, False, False, True]  # tick 1's, decided at tick 3
@@ -129,6 +130,9 @@ def test_a_decision_delay_lets_a_late_measurement_withdraw_the_tests_it_invalida
     seen = [_tick(det, x=1.0, u=0.0, r=0.0).violation[0] for _ in range(3)]
     assert seen == [False, False, False]
     assert det.void(1, 4) == 2  # the older two were decided already: counted
+    det.settle(0)  # a measurement of this tick is in: its test is final at once
+    t = _tick(det, x=1.0, u=0.0, r=10.0)
+    assert t.violation[0] and t.flag[0]
     inst = _detector(arm=0)
     assert _tick(inst, x=1.0, u=0.0, r=10.0).violation[0]  # delay 0: at once
 
