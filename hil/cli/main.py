@@ -7,6 +7,7 @@ friends) are printed as one line with exit status 2, never a traceback.
 
 from __future__ import annotations
 
+import difflib
 import importlib
 import importlib.util
 import sys
@@ -34,6 +35,15 @@ class _Verbs(click.Group):
             if attr == cmd_name and importlib.util.find_spec(f"hil.cli.{mod}"):
                 return getattr(importlib.import_module(f"hil.cli.{mod}"), attr)
         return None
+
+    def resolve_command(self, ctx: click.Context, args: list[str]
+                        ) -> tuple[str | None, click.Command | None, list[str]]:
+        name = args[0] if args else ""
+        if args and self.get_command(ctx, name) is None and not name.startswith("-"):
+            near = difflib.get_close_matches(name, self.list_commands(ctx), n=2, cutoff=0.6)
+            hint = f" Did you mean {' or '.join(repr(v) for v in near)}?" if near else ""
+            raise click.UsageError(f"No such command {name!r}.{hint}", ctx)
+        return super().resolve_command(ctx, args)
 
 
 @click.group(cls=_Verbs, context_settings={"help_option_names": ["-h", "--help"]})

@@ -415,8 +415,10 @@ class Node:
         finally:
             self.stop.set()
             try:
+                for p in self._packers:  # at once: the recorder lingers only briefly
+                    p.flush()
                 self.finish()
-                for p in self._packers:
+                for p in self._packers:  # what callbacks added meanwhile (the attacker)
                     p.flush()
             finally:
                 if health_pub is not None:

@@ -49,7 +49,8 @@ def commanded_attacks(health: dict[str, dict]) -> list[AttackSpec]:
 #: Health fields that count from a process's start (added up across restarts).
 COUNTERS = ("ticks", "deadline_misses", "msgs_in", "msgs_out", "cpu_s", "events",
             "failsafe_entries", "accepted", "steps", "waiting_ticks", "alarms", "lost",
-            "commands", "written", "ignored", "callback_errors")
+            "commands", "written", "ignored", "callback_errors", "slips", "late_meas",
+            "model_errors", "rearms", "unsettled")
 COUNTER_MAPS = ("sent", "rejected")
 
 

@@ -148,3 +148,14 @@ def test_missing_file_is_a_one_line_error(tmp_path: Path, capsys) -> None:
         main(["report", str(tmp_path / "absent.mcap")])
     assert exc.value.code == 2
     assert "cannot be read" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("typed", "hint"), [("chek", "Did you mean 'check'?"),
+                                             ("repot", "Did you mean 'report'?"),
+                                             ("zzz", "")])
+def test_a_mistyped_verb_is_one_line_with_a_suggestion(typed: str, hint: str, capsys) -> None:
+    with pytest.raises(SystemExit) as e:
+        main([typed])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and f"No such command '{typed}'." in err and hint in err
+    assert "Traceback" not in err
