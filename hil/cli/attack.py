@@ -67,29 +67,15 @@ def _given_security() -> Security | None:
 
 def _send(cmd: dict, run_id: str | None, connect: tuple[str, ...], timeout: float,
           as_json: bool) -> dict:
-    from hil.runtime.control import command, locate
+    from hil.runtime.control import command, locate, run_security
 
     rid, endpoint = locate(run_id, connect)
-    rid, reply = command(rid, endpoint, cmd, timeout, _given_security() or _security(rid))
+    rid, reply = command(rid, endpoint, cmd, timeout, _given_security() or run_security(rid))
     if as_json:
         click.echo(json.dumps(reply, indent=2))
     if not reply.get("ok"):
         raise AttackRefusedError(f"attacker of run {rid} refused: {reply.get('error')}")
     return reply
-
-
-def _security(run_id: str | None) -> Security | None:
-    """A secure run's ``cli`` user (the only one its router lets query the attacker) and a
-    TLS run's CA, from the run's secrets directory on this host (None: a plain run)."""
-    from hil.net.acl import CredentialsError, RunSecrets
-    from hil.runtime.runfile import secrets_dir
-
-    if run_id is None:
-        return None
-    try:
-        return RunSecrets(secrets_dir(run_id)).security("cli")
-    except CredentialsError as exc:
-        raise UserError(str(exc)) from None
 
 
 def _window(a: dict) -> str:

@@ -20,7 +20,7 @@ from hil.errors import UserError
 #: (module under hil.cli, attribute) of every verb, in help order.
 VERBS = [("check", "check"), ("sim", "sim"), ("run", "run"), ("attack", "attack"),
          ("report", "report"), ("bench", "bench"), ("keys", "keys"), ("compose", "compose"),
-         ("node", "node")]
+         ("node", "node"), ("inspect", "nodes"), ("inspect", "echo"), ("inspect", "hz")]
 
 
 class _Verbs(click.Group):

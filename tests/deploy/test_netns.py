@@ -44,9 +44,11 @@ pytestmark = [pytest.mark.net, pytest.mark.timeout(150)]
 
 SCENARIO = str(scenario_path("paper_case_a"))
 DURATION_S = 3.0
-#: 1 kHz does not hold with 19 processes (17 nodes, 2 supervisors) on 2 cores, and 400 Hz
-#: only on an idle machine; 250 Hz leaves room for a shared CI runner.
-TICK_HZ = 250.0
+#: The tick this machine holds best for case A (README, "Timing on a small machine": 1.3-1.7
+#: cores of node work at 100 Hz on one host). At 250 Hz a clean-clone CI run of this test
+#: saturated both cores (worst node 25% of its deadlines missed, p99 lateness 23 periods)
+#: and one plant, starved before its first tick, started pacing 1.2 s after t0.
+TICK_HZ = 100.0
 PORT = 7447
 TBF_RATE = "20mbit"  # several times the run's plant -> control traffic (about 1 MB/s)
 #: A hop's median must stay below this (ms); on one idle machine it is well under 1 ms, but

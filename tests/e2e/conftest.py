@@ -80,6 +80,10 @@ class LiveRun:
     def attack(self, *args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
         return hil("attack", *args, "--run", self.run_id, env=self.env, timeout=timeout)
 
+    def cli(self, verb: str, *args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
+        """``hil VERB ARGS --run <this run>`` (nodes, echo, hz, ...)."""
+        return hil(verb, *args, "--run", self.run_id, env=self.env, timeout=timeout)
+
     def endpoint(self) -> str | None:
         """The run's endpoint from its run file (None until the supervisor wrote it)."""
         rt = Path(self.env["HIL_RUNTIME_DIR"]) / "runs" / f"{self.run_id}.json"
