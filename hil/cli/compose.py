@@ -53,3 +53,27 @@ def compose(scenario: str, out_file: str, run_id: str | None, image: str | None,
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     click.echo(f"wrote {out}: {sc.n} agents, run id {rid}")
+    missing = _unusable_keys(Path(keys_dir), sc.n)
+    if missing:
+        click.echo(f"warning: {keys_dir} has no usable key for agent(s) {missing}: the "
+                   f"gateways and controllers of those agents will not start; run `hil keys "
+                   f"gen --agents {sc.n} --dir {keys_dir}` first", err=True)
+
+
+def _unusable_keys(keys_dir: Path, n: int) -> str:
+    """The agents (1..n) whose key file in ``keys_dir`` is missing or unusable, as text."""
+    import warnings
+
+    from hil.net.keys import KeyFileError, load_key
+
+    bad = []
+    for agent in range(1, n + 1):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # a loose file is usable: said at run time
+                load_key(keys_dir, agent)
+        except (KeyFileError, OSError):
+            bad.append(agent)
+    if len(bad) == n and n > 2:
+        return f"1..{n}"
+    return ", ".join(map(str, bad))

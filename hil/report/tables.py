@@ -94,10 +94,14 @@ def authentication(a: Analysis) -> TableData:
     reasons = list(a.auth.get("by_reason", {}))
     rows = [[str(r["id"]), str(r["accepted"]), *(str(r[k]) for k in reasons),
              str(r["rejected"])] for r in a.auth.get("agents", [])]
+    sim = a.summary.get("mode") == "sim"
     return TableData(
         "Measurement authentication per agent (controller status)",
         ["agent", "accepted", *reasons, "rejected"], rows,
-        "From the controllers' cumulative counters on agent/<i>/status. tag: forged, "
+        ("A simulated run: its measurements are not signed (flag UNSIGNED) and no controller "
+         "verifies them, so every count is 0; the networked run (hil run) signs and "
+         "verifies each one. " if sim else "")
+        + "From the controllers' cumulative counters on agent/<i>/status. tag: forged, "
         "tampered or wrong key; agent: signed for or naming another agent; replay: sequence "
         "number not above the last accepted; stale: send time outside the freshness window; "
         "malformed: not a measurement. A rejected measurement never reaches the observer.")

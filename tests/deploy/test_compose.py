@@ -145,3 +145,24 @@ def test_cli_writes_what_generate_renders(tmp_path: Path, monkeypatch: pytest.Mo
     bad = CliRunner().invoke(compose, ["scenarios/paper_case_c.toml", "-o", str(out),
                                        "--run-id", "no spaces"])
     assert bad.exit_code != 0
+
+
+def test_compose_without_usable_keys_says_what_to_run(tmp_path: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    from click.testing import CliRunner
+
+    from hil.cli.compose import compose
+    from hil.net.keys import generate as generate_keys
+
+    monkeypatch.chdir(ROOT)
+    out, keys = tmp_path / "c.yaml", tmp_path / "k"
+    args = ["scenarios/paper_case_c.toml", "-o", str(out), "--keys", str(keys)]
+    res = CliRunner().invoke(compose, args)
+    assert res.exit_code == 0 and out.exists()  # the file is written: keys come later
+    assert f"hil keys gen --agents 5 --dir {keys}" in res.stderr and "1..5" in res.stderr
+    generate_keys(keys, 5)
+    (keys / "agent-3.key").write_text("not hex")
+    res = CliRunner().invoke(compose, args)
+    assert "agent(s) 3:" in res.stderr
+    generate_keys(keys, 5, overwrite=True)
+    assert "warning" not in CliRunner().invoke(compose, args).stderr

@@ -32,3 +32,17 @@ def test_a_status_of_another_layout_is_skipped() -> None:
                  np.zeros((1, 3)), np.zeros(1, dtype=np.int64))
     assert agent_counts(bad) is None
     assert authentication({"agent/1/status": bad}, [1])["agents"] == []
+
+
+def test_a_simulated_run_says_its_measurements_are_not_signed(synthetic) -> None:
+    """Its controllers verify nothing (flag UNSIGNED), so its zeros are no verdict."""
+    import copy
+
+    from hil.report import tables
+
+    hil_run = tables.authentication(synthetic.analysis)
+    assert "not signed" not in (hil_run.note or "")
+    sim = copy.copy(synthetic.analysis)
+    sim.summary = {**synthetic.analysis.summary, "mode": "sim"}
+    note = tables.authentication(sim).note or ""
+    assert note.startswith("A simulated run: its measurements are not signed")
