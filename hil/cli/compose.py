@@ -22,7 +22,7 @@ def _positive(name: str, value: float | None) -> None:
 
 
 @click.command("compose")
-@click.argument("scenario", type=click.Path(exists=True, dir_okay=False))
+@click.argument("scenario", type=click.Path(dir_okay=False))
 @click.option("-o", "--out", "out_file", required=True, type=click.Path(dir_okay=False),
               help="Compose file to write (paths in it are relative to its folder).")
 @click.option("--run-id", default=None,
@@ -48,7 +48,7 @@ def compose(scenario: str, out_file: str, run_id: str | None, image: str | None,
         check_run_id(rid)
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    text = generate(scenario, out_file, rid, image or DEFAULT_IMAGE, keys_dir, tick_hz, duration)
+    text = generate(sc.path, out_file, rid, image or DEFAULT_IMAGE, keys_dir, tick_hz, duration)
     out = Path(out_file)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)

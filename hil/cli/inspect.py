@@ -58,9 +58,9 @@ def nodes(run_id: str | None, connect: tuple[str, ...], as_json: bool, wait_s: f
         t.add_row(n.name, "yes" if n.alive else "NO", n.kind or "-", str(n.agent or "-"),
                   str(n.pid or "-"), "-" if n.t is None else f"{n.t:.1f}",
                   "-" if n.cpu_s is None else f"{n.cpu_s:.2f}")
-    console.print(t)
+    console().print(t)
     if not found:
-        console.print(f"no node of run {rid} answered")
+        console().print(f"no node of run {rid} answered")
 
 
 def _key_dir(keys: str | None) -> Callable[[int], bytes | None]:

@@ -20,7 +20,8 @@ from hil.errors import UserError
 #: (module under hil.cli, attribute) of every verb, in help order.
 VERBS = [("check", "check"), ("sim", "sim"), ("run", "run"), ("attack", "attack"),
          ("report", "report"), ("bench", "bench"), ("keys", "keys"), ("compose", "compose"),
-         ("node", "node"), ("inspect", "nodes"), ("inspect", "echo"), ("inspect", "hz")]
+         ("node", "node"), ("inspect", "nodes"), ("inspect", "echo"), ("inspect", "hz"),
+         ("scenarios", "scenarios")]
 
 
 class _Verbs(click.Group):

@@ -23,6 +23,7 @@ from hil.core.design import (
 from hil.core.graph import Graph
 from hil.core.model import AgentModel
 from hil.core.storage import Storage
+from hil.scenario import shipped
 from hil.scenario.cache import cached_gains, cached_storage
 from hil.scenario.errors import ScenarioError
 from hil.scenario.schema import AttackCfg, ObserverCfg, ScenarioCfg
@@ -221,12 +222,17 @@ def build(cfg: ScenarioCfg, path: str, text: str, seed: int | None = None) -> Sc
 
 
 def load_scenario(path: str | Path, seed: int | None = None) -> Scenario:
-    """Read, validate and build a scenario file; every failure is a ScenarioError."""
+    """Read, validate and build a scenario file, or a shipped scenario by name
+    (hil.scenario.shipped); every failure is a ScenarioError."""
+    if not Path(path).exists() and (found := shipped.find(str(path))) is not None:
+        path = found
     p = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ScenarioError(p, "", "no such file") from None
+        known = ", ".join(shipped.names())
+        raise ScenarioError(p, "", "no such file" + (f" (nor a shipped scenario: {known})"
+                                                     if known else "")) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(p, "", f"cannot be read ({exc})") from None
     return build(parse_text(text, p), p, text, seed)

@@ -54,3 +54,22 @@ def test_rate_meter_reports_rate_jitter_and_gaps() -> None:
     out = m.summary(0.05)
     assert out["messages"] == 5 and out["rate_hz"] == 100.0 and out["seq_gaps"] == 1
     assert out["period_ms"] == 10.0 and out["jitter_ms"] == 0.0 and out["malformed"] == 1
+
+
+def test_nodes_prints_a_table(monkeypatch) -> None:
+    from click.testing import CliRunner
+
+    from hil.cli import inspect as cli
+    from hil.runtime import inspect as rt
+    from hil.runtime.inspect import NodeInfo
+
+    class _S:
+        def close(self) -> None:
+            pass
+
+    monkeypatch.setattr(cli, "_session", lambda run_id, connect: ("r1", _S()))
+    monkeypatch.setattr(rt, "list_nodes", lambda s, rid, wait: [
+        NodeInfo("plant-1", True, "plant", 1, 42, 3.25, 0.5), NodeInfo("gateway-1", False)])
+    res = CliRunner().invoke(cli.nodes, [])
+    assert res.exit_code == 0, res.output
+    assert "plant-1" in res.output and "42" in res.output and "NO" in res.output
