@@ -11,6 +11,7 @@ from rich.table import Table
 from hil.cli.console import console
 from hil.core.checks import Finding, design_constants
 from hil.nodes.protocol import load_for_run
+from hil.report.terminal import compact_table
 from hil.scenario.verdict import describe, findings
 
 STYLE = {"ok": "green", "warn": "yellow", "fail": "bold red"}
@@ -46,11 +47,10 @@ def _print(sc, findings: list[Finding], consts: dict) -> None:
         t.add_row("-" if f.agent is None else str(f.agent), f.check,
                   f"[{STYLE[f.level]}]{f.level}[/]", f.message)
     con.print(t)
-    c = Table(title="derived constants (exact sampled loop at this tick)", show_header=True,
-              header_style="bold")
+    c = compact_table("derived constants (exact sampled loop at this tick)")
     for col in ("agent", "||H||", "rho F", "rho M", "rho def", "ISE ms", "e_max", "noise",
                 "arm s", "release"):
-        c.add_column(col, justify="right")
+        c.add_column(col, justify="right", overflow="fold")
     for i, k in consts.items():
         c.add_row(i, f"{k['H_norm']:.4g}", f"{k['observer_radius']:.5f}",
                   f"{k['estimation_radius']:.5f}", f"{k['defense_radius']:.5f}",

@@ -4,6 +4,14 @@ from __future__ import annotations
 
 from rich.table import Table
 
+from hil.report.terminal import compact_table
+
+#: Headers of at most 8 characters a line, so that the detection table fits 80 columns with
+#: every number whole.
+DETECTION_HEADERS = ("agent", "attacked", "armed\nat s", "onset\ns", "flagged\nat s",
+                     "delay\ns", "false\nalarms", "events", "min\nIET ms", "MIET\nbound\nms",
+                     "max est\nerror")
+
 
 def _s(v: float | None, fmt: str = "{:.3f}") -> str:
     return "-" if v is None else fmt.format(v)
@@ -11,13 +19,10 @@ def _s(v: float | None, fmt: str = "{:.3f}") -> str:
 
 def detection_table(summary: dict) -> Table:
     """Who was attacked, who was flagged and when, events, then the spread and the claims."""
-    t = Table(title=f"{summary['scenario']} ({summary['mode']}, seed {summary['seed']}, "
-              f"{summary['duration_s']:g} s, detector {summary['detector']['form']})",
-              header_style="bold")
-    for col in ("agent", "attacked", "armed at s", "onset s", "flagged at s", "delay s",
-                "false alarms",
-                "events", "min IET ms", "MIET bound ms", "max |ua-uahat|"):
-        t.add_column(col, justify="right")
+    t = compact_table(f"{summary['scenario']} ({summary['mode']}, seed {summary['seed']}, "
+                      f"{summary['duration_s']:g} s, detector {summary['detector']['form']})")
+    for col in DETECTION_HEADERS:
+        t.add_column(col, justify="right", overflow="fold")
     for a in summary["agents"]:
         t.add_row(str(a["id"]), "yes" if a["attacked"] else "no", _s(a["armed_at_s"]),
                   _s(a["attack_onset_s"]),
@@ -31,7 +36,8 @@ def detection_table(summary: dict) -> Table:
     sp = summary["output_spread"]
     parts = [f"{k.replace('_attack', '')} {v['max']:.3g}" for k, v in sp.items()
              if v and k not in ("initial", "final")]
-    t.caption = ("output spread max: " + ", ".join(parts) + "\nclaims: " + ", ".join(
+    t.caption = ("max est error: max |u^a - uahat|; output spread max: " + ", ".join(parts)
+                 + "\nclaims: " + ", ".join(
         f"{c['id']} {'yes' if c['holds'] else 'NO'}" for c in summary["claims"]))
     return t
 
@@ -41,11 +47,11 @@ def sweep_tables(doc: dict) -> list[Table]:
     ms = lambda v: "-" if v is None else f"{v * 1e3:.0f}"  # noqa: E731
     f = lambda v, fmt="{:.3g}": "-" if v is None else fmt.format(v)  # noqa: E731
     seeds = doc["seeds"]
-    a = Table(title=f"{doc['scenario']} at {doc['tick_hz']:g} Hz, {len(seeds)} seeds "
-              f"({seeds[0]}-{seeds[-1]})", header_style="bold")
-    for col in ("agent", "flagged", "missed", "delay p50 ms", "max ms", "|ua| at flag",
-                "false alarms", "rms err ratio", "back s"):
-        a.add_column(col, justify="right")
+    a = compact_table(f"{doc['scenario']} at {doc['tick_hz']:g} Hz, {len(seeds)} seeds "
+                      f"({seeds[0]}-{seeds[-1]})")
+    for col in ("agent", "flagged", "missed", "delay\np50 ms", "max\nms", "|ua| at\nflag",
+                "false\nalarms", "rms err\nratio", "back s"):
+        a.add_column(col, justify="right", overflow="fold")
     for r in doc["agents"]:
         flagged = f"{r['flagged']}/{r['windows']}" + (f" +{r['covered']}c" if r["covered"]
                                                         else "")
@@ -66,7 +72,7 @@ def sweep_tables(doc: dict) -> list[Table]:
                  f"{ms(v['delay_max_s'])} ms, defense bounded "
                  f"{'yes' if v['defense_bounded'] else 'NO'}, lower spread every seed "
                  f"{'yes' if v['defense_lower_spread_every_seed'] else 'NO'}")
-    s = Table(title="spread during the attack, with / without defense", header_style="bold")
+    s = compact_table("spread during the attack, with / without defense")
     for col in ("seed", "mean", "max", "claims not holding"):
         s.add_column(col, justify="right")
     for r in doc["seeds_detail"]:

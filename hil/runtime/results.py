@@ -27,6 +27,7 @@ from hil.core.attacks import AttackSpec
 from hil.recording.reader import read_recording
 from hil.report.latency import LINKS, link_stats
 from hil.report.summary import build_summary
+from hil.report.terminal import compact_table
 from hil.report.timing import timing
 from hil.runtime.supervisor import RunConfig, RunOutcome
 
@@ -123,30 +124,36 @@ def _f(v: object, fmt: str = "{:.0f}") -> str:
 
 def timing_table(summary: dict) -> Table:
     """Per plant and controller: tick lateness and deadline misses; per node: traffic."""
-    t = Table(title="pacing and traffic (node health)", header_style="bold")
-    for col in ("node", "ticks", "late p50 us", "late p99 us", "late max us", "misses",
-                "in", "out", "rejected", "rx p50 us", "rx p99 us", "restarts"):
-        t.add_column(col, justify="right")
+    t = compact_table("pacing and traffic (node health)")
+    for col in ("node", "ticks", "late ms\np50/p99/max", "misses", "in", "out", "rejec\nted",
+                "rx ms\np50/p99", "restarts"):
+        t.add_column(col, justify="right", overflow="fold", no_wrap=col == "node")
     for name, doc in summary.get("nodes", {}).items():
         late = doc.get("lateness") or {}
         rej = doc.get("rejected") or {}
         rx = list((doc.get("rx_latency") or {}).items())
-        t.add_row(name, _f(doc.get("ticks")), _f(late.get("p50_us")), _f(late.get("p99_us")),
-                  _f(late.get("max_us")), _f(doc.get("deadline_misses")),
+        t.add_row(name, _f(doc.get("ticks")),
+                  _ms("p50_us", late) + "/" + _ms("p99_us", late) + "/" + _ms("max_us", late),
+                  _f(doc.get("deadline_misses")),
                   _f(doc.get("msgs_in")), _f(doc.get("msgs_out")),
                   _f(sum(rej.values()) if rej else 0),
-                  " ".join(f"{k}:{_f(v.get('p50_us'))}" for k, v in rx) or "-",
-                  " ".join(f"{k}:{_f(v.get('p99_us'))}" for k, v in rx) or "-",
+                  "\n".join(f"{k} {_ms('p50_us', v)}/{_ms('p99_us', v)}" for k, v in rx) or "-",
                   _f(doc.get("restarts", 0)))
     return t
 
 
+def _ms(field: str, d: dict) -> str:
+    """A latency field of ``d`` (us) in ms, two significant digits."""
+    v = d.get(field)
+    return f"{v / 1e3:.2g}" if isinstance(v, int | float) else "-"
+
+
 def link_table(summary: dict) -> Table:
     """Per hop: latency percentiles (recorder's view) and sequence gaps."""
-    t = Table(title="hops (recorder: log_time - publish_time)", header_style="bold")
-    for col in ("key", "hop", "sent", "recorded", "p50 us", "p90 us", "p99 us", "max us",
-                "gaps", "missing"):
-        t.add_column(col, justify="right")
+    t = compact_table("hops (recorder: log_time - publish_time)")
+    for col in ("key", "hop", "sent", "recor\nded", "p50 us", "p90 us", "p99 us", "max us",
+                "gaps", "miss\ning"):
+        t.add_column(col, justify="right", overflow="fold")
     for key, st in summary.get("links", {}).items():
         ms = {q: st.get(f"{q}_ms") for q in ("p50", "p90", "p99", "max")}
         t.add_row(key, st.get("link", ""), _f(st.get("sent")), _f(st.get("count")),
