@@ -162,6 +162,8 @@ class Node:
         self._health_seq = 0
         self.rt_active = False  # the pacing thread got SCHED_FIFO
         self._cpu0 = 0.0  # process CPU time at the start message (health: CPU of the run)
+        #: the first tick this process paced (0, or later for one that began after t0)
+        self.first_tick: int | None = None
 
     # ----- helpers for subclasses -------------------------------------------------------
 
@@ -270,7 +272,7 @@ class Node:
                                   "agent": self.agent or None, "seq": self._health_seq,
                                   "t_send_ns": now, "t": t, "final": final,
                                   "cpu_s": time.process_time() - self._cpu0,
-                                  "realtime": self.rt_active,
+                                  "realtime": self.rt_active, "first_tick": self.first_tick,
                                   **self.stats.as_dict(), **self.health()}
         self._health_seq += 1
         if self._callback_errors:
@@ -334,7 +336,8 @@ class Node:
             print(f"{self.name}: pacing {how}", flush=True)
         pacer = Pacer(start.t0_ns, period, self.phase, round(spin * 1e3))
         stop = self.stop.is_set
-        for k in range(first_tick(pacer, time.time_ns()), sc.ticks(start.duration_s)):
+        self.first_tick = first_tick(pacer, time.time_ns())
+        for k in range(self.first_tick, sc.ticks(start.duration_s)):
             late = pacer.wait(k, stop)
             if stop():
                 break

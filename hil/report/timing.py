@@ -42,11 +42,15 @@ def timing(nodes: dict[str, dict], links: dict[str, dict], tick_hz: float) -> di
     rearms = sum(int(d.get("rearms", 0) or 0) for d in nodes.values())
     errors = sum(int(d.get("model_errors", 0) or 0) for d in nodes.values())
     unsettled = sum(int(d.get("unsettled", 0) or 0) for d in nodes.values())
+    # a process restarted mid-run begins after t0 by design; a first one should not
+    late_starts = {n: int(d["first_tick"]) for n, d in nodes.items()
+                   if (d.get("first_tick") or 0) > 0 and not d.get("restarts")}
     late = sum(int(d.get("late_meas", 0) or 0) for d in nodes.values())
     out = {"kept": False, "period_us": period_us, "miss_limit": MISS_LIMIT,
            "late_p99_limit": LATE_P99, "missing_messages": missing,
            "recorder_stalls": stalls, "command_slips": slips, "late_measurements": late,
            "detector_rearms": rearms, "model_errors": errors, "unsettled_tests": unsettled,
+           "late_starts": late_starts,
            "worst_node": worst}
     if worst is None:
         return out
@@ -55,7 +59,7 @@ def timing(nodes: dict[str, dict], links: dict[str, dict], tick_hz: float) -> di
     out.update(worst_miss_ratio=_miss_ratio(d),
                worst_late_p99_periods=_late_periods(d, period_us),
                kept=(_miss_ratio(d) <= MISS_LIMIT and on_time and missing == 0 and stalls == 0
-                     and slips == 0 and late == 0))
+                     and slips == 0 and late == 0 and not late_starts))
     return out
 
 
@@ -68,12 +72,19 @@ def timing_line(t: dict) -> str:
             f"period; {t['missing_messages']} messages not recorded"
             + (f"; the recorder stalled {t['recorder_stalls']} time(s)"
                if t.get("recorder_stalls") else "")
-            + _loop_faults(t))
+            + _loop_faults(t) + _late_starts(t))
     if t["kept"]:
         return f"timing: real time kept ({head})"
     return (f"warning: the run did NOT keep real time ({head}); its detection figures are "
             "those of a late loop, not of the scenario: see README 'Timing on a small "
             "machine' (--tick-hz, --realtime, more cores or hosts)")
+
+
+def _late_starts(t: dict) -> str:
+    late = t.get("late_starts") or {}
+    if not late:
+        return ""
+    return "; started after t0: " + ", ".join(f"{n} (tick {k})" for n, k in sorted(late.items()))
 
 
 def _loop_faults(t: dict) -> str:

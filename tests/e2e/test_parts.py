@@ -397,6 +397,11 @@ def test_timing_verdict_names_the_worst_node_and_every_limit() -> None:
     assert "no paced node" in timing_line(timing({"recorder": {}}, links, 1000.0))
     stalled = timing({**nodes, "recorder": {"stalls": 2}}, links, 1000.0)
     assert not stalled["kept"] and "the recorder stalled 2 time(s)" in timing_line(stalled)
+    # a first process that began after t0 missed the run's first ticks; a restarted one may
+    began = timing({**nodes, "plant-1": {**ok, "first_tick": 304}}, links, 1000.0)
+    assert not began["kept"] and "started after t0: plant-1 (tick 304)" in timing_line(began)
+    again = timing({**nodes, "plant-1": {**ok, "first_tick": 304, "restarts": 1}}, links, 1e3)
+    assert again["kept"] and again["late_starts"] == {}
 
 
 def test_supervisor_takes_health_only_from_the_node_it_names() -> None:
