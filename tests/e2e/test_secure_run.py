@@ -26,7 +26,10 @@ from tests.e2e.conftest import SCENARIO, LiveRun, alive, hil, output_of
 
 pytestmark = pytest.mark.net
 
-DURATION = 6.0
+#: The test acts during the run: four ``hil attack`` subprocesses (2-3 s each on a loaded
+#: 2-core machine: interpreter, imports, a query) and three Zenoh sessions, about 15 s;
+#: with 6 s a clean-clone CI run found the attacker already gone at the third command.
+DURATION = 20.0
 #: keys the foreign client puts "measurements" on, and how many times each
 FOREIGN_KEYS = ("agent/1/meas", "agent/*/meas", "agent/**", "**")
 FOREIGN_PUTS = 20
