@@ -105,6 +105,7 @@ class Forger:
         self._lock = threading.Lock()
         self._signers = [Signer(secrets.token_bytes(32), run_id, a) for a in range(1, n + 1)]
         self._stop = threading.Event()
+        self._wake = threading.Event()  # a job was added (or the forger stops)
         self._thread: threading.Thread | None = None
 
     def capture(self, payload: bytes) -> None:
@@ -136,6 +137,7 @@ class Forger:
             job = ForgeJob(f"f{len(self.jobs) + 1}", agent, mode, rate, now,
                            now + round(duration * 1e9))
             self.jobs.append(job)
+        self._wake.set()
         return {"id": job.id, "forge": job.describe(now)}
 
     def payload(self, job: ForgeJob) -> bytes | None:
@@ -152,8 +154,8 @@ class Forger:
         other = self.captured[job.agent % self.n]  # misroute: the next agent's
         return other[-1] if other else None
 
-    def step(self) -> None:
-        """Put what every active job owes now."""
+    def step(self) -> bool:
+        """Put what every active job owes now; whether any job is still active."""
         now = self._clock()
         with self._lock:
             jobs = [j for j in self.jobs if now - j.stop_ns < 1e9]  # due() is 0 after
@@ -166,10 +168,17 @@ class Forger:
                 self._put(job.agent, b)
                 job.sent += 1
                 self.forged[job.mode] += 1
+        return bool(jobs)
 
     def _loop(self) -> None:
-        while not self._stop.wait(TICK_S):
-            self.step()
+        # Idle, it sleeps until a job comes: a wake-up every TICK_S for nothing took the
+        # attacker's GIL 200 times a second, beside the callbacks that forward u^c.
+        while not self._stop.is_set():
+            if self.step():
+                self._stop.wait(TICK_S)
+            else:
+                self._wake.wait()
+                self._wake.clear()
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._loop, name="forger", daemon=True)
@@ -177,6 +186,7 @@ class Forger:
 
     def close(self) -> None:
         self._stop.set()
+        self._wake.set()
         if self._thread is not None:
             self._thread.join(1.0)
 
