@@ -64,10 +64,10 @@ def nodes(run_id: str | None, connect: tuple[str, ...], as_json: bool, wait_s: f
 
 
 def _key_dir(keys: str | None) -> Callable[[int], bytes | None]:
-    from hil.net.keys import KeyFileError, load_key
+    from hil.net.keys import DEFAULT_DIR, KeyFileError, load_key
 
     def get(agent: int) -> bytes | None:
-        d = Path(keys) if keys else Path("keys")
+        d = Path(keys) if keys else DEFAULT_DIR
         try:
             return load_key(d, agent)
         except (KeyFileError, OSError):

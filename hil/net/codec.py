@@ -162,6 +162,10 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
     return Message(k, agent, seq, t_send, t_sim, vals, flags, tag)
 
 
+#: The kinds that travel a pack at a time (only the recorder reads them).
+PACKED_KINDS = frozenset({Kind.TRUTH_X, Kind.TRUTH_UA, Kind.STATUS})
+
+
 def pack(messages: list[bytes]) -> bytes:
     """Whole encoded messages as one payload (see the module docstring)."""
     return b"".join(messages)

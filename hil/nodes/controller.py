@@ -86,7 +86,6 @@ class ControllerNode(Node):
         self.yhat_all = np.zeros((sc.n, sc.p))
         self.yhat_seq = [-1] * sc.n
         self.ybar: Array | None = None
-        self.ybar_tick: int | None = None  # the plant tick of the sample ybar holds
         #: verified measurements not yet used: (plant tick, values, slip lag), in order
         self.meas_ahead: deque[tuple[int, Array, int | None]] = deque()
         loop = sc.designs[self.i0].loop
@@ -170,7 +169,7 @@ class ControllerNode(Node):
                 self.late_meas += 1
                 size += stale * float(np.linalg.norm(self.Hd @ (y - held)))
                 self.unsettled += self.bank.detector.void(k - k_y - stale + 1, k - k_y)
-        self.ybar_tick, self.ybar = used[-1][0], used[-1][1]
+        self.ybar = used[-1][1]
         if size > 0.0:
             self.bank.detector.model_error(np.array([size]))
             if np.isfinite(size):

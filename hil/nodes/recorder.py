@@ -33,7 +33,7 @@ from collections import deque
 import zenoh
 
 from hil.net import keyexpr as kx
-from hil.net.codec import HEADER, MAGIC, CodecError, Kind, split
+from hil.net.codec import HEADER, MAGIC, PACKED_KINDS, CodecError, Kind, split
 from hil.nodes.base import Node, NodeArgs, NodeError
 from hil.nodes.protocol import StartInfo
 from hil.recording.writer import RecordingWriter
@@ -43,8 +43,6 @@ from hil.scenario.load import Scenario
 KIND_OF = {("agent", "y"): Kind.Y, ("agent", "meas"): Kind.MEAS, ("agent", "yhat"): Kind.YHAT,
            ("agent", "u"): Kind.U, ("agent", "uc"): Kind.UC, ("agent", "status"): Kind.STATUS,
            ("truth", "x"): Kind.TRUTH_X, ("truth", "ua"): Kind.TRUTH_UA}
-#: Kinds put a pack at a time (hil.nodes.packer): each message of a pack is recorded alone.
-PACKED = frozenset({Kind.TRUTH_X, Kind.TRUTH_UA, Kind.STATUS})
 #: Queue marker of the run metadata (compared by identity: no key can be this object).
 RUN_META = "\0run"
 FLUSH_NS = 1_000_000_000
@@ -214,7 +212,7 @@ class RecorderNode(Node):
         kind = KIND_OF.get((parts[0], parts[2]))
         if kind is None:
             return -1, False, False
-        return self.writer.channel(topic, kind), False, kind in PACKED
+        return self.writer.channel(topic, kind), False, kind in PACKED_KINDS
 
     def _write(self, key: str, payload: bytes, rx: int) -> None:
         if key is RUN_META:

@@ -13,18 +13,19 @@ from __future__ import annotations
 
 import numpy as np
 
-LINEAR_US = 1024  # 1 us bins below this
+LINEAR_BITS = 10
+LINEAR_US = 1 << LINEAR_BITS  # 1 us bins below this
 SUB_BITS = 9  # 2**9 = 512 bins per octave above it
 TOP_OCTAVE = 32  # the last octave ends at 2**32 us; slower samples share its last bin
-BINS = LINEAR_US + (TOP_OCTAVE - 10) * (1 << SUB_BITS)
+BINS = LINEAR_US + (TOP_OCTAVE - LINEAR_BITS) * (1 << SUB_BITS)
 
 
 def bin_of(us: int) -> int:
     """The bin of a sample of ``us`` microseconds (negative: the first)."""
     if us < LINEAR_US:
         return us if us > 0 else 0
-    e = us.bit_length() - 1  # 2**e <= us < 2**(e+1), e >= 10
-    b = LINEAR_US + ((e - 10) << SUB_BITS) + (us >> (e - SUB_BITS)) - (1 << SUB_BITS)
+    e = us.bit_length() - 1  # 2**e <= us < 2**(e+1), e >= LINEAR_BITS
+    b = LINEAR_US + ((e - LINEAR_BITS) << SUB_BITS) + (us >> (e - SUB_BITS)) - (1 << SUB_BITS)
     return b if b < BINS else BINS - 1
 
 
@@ -33,7 +34,7 @@ def _upper_edges_us() -> np.ndarray:
     edges = np.empty(BINS)
     edges[:LINEAR_US] = np.arange(1, LINEAR_US + 1)
     k = np.arange(BINS - LINEAR_US)
-    e, sub = 10 + (k >> SUB_BITS), (k & ((1 << SUB_BITS) - 1)) + (1 << SUB_BITS)
+    e, sub = LINEAR_BITS + (k >> SUB_BITS), (k & ((1 << SUB_BITS) - 1)) + (1 << SUB_BITS)
     edges[LINEAR_US:] = (sub + 1) * np.exp2(e - SUB_BITS)
     return edges
 

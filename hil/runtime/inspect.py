@@ -24,8 +24,6 @@ from hil.net.codec import STATUS_FIELDS, CodecError, Kind, decode, slip_lag, spl
 
 #: A printout judges no message stale: a window longer than any run.
 NO_FRESHNESS_S = 1e12
-#: Kinds put a pack at a time (hil.nodes.packer).
-PACKED = frozenset({Kind.TRUTH_X, Kind.TRUTH_UA, Kind.STATUS})
 
 
 def full_key(run_id: str, key: str) -> str:
