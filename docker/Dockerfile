@@ -23,14 +23,17 @@ ENV PIP_NO_CACHE_DIR=1 \
 RUN useradd --create-home --uid "${UID}" --shell /usr/sbin/nologin hil \
  && install -d -o hil -g hil /recordings
 
-# Dependencies first, from pyproject.toml alone (a stub package): this layer is rebuilt only
-# when the dependencies change, not on every change of hil's code.
-COPY pyproject.toml README.md /tmp/src/
-RUN mkdir /tmp/src/hil && touch /tmp/src/hil/__init__.py \
- && pip install /tmp/src && pip uninstall --yes hil
+# Dependencies first, from pyproject.toml alone (a stub package that has only a version):
+# this layer is rebuilt only when the dependencies change, not on every change of hil's
+# code. constraints.txt pins them to the versions CI tested.
+COPY pyproject.toml README.md LICENSE constraints.txt /tmp/src/
+RUN mkdir /tmp/src/hil && echo '__version__ = "0"' > /tmp/src/hil/__init__.py \
+ && pip install -c /tmp/src/constraints.txt /tmp/src && pip uninstall --yes hil
 # The package itself, installed (not editable) into site-packages; the source is removed
 # so that nothing imports hil from anywhere else (numba's cache is keyed by file path).
+# hil/shipped links to ../scenarios: copied beside it, the wheel carries the scenarios.
 COPY hil /tmp/src/hil
+COPY scenarios /tmp/src/scenarios
 RUN pip install --no-deps /tmp/src && rm -rf /tmp/src
 COPY scenarios /opt/hil/scenarios
 

@@ -33,10 +33,14 @@ def _positive(name: str, value: float | None) -> None:
 @click.option("--tick-hz", type=float, default=None,
               help="Run at this tick rate instead of the scenario's tick_hz.")
 @click.option("--duration", type=float, default=None, help="Seconds to run (default: scenario).")
+@click.option("--context", type=click.Path(file_okay=False, exists=True), default=None,
+              help="Build context: the repository root holding docker/Dockerfile (default: "
+                   "the checkout around the working directory).")
 def compose(scenario: str, out_file: str, run_id: str | None, image: str | None,
-            keys_dir: str, tick_hz: float | None, duration: float | None) -> None:
+            keys_dir: str, tick_hz: float | None, duration: float | None,
+            context: str | None) -> None:
     """Write a docker compose file that runs SCENARIO in containers."""
-    from hil.deploy.compose import DEFAULT_IMAGE, generate
+    from hil.deploy.compose import DEFAULT_IMAGE, DOCKERFILE, find_context, generate
     from hil.net.keyexpr import check_run_id
     from hil.scenario import load_scenario
 
@@ -48,11 +52,18 @@ def compose(scenario: str, out_file: str, run_id: str | None, image: str | None,
         check_run_id(rid)
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    text = generate(sc.path, out_file, rid, image or DEFAULT_IMAGE, keys_dir, tick_hz, duration)
+    if context is not None and not (Path(context) / DOCKERFILE).is_file():
+        raise UserError(f"--context {context}: no {DOCKERFILE} there (give the repository root)")
+    text = generate(sc.path, out_file, rid, image or DEFAULT_IMAGE, keys_dir, tick_hz, duration,
+                    context)
     out = Path(out_file)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     click.echo(f"wrote {out}: {sc.n} agents, run id {rid}")
+    if context is None and find_context() is None:
+        click.echo(f"warning: no {DOCKERFILE} in the working directory or above it, so the "
+                   f"file has no build: section; build the image {image or DEFAULT_IMAGE} "
+                   f"yourself, or pass --context with the repository root", err=True)
     missing = _unusable_keys(Path(keys_dir), sc.n)
     if missing:
         click.echo(f"warning: {keys_dir} has no usable key for agent(s) {missing}: the "

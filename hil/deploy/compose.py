@@ -21,17 +21,27 @@ named volume ``recordings``. The run id is ``${HIL_RUN_ID:-<default>}``, substit
 compose in every service's command and environment, so ``HIL_RUN_ID=r2 docker-compose up``
 starts a fresh run without regenerating the file.
 
+The image: the router service builds it from docker/Dockerfile (``build:``, with the
+repository root as context), so ``docker compose up`` on a fresh host builds instead of
+trying to pull ``hil:latest`` from a registry; the other services use the image it built
+(``pull_policy: never``). With ``--image`` naming a registry's image, every service pulls
+it when missing and the router can still build it.
+
 Relative paths are relative to the compose file's directory (compose's own rule), so the
-generator takes them already relative (see ``relative_source``).
+generator takes them already relative (see ``relative_source``). The blocks the services
+share are written once, as ``x-`` extension fields merged into each service (``factored``).
 """
 
 from __future__ import annotations
 
+import json
 import os
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 from hil.deploy import yamlout
+from hil.deploy.yamlout import MERGE, Alias, Anchor
 from hil.net.keys import key_path
 from hil.runtime.plan import NodeCommand, NodeSpec, plan
 from hil.runtime.procs import CHILD_ENV
@@ -44,6 +54,7 @@ SCENARIO_DIR = PurePosixPath("/etc/hil")
 SECRETS_DIR = "/run/secrets"
 RECORDINGS = "/recordings"
 HEALTHCHECK = ["CMD", "python", "-m", "hil.deploy.health"]
+DOCKERFILE = "docker/Dockerfile"  # relative to the build context, the repository root
 
 
 @dataclass(frozen=True)
@@ -60,6 +71,14 @@ class ComposeOptions:
     image: str = DEFAULT_IMAGE
     tick_hz: float | None = None
     duration: float | None = None
+    #: The build context (the repository root, which holds docker/Dockerfile) as compose
+    #: resolves it; None: no ``build:`` section (the image must exist or be pulled).
+    context_src: str | None = None
+
+    @property
+    def local_image(self) -> bool:
+        """True when the image is one only a build makes (the default, local tag)."""
+        return self.image == DEFAULT_IMAGE
 
     @property
     def run_id_ref(self) -> str:
@@ -75,7 +94,7 @@ def relative_source(path: str | os.PathLike[str], compose_file: str | os.PathLik
     """``path`` as written in a compose file at ``compose_file`` (relative to its folder)."""
     base = Path(compose_file).resolve().parent
     rel = os.path.relpath(Path(path).resolve(), base)
-    return rel if rel.startswith("..") else f"./{rel}"
+    return rel if rel.startswith("..") or rel == "." else f"./{rel}"
 
 
 #: The highest SCHED_FIFO priority a node asks for with --realtime (plants 30; every kind
@@ -89,6 +108,8 @@ def _service(opts: ComposeOptions, name: str, command: list[str], *, wait_router
     image's health check (hil.deploy.health) asks the router about."""
     svc: dict[str, object] = {
         "image": opts.image,
+        # A local tag is built by the router service: never pulled (no registry has it).
+        "pull_policy": "never" if opts.local_image and opts.context_src else "if_not_present",
         "init": True,  # reaps whatever a node leaves behind; signals reach the node
         "hostname": name,
         "environment": {"HIL_RUN_ID": opts.run_id_ref, "HIL_NODE": name,
@@ -109,6 +130,13 @@ def router_service(opts: ComposeOptions) -> dict:
     cmd = ["python", "-m", "hil.net.router", "--listen", f"tcp/0.0.0.0:{ROUTER_PORT}",
            "--no-lowlatency"]
     svc = _service(opts, ROUTER, cmd, wait_router=False)
+    if opts.context_src is not None:
+        # Built here once; "build" rebuilds on each `up` (layer cache: seconds) so that the
+        # image follows the checkout, and never asks a registry for the local tag.
+        # UID: the image user's uid, which must be able to read the mounted key files.
+        svc["build"] = {"context": opts.context_src, "dockerfile": DOCKERFILE,
+                        "args": {"UID": "${HIL_UID:-1000}"}}
+        svc["pull_policy"] = "build" if opts.local_image else "if_not_present"
     # The image's health check, polled faster: every other service waits for this one.
     svc["healthcheck"] = {"test": HEALTHCHECK, "interval": "2s", "timeout": "5s",
                           "retries": 3, "start_period": "30s"}
@@ -158,38 +186,85 @@ def compose_dict(n: int, opts: ComposeOptions) -> dict:
     return {"services": services, "secrets": secrets, "volumes": {"recordings": {}}}
 
 
+def factored(doc: dict) -> dict:
+    """``doc`` with what its services share written once (``yamlout.expand`` gives ``doc``).
+
+    ``x-environment``: the variables every service has alike, merged into each service's
+    environment. ``x-node``: for each key (other than the environment) that every
+    non-router service has, the value most of them share, merged into each service that
+    has every one of those keys (a service with another value overrides it: the
+    recorder's volumes); the router, which depends on nothing, is written in full, since a
+    merge cannot remove a key.
+    """
+    services: dict[str, dict] = doc["services"]
+    every = list(services.values())
+    nodes = [svc for name, svc in services.items() if name != ROUTER]
+    env = {k: v for k, v in every[0]["environment"].items()
+           if all(svc["environment"].get(k) == v for svc in every)}
+    base = {}
+    for k in nodes[0].keys() - {"environment"}:
+        if all(k in svc for svc in nodes):
+            value, count = Counter(json.dumps(svc[k]) for svc in nodes).most_common(1)[0]
+            if count > 1:
+                base[k] = json.loads(value)
+    base = {k: base[k] for k in nodes[0] if k in base}  # the services' own key order
+    out = {}
+    for name, svc in services.items():
+        merge = base.keys() <= svc.keys()
+        own = {k: v for k, v in svc.items() if not (merge and k in base and v == base[k])}
+        own["environment"] = {MERGE: Alias("environment"),
+                              **{k: v for k, v in svc["environment"].items() if k not in env}}
+        out[name] = {MERGE: Alias("node"), **own} if merge else own
+    return {"x-environment": Anchor("environment", env), "x-node": Anchor("node", base),
+            **doc, "services": out}
+
+
 def header(command: str, opts: ComposeOptions) -> str:
     """The comment on top of a generated file: how it was made and how to use it."""
+    build = ("The router service builds the image from the repository (docker/Dockerfile).\n"
+             if opts.context_src is not None else
+             "Build the image first, from the repository root:\n"
+             f"  docker build -f {DOCKERFILE} -t {opts.image} .\n")
     return (f"Generated by: {command}\n"
-            "Do not edit: regenerate. Build the image first, from the repository root:\n"
-            "  docker build -f docker/Dockerfile -t hil .\n"
+            f"Do not edit: regenerate. {build}"
             f"Key files: {opts.keys_src}/agent-<i>.key, relative to this file (hil keys gen).\n"
-            "Run: HIL_RUN_ID=r1 docker-compose -f THIS_FILE up --detach; the run is over\n"
-            "when the recorder service has exited (docker-compose ps); then docker-compose down.\n")
+            "Run: HIL_RUN_ID=r1 docker compose -f THIS_FILE up --detach; the run is over\n"
+            "when the recorder service has exited (docker compose ps); then docker compose down.\n")
 
 
 def render(n: int, opts: ComposeOptions, command: str) -> str:
     """The compose file's text (YAML), headed by the command that made it."""
-    return yamlout.dump(compose_dict(n, opts), header(command, opts))
+    return yamlout.dump(factored(compose_dict(n, opts)), header(command, opts))
+
+
+def find_context(start: str | os.PathLike[str] = ".") -> Path | None:
+    """The build context: the repository root holding docker/Dockerfile, looked for in
+    ``start`` and its parents; None outside a checkout (an installed wheel has none)."""
+    here = Path(start).resolve()
+    return next((d for d in (here, *here.parents) if (d / DOCKERFILE).is_file()), None)
 
 
 def generate(scenario: str, out_file: str, run_id: str, image: str = DEFAULT_IMAGE,
              keys_dir: str = "keys", tick_hz: float | None = None,
-             duration: float | None = None) -> str:
+             duration: float | None = None, context: str | None = None) -> str:
     """The text of ``out_file`` for ``scenario`` (what ``hil compose`` writes).
 
     Paths are taken as given (relative to the working directory) and written relative to
     ``out_file``'s folder; the header repeats the command line, so the file says how to
-    regenerate it.
+    regenerate it. ``context``: the build context (default: the checkout around the
+    working directory, if any).
     """
     from hil.scenario import load_scenario
 
     sc = load_scenario(scenario)
+    ctx = context if context is not None else find_context()
     opts = ComposeOptions(relative_source(scenario, out_file),
-                          relative_source(keys_dir, out_file), run_id, image, tick_hz, duration)
+                          relative_source(keys_dir, out_file), run_id, image, tick_hz, duration,
+                          relative_source(ctx, out_file) if ctx is not None else None)
     command = " ".join(["hil compose", scenario, "-o", out_file, "--run-id", run_id,
                         *(["--image", image] if image != DEFAULT_IMAGE else []),
                         *(["--keys", keys_dir] if keys_dir != "keys" else []),
                         *(["--tick-hz", f"{tick_hz:g}"] if tick_hz is not None else []),
-                        *(["--duration", f"{duration:g}"] if duration is not None else [])])
+                        *(["--duration", f"{duration:g}"] if duration is not None else []),
+                        *(["--context", context] if context is not None else [])])
     return render(sc.n, opts, command)

@@ -6,6 +6,11 @@ written as a JSON string, which is also a YAML double-quoted scalar with
 the same escapes, so no value can be misread ("no", "1.0", "7447:7447", "${VAR}" stay
 strings). Mapping keys are written bare when they are simple names, quoted otherwise.
 The output is deterministic: mapping keys keep their insertion order.
+
+Shared blocks: a value wrapped in ``Anchor(name, value)`` is written with the anchor
+``&name``, ``Alias(name)`` is written as ``*name``, and the key ``<<`` (YAML's merge key,
+which compose files use with ``x-`` extension fields) is written bare: quoted, it would be
+an ordinary key. ``expand`` gives back the plain data a YAML reader makes of them.
 """
 
 from __future__ import annotations
@@ -13,10 +18,49 @@ from __future__ import annotations
 import json
 import math
 import re
+from dataclasses import dataclass
 
 _BARE_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_.-]*")
 _RESERVED = {"y", "n", "yes", "no", "on", "off", "true", "false", "null"}
 INDENT = "  "
+MERGE = "<<"
+
+
+@dataclass(frozen=True)
+class Anchor:
+    """``value``, written once with the anchor ``&name`` so that aliases can repeat it."""
+
+    name: str
+    value: object
+
+
+@dataclass(frozen=True)
+class Alias:
+    """The value anchored as ``name`` (``*name``)."""
+
+    name: str
+
+
+def expand(data: object, anchors: dict[str, object] | None = None) -> object:
+    """``data`` with anchors unwrapped, aliases replaced and ``<<`` merged, as a YAML
+    reader gives it (keys written beside a merge override the merged ones)."""
+    anchors = {} if anchors is None else anchors
+    if isinstance(data, Anchor):
+        anchors[data.name] = expand(data.value, anchors)
+        return anchors[data.name]
+    if isinstance(data, Alias):
+        return anchors[data.name]
+    if isinstance(data, list | tuple):
+        return [expand(v, anchors) for v in data]
+    if not isinstance(data, dict):
+        return data
+    out: dict = {}
+    own = {k: expand(v, anchors) for k, v in data.items()}
+    merged = own.pop(MERGE, None)
+    for m in (merged if isinstance(merged, list) else [merged] if merged else []):
+        out.update(m)
+    out.update(own)
+    return out
 
 
 def scalar(value: object) -> str:
@@ -40,7 +84,7 @@ def key(name: object) -> str:
     """A mapping key: bare when it is a simple name, quoted otherwise."""
     if not isinstance(name, str):
         raise TypeError(f"mapping keys must be strings, got {name!r}")
-    if _BARE_KEY.fullmatch(name) and name.lower() not in _RESERVED:
+    if name == MERGE or (_BARE_KEY.fullmatch(name) and name.lower() not in _RESERVED):
         return name
     return json.dumps(name, ensure_ascii=False)
 
@@ -51,10 +95,11 @@ def _lines(value: object, depth: int) -> list[str]:
     out: list[str] = []
     if isinstance(value, dict):
         for k, v in value.items():
+            tag, v = (f" &{v.name}", v.value) if isinstance(v, Anchor) else ("", v)
             if _is_block(v):
-                out += [f"{pad}{key(k)}:", *_lines(v, depth + 1)]
+                out += [f"{pad}{key(k)}:{tag}", *_lines(v, depth + 1)]
             else:
-                out.append(f"{pad}{key(k)}: {_inline(v)}")
+                out.append(f"{pad}{key(k)}:{tag} {_inline(v)}")
         return out
     for item in value:  # a non-empty list
         if _is_block(item):
@@ -76,6 +121,8 @@ def _is_block(value: object) -> bool:
 
 
 def _inline(value: object) -> str:
+    if isinstance(value, Alias):
+        return f"*{value.name}"
     if isinstance(value, dict):
         return "{}"
     if isinstance(value, list | tuple):

@@ -8,6 +8,7 @@ the MIET bound and the estimate-error bound. ``build_summary`` adds the scenario
 from __future__ import annotations
 
 import json
+import platform
 from collections.abc import Sequence
 
 import numpy as np
@@ -82,6 +83,25 @@ def detector_facts(sc: Scenario) -> dict:
             "noise_bound": {str(i + 1): d.noise_bound for i, d in enumerate(sc.designs)}}
 
 
+#: The distributions whose versions decide a run's numbers (recorded so it can be reproduced).
+SOFTWARE = ("numpy", "scipy", "numba", "cvxpy", "eclipse-zenoh", "cryptography", "mcap")
+
+
+def software_versions() -> dict[str, str]:
+    """hil's, Python's and the numeric and transport libraries' versions, as installed."""
+    from importlib import metadata
+
+    import hil
+
+    out = {"hil": hil.__version__, "python": platform.python_version()}
+    for name in SOFTWARE:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
 def build_summary(sc: Scenario, ch: dict[str, Series], mode: str, duration: float,
                   attacks: list[AttackSpec], defense: bool = True,
                   spread_without_defense: dict | None = None, **extra: object) -> dict:
@@ -97,6 +117,7 @@ def build_summary(sc: Scenario, ch: dict[str, Series], mode: str, duration: floa
         "tick_hz": sc.cfg.tick_hz,
         "defense": defense,
         "detector": detector_facts(sc),
+        "software": software_versions(),
         **extra,
         **body,
     }

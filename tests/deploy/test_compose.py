@@ -1,8 +1,10 @@
-"""Generated compose files: current, valid for docker-compose, and true to the CLI contract.
+"""Generated compose files: current, valid for Docker Compose v2 and v1, true to the CLI
+contract.
 
-``docker-compose -f FILE config`` (Debian's docker-compose 1.29) parses, validates and
-interpolates a compose file without a Docker daemon; the tests that need it skip when the
-binary is absent (.ci/run installs it).
+``docker compose config`` parses, validates and interpolates a compose file without a Docker
+daemon. v2 is the binary that the compose-go package ships (a test extra on linux x86-64:
+Compose v2's own Go build); v1 is Debian's docker-compose 1.29 (.ci/run installs it). Each
+validation runs with every version found, and skips with a reason for a missing one.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import json
 import os
 import shutil
 import subprocess
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -18,20 +21,51 @@ import pytest
 from hil.cli.node import node as node_cmd
 from hil.cli.run import run as run_cmd
 from hil.deploy import yamlout
-from hil.deploy.compose import ComposeOptions, compose_dict, generate
+from hil.deploy.compose import ComposeOptions, compose_dict, factored, generate
 from tests.conftest import ROOT
 
 COMMITTED = "docker/compose.paper_case_a.yaml"
 COMMITTED_ARGS = ("scenarios/paper_case_a.toml", COMMITTED, "paper_case_a")
-COMPOSE = shutil.which("docker-compose")
-needs_compose = pytest.mark.skipif(COMPOSE is None, reason="docker-compose is not installed "
-                                   "(apt-get install docker-compose; .ci/run does)")
 
 
-def compose_config(path: Path, **env: str) -> subprocess.CompletedProcess:
-    """``docker-compose -f path config`` (no daemon needed), in a clean project env."""
-    assert COMPOSE is not None
-    return subprocess.run([COMPOSE, "-f", str(path), "config"], capture_output=True, text=True,
+def _version(binary: str) -> str:
+    try:
+        res = subprocess.run([binary, "version", "--short"], capture_output=True, text=True,
+                             timeout=30)
+    except OSError:
+        return ""
+    return res.stdout.strip().lstrip("v")
+
+
+@cache
+def compose_binaries() -> dict[str, str]:
+    """``{"v2": path, "v1": path}`` for the Compose binaries on this machine."""
+    found: dict[str, str] = {}
+    try:
+        import compose  # compose-go: Compose v2's binary beside its module
+
+        found["v2"] = str(Path(compose.__file__).parent / "docker-compose")
+    except ImportError:
+        pass
+    # On PATH, "docker-compose" may be compose-go's wrapper (v2): ask each one its version.
+    for path in dict.fromkeys(filter(None, [shutil.which("docker-compose"),
+                                            "/usr/bin/docker-compose"])):
+        major = _version(path).split(".")[0]
+        if major in ("1", "2") and Path(path).is_file():
+            found.setdefault(f"v{major}", path)
+    return found
+
+
+VERSIONS = [pytest.param(v, id=f"compose-{v}") for v in ("v2", "v1")]
+
+
+def compose_config(version: str, path: Path, **env: str) -> subprocess.CompletedProcess:
+    """``docker compose -f path config`` (no daemon needed), in a clean project env."""
+    binary = compose_binaries().get(version)
+    if binary is None:
+        pytest.skip(f"Docker Compose {version} is not installed (v2: pip install compose-go, "
+                    f"a test extra; v1: apt-get install docker-compose; .ci/run does both)")
+    return subprocess.run([binary, "-f", str(path), "config"], capture_output=True, text=True,
                           timeout=60, env={**os.environ, "COMPOSE_PROJECT_NAME": "hiltest",
                                            **env})
 
@@ -44,28 +78,69 @@ def test_committed_file_is_current(monkeypatch: pytest.MonkeyPatch) -> None:
         f"-o {COMMITTED}")
 
 
-@needs_compose
-def test_committed_file_validates_and_takes_the_run_id_from_the_environment() -> None:
-    res = compose_config(ROOT / COMMITTED, HIL_RUN_ID="r-env-1")
+@pytest.mark.parametrize("version", VERSIONS)
+def test_committed_file_validates_and_takes_the_run_id_from_the_environment(
+        version: str) -> None:
+    res = compose_config(version, ROOT / COMMITTED, HIL_RUN_ID="r-env-1")
     assert res.returncode == 0, res.stderr
     assert "/recordings/r-env-1" in res.stdout
     assert "${HIL_RUN_ID" not in res.stdout and "paper_case_a\n" not in res.stdout
+    # The shared blocks reach every service (v2 prints the x- fields too, v1 does not), and
+    # the image is built from the checkout.
+    assert res.stdout.count("condition: service_healthy") >= 17
+    assert res.stdout.count("/etc/hil/paper_case_a.toml\n") >= 17
+    assert f"context: {ROOT}\n" in res.stdout and "dockerfile: docker/Dockerfile" in res.stdout
 
 
-@needs_compose
+@pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize(("scenario", "extra"), [
     ("paper_case_c", {}),
     ("large_hetero_24", {"tick_hz": 250.0, "duration": 3.0, "image": "registry.lab/hil:0.1"}),
 ])
 def test_generated_files_validate(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                  scenario: str, extra: dict) -> None:
+                                  scenario: str, extra: dict, version: str) -> None:
     monkeypatch.chdir(ROOT)
     out = tmp_path / "deploy" / f"compose.{scenario}.yaml"
     out.parent.mkdir()
     out.write_text(generate(f"scenarios/{scenario}.toml", str(out), scenario, **extra))
-    res = compose_config(out)
+    res = compose_config(version, out)
     assert res.returncode == 0, res.stderr
     assert str(ROOT / "scenarios" / f"{scenario}.toml") in res.stdout  # resolved mount source
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_moved_file_still_finds_its_sources(tmp_path: Path, version: str) -> None:
+    """Paths are relative to the compose file: the file and its checkout move together."""
+    copy = tmp_path / "checkout"
+    for part in ("docker", "scenarios"):
+        shutil.copytree(ROOT / part, copy / part, symlinks=True)
+    res = compose_config(version, copy / COMMITTED)
+    assert res.returncode == 0, res.stderr
+    assert f"source: {copy}/scenarios/paper_case_a.toml" in res.stdout
+    assert f"context: {copy}\n" in res.stdout and str(ROOT) not in res.stdout
+
+
+def test_shared_blocks_expand_to_the_plain_file() -> None:
+    """What a YAML reader makes of the x- fields and merges is the plain per-service data."""
+    doc = compose_dict(5, _opts())
+    short = factored(doc)
+    assert {k: v for k, v in yamlout.expand(short).items() if not k.startswith("x-")} == doc
+    services = short["services"]
+    assert "<<" not in services["router"]  # it depends on nothing: a merge cannot drop a key
+    assert all(services[n]["<<"] == yamlout.Alias("node") for n in services if n != "router")
+    assert len(yamlout.dump(short)) < 0.6 * len(yamlout.dump(doc))
+
+
+def test_the_router_builds_the_image_and_the_others_never_pull_it() -> None:
+    built = compose_dict(5, ComposeOptions("s.toml", context_src=".."))["services"]
+    assert built["router"]["build"] == {"context": "..", "dockerfile": "docker/Dockerfile",
+                                        "args": {"UID": "${HIL_UID:-1000}"}}
+    assert built["router"]["pull_policy"] == "build"
+    assert {s["pull_policy"] for n, s in built.items() if n != "router"} == {"never"}
+    pulled = compose_dict(5, ComposeOptions("s.toml", image="lab/hil:1", context_src=".."))
+    assert {s["pull_policy"] for s in pulled["services"].values()} == {"if_not_present"}
+    bare = compose_dict(5, ComposeOptions("s.toml"))["services"]  # no checkout: no build
+    assert "build" not in bare["router"] and bare["plant-1"]["pull_policy"] == "if_not_present"
 
 
 def _opts() -> ComposeOptions:

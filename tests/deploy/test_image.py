@@ -6,8 +6,13 @@ from __future__ import annotations
 import importlib.util
 import re
 import shlex
+import shutil
+import subprocess
+import sys
 import time
+import zipfile
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -102,3 +107,38 @@ def test_dockerfile_copies_only_what_the_ignore_file_keeps() -> None:
     for scenario in re.findall(r"/opt/hil/(scenarios/\S+\.toml)", (DOCKER / "Dockerfile")
                                .read_text()):
         assert (ROOT / scenario).exists(), scenario
+
+
+def test_the_images_install_steps_build(tmp_path: Path) -> None:
+    """The Dockerfile's two install steps, replayed without Docker: its COPYs into /tmp/src
+    and its RUN commands, each ``pip install`` building a wheel instead. The stub must build
+    (pyproject's dynamic version, readme and license files must be there), and the real
+    wheel must carry the shipped scenarios."""
+    src, wheels = tmp_path / "src", tmp_path / "wheels"
+    built = []
+    for instr, args in dockerfile():
+        if instr == "COPY" and args.split()[-1].startswith("/tmp/src"):
+            *sources, dest = shlex.split(args)
+            target = tmp_path / dest.lstrip("/").removeprefix("tmp/")
+            for s in sources:
+                if (ROOT / s).is_dir():
+                    shutil.copytree(ROOT / s, target, symlinks=True, dirs_exist_ok=True,
+                                    ignore=shutil.ignore_patterns("__pycache__"))
+                else:
+                    target.mkdir(parents=True, exist_ok=True)
+                    shutil.copy(ROOT / s, target)
+        elif instr == "RUN" and "/tmp/src" in args:
+            for step in args.replace("/tmp/src", str(src)).split("&&"):
+                words = shlex.split(step)
+                if words[:2] == ["pip", "install"]:
+                    out = wheels / str(len(built))
+                    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w",
+                                    str(out), *words[2:]],
+                                   check=True, capture_output=True, timeout=120)
+                    built.append(next(out.glob("*.whl")))
+                elif words[:1] not in (["pip"], ["rm"]):
+                    subprocess.run(step, shell=True, check=True, timeout=30)
+    assert len(built) == 2, built
+    with zipfile.ZipFile(built[1]) as whl:
+        names = whl.namelist()
+    assert "hil/shipped/paper_case_a.toml" in names and "hil/cli/main.py" in names
