@@ -18,28 +18,17 @@ compiled once more, on first use, and cached again.
 from __future__ import annotations
 
 import sys
-import tempfile
 import time
 from collections.abc import Sequence
-
-WARM_KINDS = ("plant", "gateway", "controller", "attacker")
 
 
 def warm(path: str) -> float:
     """Design ``path``'s agents and warm every node kind's kernels; returns the seconds."""
-    from hil.net import keys
-    from hil.nodes import node_class
-    from hil.nodes.base import NodeArgs
-    from hil.nodes.protocol import PER_AGENT, load_for_run
+    from hil.nodes.protocol import load_for_run
+    from hil.nodes.warm import warm_kernels
 
     t = time.perf_counter()
-    sc = load_for_run(path)
-    sc.designs  # noqa: B018 - computes (and caches) every agent's gains
-    with tempfile.TemporaryDirectory(prefix="hil-warm-") as key_dir:
-        keys.generate(key_dir, sc.n)
-        for kind in WARM_KINDS:
-            agent = 1 if kind in PER_AGENT else None
-            node_class(kind)(NodeArgs(kind, path, "warm", agent, keys=key_dir), sc).warm_up()
+    warm_kernels(load_for_run(path))
     return time.perf_counter() - t
 
 

@@ -51,6 +51,7 @@ from hil.net import tls
 from hil.net.acl import RunSecrets
 from hil.net.session import free_port, make_config, tcp_endpoint
 from hil.nodes.protocol import StartInfo, scenario_digest
+from hil.nodes.warm import WARM_KINDS, warm_if_cold
 from hil.runtime import runfile
 from hil.runtime.control import zenoh_reason
 from hil.runtime.plan import NodeCommand, NodeSpec, plan
@@ -487,7 +488,9 @@ class Supervisor:
         message, code, interrupted = "", 0, False
         launched_ns, startup_s = process_start_ns(time.time_ns()), None
         try:
-            cfg.sc.designs  # noqa: B018 - fill the design cache before 10 nodes need it
+            if set(cfg.kinds) & set(WARM_KINDS):
+                # One compile here instead of one in every node at once (hil.nodes.warm).
+                warm_if_cold(cfg.sc)
             keys = self._keys()
             endpoint = self._endpoint()
             self._watch(endpoint)

@@ -21,10 +21,14 @@ from hil.core.model import AgentModel
 from hil.core.storage import Storage, find_storage
 
 
+def cache_root() -> Path:
+    """hil's cache directory (HIL_CACHE_DIR, else the XDG cache home's hil/)."""
+    return Path(os.environ.get("HIL_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "hil"))
+
+
 def _cache_dir() -> Path:
-    root = os.environ.get("HIL_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "hil")
-    return Path(root) / "design"
+    return cache_root() / "design"
 
 
 def _key(kind: str, model: AgentModel, **facts: object) -> str:

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 import re
 import shlex
 import shutil
@@ -142,3 +143,24 @@ def test_the_images_install_steps_build(tmp_path: Path) -> None:
     with zipfile.ZipFile(built[1]) as whl:
         names = whl.namelist()
     assert "hil/shipped/paper_case_a.toml" in names and "hil/cli/main.py" in names
+
+
+def test_kernels_are_warmed_once_per_version_of_the_code(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``hil run`` warms the kernel cache before its nodes start, unless this code was
+    warmed already; a changed source file (numba's own invalidation) warms it again."""
+    from hil.nodes import warm as node_warm
+
+    calls: list[object] = []
+    monkeypatch.setenv("HIL_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv("HIL_NO_CACHE", raising=False)
+    monkeypatch.setattr(node_warm, "warm_kernels", calls.append)
+    assert node_warm.warm_if_cold("sc") and not node_warm.warm_if_cold("sc")  # type: ignore[arg-type]
+    source = Path(node_warm.__file__)
+    st = source.stat()
+    try:
+        os.utime(source, ns=(st.st_atime_ns, st.st_mtime_ns + 1))
+        assert node_warm.warm_if_cold("sc")  # type: ignore[arg-type]
+    finally:
+        os.utime(source, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert calls == ["sc", "sc"]
