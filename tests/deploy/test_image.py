@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import re
 import shlex
@@ -143,6 +144,31 @@ def test_the_images_install_steps_build(tmp_path: Path) -> None:
     with zipfile.ZipFile(built[1]) as whl:
         names = whl.namelist()
     assert "hil/shipped/paper_case_a.toml" in names and "hil/cli/main.py" in names
+    _the_installed_wheel_runs_shipped_scenarios(built[1], tmp_path)
+
+
+def _the_installed_wheel_runs_shipped_scenarios(wheel: Path, tmp_path: Path) -> None:
+    """The wheel, installed (not editable) in a fresh environment that borrows this one's
+    dependencies, lists and checks a shipped scenario by name, away from any checkout."""
+    env_dir, away = tmp_path / "venv", tmp_path / "elsewhere"
+    away.mkdir()
+    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip",
+                    str(env_dir)], check=True, timeout=60)
+    py = str(env_dir / "bin" / "python")
+    subprocess.run([sys.executable, "-m", "pip", "--python", py, "install", "-q", "--no-deps",
+                    str(wheel)], check=True, capture_output=True, timeout=120)
+
+    def hil(*args: str) -> str:
+        res = subprocess.run([py, "-m", "hil.cli.main", *args], cwd=away, capture_output=True,
+                             text=True, timeout=120)
+        assert res.returncode == 0, res.stderr
+        return res.stdout
+
+    where = subprocess.run([py, "-c", "import hil; print(hil.__file__)"], cwd=away,
+                           capture_output=True, text=True, check=True).stdout
+    assert str(env_dir) in where and str(ROOT) not in where  # the wheel, not the checkout
+    assert "paper_case_a" in hil("scenarios")
+    assert json.loads(hil("check", "paper_case_a", "--json"))["ok"] is True
 
 
 def test_kernels_are_warmed_once_per_version_of_the_code(
