@@ -17,11 +17,33 @@ import click
 from hil import __version__
 from hil.errors import UserError
 
-#: (module under hil.cli, attribute) of every verb, in help order.
-VERBS = [("check", "check"), ("sim", "sim"), ("run", "run"), ("attack", "attack"),
-         ("report", "report"), ("bench", "bench"), ("keys", "keys"), ("compose", "compose"),
-         ("node", "node"), ("inspect", "nodes"), ("inspect", "echo"), ("inspect", "hz"),
-         ("scenarios", "scenarios")]
+#: (module under hil.cli, attribute, short help) of every verb, in help order. The short
+#: help is written here so that ``hil --help`` imports no verb (1.5 s -> 0.1 s); a test
+#: checks that each equals its command's own.
+VERBS = [
+    ("check", "check",
+     "Check SCENARIO against the paper's assumptions; exit 1 if one the run relies on fails."),
+    ("sim", "sim",
+     "Simulate SCENARIO on a virtual clock; write DIR/run.mcap and DIR/summary.json."),
+    ("run", "run",
+     "Run SCENARIO as separate processes over Zenoh; write DIR/run.mcap and summary.json."),
+    ("attack", "attack", "Inject, stop and list attacks on the actuator hop of a live run."),
+    ("report", "report", "Report on RECORDING (an MCAP file of hil sim or hil run): HTML, "
+                         "JSON, PNG, terminal."),
+    ("bench", "bench",
+     "Benchmarks, each figure a ratio against a baseline measured in the same run."),
+    ("keys", "keys", "Manage the per-agent HMAC keys that sign sensor measurements."),
+    ("compose", "compose", "Write a docker compose file that runs SCENARIO in containers."),
+    ("node", "node", "Run one node process of a networked run until the run's end or SIGTERM."),
+    ("inspect", "nodes",
+     "List the run's nodes: alive (liveliness token), kind, agent, pid, scenario time."),
+    ("inspect", "echo",
+     "Print a key's messages decoded (KEY: agent/1/meas, agent/*/y, truth/2/x, ...)."),
+    ("inspect", "hz",
+     "Measure a key's message rate, period jitter and sequence gaps over a window."),
+    ("scenarios", "scenarios",
+     "List the shipped scenarios: any command takes a name in place of a path."),
+]
 
 
 class _Verbs(click.Group):
@@ -29,10 +51,17 @@ class _Verbs(click.Group):
     must not wait a second for the report's plotting stack and the checker's scipy."""
 
     def list_commands(self, ctx: click.Context) -> list[str]:
-        return [attr for mod, attr in VERBS if importlib.util.find_spec(f"hil.cli.{mod}")]
+        return [attr for mod, attr, _ in VERBS if importlib.util.find_spec(f"hil.cli.{mod}")]
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        """The verbs and their short help, from VERBS: listing them imports none."""
+        names = set(self.list_commands(ctx))
+        rows = [(attr, short) for _, attr, short in VERBS if attr in names]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
 
     def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
-        for mod, attr in VERBS:
+        for mod, attr, _ in VERBS:
             if attr == cmd_name and importlib.util.find_spec(f"hil.cli.{mod}"):
                 return getattr(importlib.import_module(f"hil.cli.{mod}"), attr)
         return None

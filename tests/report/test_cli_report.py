@@ -159,3 +159,25 @@ def test_a_mistyped_verb_is_one_line_with_a_suggestion(typed: str, hint: str, ca
     err = capsys.readouterr().err
     assert e.value.code == 2 and f"No such command '{typed}'." in err and hint in err
     assert "Traceback" not in err
+
+
+def test_the_verb_list_imports_no_verb_and_says_what_each_verb_says() -> None:
+    """``hil --help`` lists the verbs from hil.cli.main.VERBS without importing them (a
+    fresh interpreter: no verb module is loaded), and each short help is the verb's own."""
+    import importlib
+    import subprocess
+    import sys
+
+    from hil.cli.main import VERBS
+
+    probe = ("import sys; from hil.cli.main import main\n"
+             "try: main(['--help'])\nexcept SystemExit: pass\n"
+             "print(sorted(m for m in sys.modules if m.startswith('hil.cli.') and "
+             "m != 'hil.cli.main'), file=sys.stderr)")
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         timeout=60)
+    assert res.stderr.strip() == "[]", res.stderr
+    for mod, attr, short in VERBS:
+        assert attr in res.stdout
+        cmd = getattr(importlib.import_module(f"hil.cli.{mod}"), attr)
+        assert cmd.get_short_help_str(limit=500) == short, attr
