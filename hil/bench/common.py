@@ -165,58 +165,23 @@ def percentile(sorted_values: list[float], q: float) -> float:
     return sorted_values[k]
 
 
-_SET_NAMES = ("openblas_set_num_threads", "scipy_openblas_set_num_threads64_",
-              "scipy_openblas_set_num_threads_64_", "openblas_set_num_threads64_")
-
-
-def _openblas_setters() -> list[tuple[Callable[[int], None], Callable[[], int]]]:
-    """(set, get) thread-count functions of every OpenBLAS loaded in this process.
-
-    numpy and scipy wheels each bundle their own OpenBLAS; both are found through
-    /proc/self/maps (Linux). Elsewhere, or with another BLAS, the list is empty.
-    """
-    import ctypes
-
-    try:
-        with open("/proc/self/maps", encoding="utf-8") as f:
-            paths = {ln.split()[-1] for ln in f if "openblas" in ln.lower() and ".so" in ln}
-    except OSError:
-        return []
-    out = []
-    for path in sorted(paths):
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for name in _SET_NAMES:
-            setter = getattr(lib, name, None)
-            getter = getattr(lib, name.replace("set_", "get_"), None)
-            if setter is not None and getter is not None:
-                setter.argtypes, getter.restype = [ctypes.c_int], ctypes.c_int
-                out.append((setter, getter))
-                break
-    return out
-
-
 @contextmanager
 def blas_threads(n: int) -> Iterator[int | None]:
-    """Limit OpenBLAS to n threads inside the block; yields the previous count (or None).
+    """Limit the BLAS libraries to n threads inside the block; yields the previous count
+    (of the first one found, or None).
 
     Why: on a loaded two-core machine, OpenBLAS's second thread competes with every other
     process, and one 1000 x 1000 matrix-vector product (the simulator's consensus law)
     swings from 0.15 ms on one thread to 0.3-8 ms on two. OpenBLAS splits a gemv or gemm
     between threads by output rows and columns, never inside a dot product, so the thread
-    count does not change any result bit (checked on the simulator's traces).
+    count does not change any result bit (checked on the simulator's traces). numpy and
+    scipy wheels each bundle their own OpenBLAS: threadpoolctl finds and limits both.
     """
-    libs = _openblas_setters()
-    before = [get() for _, get in libs]
-    for setter, _ in libs:
-        setter(n)
-    try:
-        yield before[0] if before else None
-    finally:
-        for (setter, _), k in zip(libs, before, strict=True):
-            setter(k)
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    blas = [p["num_threads"] for p in threadpool_info() if p.get("user_api") == "blas"]
+    with threadpool_limits(limits=n, user_api="blas"):
+        yield blas[0] if blas else None
 
 
 def cpu_model() -> str:
