@@ -10,8 +10,8 @@ from rich.table import Table
 
 from hil.cli.console import console
 from hil.core.checks import Finding, design_constants
-from hil.nodes.protocol import load_for_run
 from hil.report.terminal import compact_table
+from hil.scenario.tick import load_for_run
 from hil.scenario.verdict import describe, findings
 
 STYLE = {"ok": "green", "warn": "yellow", "fail": "bold red"}

@@ -62,7 +62,7 @@ def node(kind: str, scenario: str, run_id: str, agent: int | None, connect: tupl
     from hil.net.keyexpr import check_run_id
     from hil.nodes import node_class
     from hil.nodes.base import NodeArgs, NodeError
-    from hil.nodes.protocol import load_for_run
+    from hil.scenario.tick import load_for_run
 
     try:
         check_run_id(run_id)

@@ -14,7 +14,7 @@ from hil.cli.console import console
 from hil.cli.tables import detection_table
 from hil.errors import UserError
 from hil.net.keyexpr import check_run_id
-from hil.nodes.protocol import load_for_run
+from hil.scenario.tick import load_for_run
 
 
 def _mode(mode: str | None, secure: bool, tls: bool) -> str:

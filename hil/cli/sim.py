@@ -10,7 +10,7 @@ import click
 
 from hil.cli.console import console
 from hil.cli.tables import detection_table, sweep_tables
-from hil.nodes.protocol import load_for_run
+from hil.scenario.tick import load_for_run
 from hil.scenario.verdict import refuse_failing
 from hil.sim.run import simulate
 

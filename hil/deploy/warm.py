@@ -24,8 +24,8 @@ from collections.abc import Sequence
 
 def warm(path: str) -> float:
     """Design ``path``'s agents and warm every node kind's kernels; returns the seconds."""
-    from hil.nodes.protocol import load_for_run
     from hil.nodes.warm import warm_kernels
+    from hil.scenario.tick import load_for_run
 
     t = time.perf_counter()
     warm_kernels(load_for_run(path))

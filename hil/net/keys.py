@@ -16,6 +16,8 @@ import stat
 import warnings
 from pathlib import Path
 
+from hil.files import write_atomic
+
 DEFAULT_DIR = Path("keys")
 KEY_BYTES = 32
 _MAX_FILE_BYTES = 4096  # a key file is 65 bytes; never slurp an arbitrary large file
@@ -63,23 +65,9 @@ def generate(directory: str | os.PathLike[str] = DEFAULT_DIR, n: int = 1,
 
 
 def _write_private(path: Path, text: str) -> None:
-    """Atomically replace ``path`` by a new 0600 file holding ``text``.
-
-    Writing a temporary file created with O_EXCL and mode 0600 and renaming it over the
-    target means an overwritten key also gets 0600 (O_CREAT alone keeps an existing
-    file's loose mode) and a crash never leaves a half-written key.
-    """
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    try:
-        with os.fdopen(fd, "w", encoding="ascii") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    """Atomically replace ``path`` by a new 0600 file holding ``text`` (an overwritten key
+    also gets 0600; a crash never leaves a half-written key)."""
+    write_atomic(path, text, mode=0o600, durable=True)
 
 
 def permission_warning(path: str | os.PathLike[str]) -> str | None:

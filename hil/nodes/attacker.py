@@ -39,11 +39,11 @@ from zenoh.handlers import Callback
 
 from hil.net import keyexpr as kx
 from hil.net.codec import CodecError, Kind, Message, decode, encode
+from hil.nodes import state
 from hil.nodes.base import Node, NodeArgs
 from hil.nodes.commands import AttackBook
 from hil.nodes.forgery import ForgeError, Forger
 from hil.nodes.protocol import StartInfo
-from hil.runtime import runfile
 from hil.scenario.load import Scenario
 
 Array = np.ndarray
@@ -101,7 +101,7 @@ class AttackerNode(Node):
         self.commands = 0
         self.t0_ns = 0
         self.end_ns = 0
-        self.journal: Path | None = None  # accepted start/stop commands (hil.runtime.runfile)
+        self.journal: Path | None = None  # accepted start/stop commands (hil.nodes.state)
         self.restored = 0
         needs_y = any(e.spec.when != "time" for e in self.book.entries)
         self.y_last: Array | None = np.zeros((sc.n, sc.p)) if needs_y else None
@@ -138,7 +138,7 @@ class AttackerNode(Node):
     def started(self, start: StartInfo) -> None:
         self.t0_ns = start.t0_ns
         self.end_ns = start.end_ns
-        self.journal = runfile.attack_journal(self.run_id, start.t0_ns)
+        self.journal = state.attack_journal(self.run_id, start.t0_ns)
         self._replay_journal()
         self.forger.start()
 

@@ -27,7 +27,7 @@ plant keeps pacing and publishing y, on u^c = 0 (or held), until u^c flows again
 A plant restarted mid-run (``network.restart``) joins at the run's current tick index, so
 its y sequence continues and its gateway keeps accepting it. Its state carries on: every
 plant keeps a checkpoint (tick, x, u^c; taken every 0.1 s, written with its health once a
-second, hil.runtime.runfile.plant_checkpoint), and a restarted one propagates the last
+second, hil.nodes.state.plant_checkpoint), and a restarted one propagates the last
 checkpoint exactly over the gap (hil.core.plant.propagate) under the fail-safe input, what
 the physical plant would have received with its actuator path down ("zero": u^c = 0;
 "hold": the checkpoint's u^c). Without a checkpoint it starts from the scenario's initial
@@ -36,9 +36,9 @@ state. The state is then at most about a second of normal operation off.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
-import os
 import time
 from collections import deque
 from pathlib import Path
@@ -46,11 +46,12 @@ from pathlib import Path
 import numpy as np
 
 from hil.core.plant import propagate
+from hil.files import write_atomic
 from hil.net import keyexpr as kx
 from hil.net.codec import CodecError, Kind, decode, encode, slip_flags
+from hil.nodes import state
 from hil.nodes.base import Node, NodeArgs
 from hil.nodes.protocol import StartInfo
-from hil.runtime import runfile
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
 
@@ -112,7 +113,7 @@ class PlantNode(Node):
         # give the actuator path a watchdog period before it declares it dead)
         self.last_uc_ns = max(start.t0_ns, time.time_ns())
         self.end_ns = start.end_ns
-        self.ckpt_path = runfile.plant_checkpoint(self.run_id, start.t0_ns, self.agent)
+        self.ckpt_path = state.plant_checkpoint(self.run_id, start.t0_ns, self.agent)
         try:
             self._resume = json.loads(self.ckpt_path.read_text())
         except (OSError, ValueError):
@@ -200,12 +201,8 @@ class PlantNode(Node):
         c, path = self._ckpt, self.ckpt_path
         if c is None or path is None:
             return
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        try:
-            tmp.write_text(json.dumps(c))
-            os.replace(tmp, path)
-        except OSError:
-            pass  # no runtime dir (a hand-made layout): a restart starts from x0
+        with contextlib.suppress(OSError):  # no runtime dir (a hand-made layout): a
+            write_atomic(path, json.dumps(c))  # restart then starts from x0
 
     def finish(self) -> None:
         if self.ckpt_path is not None and time.time_ns() >= self.end_ns:

@@ -26,11 +26,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import re
 from dataclasses import asdict, dataclass, field
-
-from hil.scenario.errors import ScenarioError
-from hil.scenario.load import Scenario, build, load_scenario, parse_text
 
 #: Process kinds in start order (the recorder first, so that it sees every message).
 KINDS = ("recorder", "plant", "gateway", "controller", "attacker")
@@ -95,37 +91,3 @@ class StartInfo:
         if not (math.isfinite(info.duration_s) and info.duration_s > 0):
             raise ValueError(f"start message duration {info.duration_s} is not positive")
         return info
-
-
-_TICK_LINE = re.compile(r"^tick_hz\s*=.*$", re.M)
-_FIRST_TABLE = re.compile(r"^\s*\[", re.M)
-
-
-def with_tick_hz(text: str, tick_hz: float) -> str:
-    """The scenario text with its top-level ``tick_hz`` set (replaced, or added first).
-
-    The run records and fingerprints this effective text, so a report rebuilt from the
-    recording's scenario gets the tick the run really used.
-    """
-    head_end = m.start() if (m := _FIRST_TABLE.search(text)) else len(text)
-    line = f"tick_hz = {tick_hz!r}"
-    found = _TICK_LINE.search(text, 0, head_end)
-    if found:
-        return text[: found.start()] + line + text[found.end():]
-    return f"{line}\n{text}"
-
-
-def load_for_run(path: str, tick_hz: float | None = None, seed: int | None = None) -> Scenario:
-    """The scenario of a run, optionally at another tick rate (``--tick-hz``).
-
-    The gains, trigger constants and estimator period are derived for the new tick by the
-    same code as for the file's own (hil.scenario.load); ``hil check`` on the effective
-    scenario says whether its assumptions still hold there.
-    """
-    sc = load_scenario(path, seed)
-    if tick_hz is None or tick_hz == sc.cfg.tick_hz:
-        return sc
-    if not (math.isfinite(tick_hz) and tick_hz > 0):
-        raise ScenarioError(path, "tick_hz", f"--tick-hz must be positive, got {tick_hz:g}")
-    text = with_tick_hz(sc.text, float(tick_hz))
-    return build(parse_text(text, path), path, text, seed)

@@ -9,6 +9,7 @@ they depend on (the agent's matrices, the spec, the tick) and by DESIGN_VERSION.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 from collections.abc import Callable
@@ -19,6 +20,7 @@ import numpy as np
 from hil.core.design import DESIGN_VERSION, Gains, GainSpec, design_gains
 from hil.core.model import AgentModel
 from hil.core.storage import Storage, find_storage
+from hil.files import write_atomic
 
 
 def cache_root() -> Path:
@@ -51,9 +53,9 @@ def _cached(key: str, load: Callable[[dict], object], compute: Callable[[], obje
     value = compute()
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-        np.savez(tmp, **dump(value))
-        os.replace(tmp, path)
+        blob = io.BytesIO()
+        np.savez(blob, **dump(value))
+        write_atomic(path, blob.getvalue())
     except OSError:
         pass
     return value

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.nodes.protocol import load_for_run
+from hil.scenario.tick import load_for_run
 from hil.sim.run import simulate
 
 

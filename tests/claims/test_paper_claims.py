@@ -52,7 +52,7 @@ def test_every_detector_arms_when_its_design_says_and_within_1_5_s_or_check_says
     """The arming time is a fixed time of the design (no event can reset it): every seed's
     detector arms exactly then. The design keeps it within 1.5 s; where its search cannot
     (one agent of large_hetero_24 at 200 Hz: 1.565 s), hil check warns."""
-    from hil.nodes.protocol import load_for_run
+    from hil.scenario.tick import load_for_run
     from hil.scenario.verdict import findings
 
     sc = load_for_run(str(scenario_path(name)), hz)
@@ -131,7 +131,7 @@ def test_large_hetero_defense_is_limited_by_the_paper_estimator(hz):
     they run without defense (hil check warns for each). Where it runs, the estimate is
     limited by the agents' slow transmission zeros (docs/design.md note 14): the spread with
     defense stays within 10% of the spread without it, in every seed."""
-    from hil.nodes.protocol import load_for_run
+    from hil.scenario.tick import load_for_run
 
     sc = load_for_run(str(scenario_path("large_hetero_24")), hz)
     assert sum(not d.gains.defense for d in sc.designs) >= 10
@@ -154,7 +154,7 @@ def test_at_200_hz_the_defense_cannot_track_the_fastest_sines():
     big = sweep("large_hetero_24", 200.0)
     assert any(r["never_returned"] for r in big["agents"])
     # and hil check warned: the estimate's event noise exceeds the release level there
-    from hil.nodes.protocol import load_for_run
+    from hil.scenario.tick import load_for_run
     from hil.scenario.verdict import findings
 
     sc = load_for_run(str(scenario_path("large_hetero_24")), 200.0)

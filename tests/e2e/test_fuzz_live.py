@@ -43,9 +43,9 @@ from hil.net.auth import Signer, Verifier
 from hil.net.codec import HEADER, MAX_VALUES, TAG_SIZE, CodecError, Kind, decode, encode
 from hil.net.keys import load_key
 from hil.net.session import make_config
-from hil.nodes.protocol import load_for_run
 from hil.recording.reader import read_recording
 from hil.runtime.plan import plan as node_plan
+from hil.scenario.tick import load_for_run
 from tests.e2e.conftest import SCENARIO, TICK_HZ, LiveRun, output_of, wait_for
 
 pytestmark = pytest.mark.net

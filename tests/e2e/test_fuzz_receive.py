@@ -16,9 +16,10 @@ from hil.net.codec import Kind, encode
 from hil.nodes.attacker import _op
 from hil.nodes.base import NodeArgs
 from hil.nodes.commands import START_FIELDS, AttackBook
-from hil.nodes.protocol import StartInfo, load_for_run
+from hil.nodes.protocol import StartInfo
 from hil.nodes.recorder import RecorderNode
 from hil.recording.reader import read_recording
+from hil.scenario.tick import load_for_run
 from tests.e2e.conftest import SCENARIO
 from tests.e2e.test_parts import _node, _Sample
 

@@ -16,11 +16,13 @@ from hil.nodes.base import Node
 from hil.nodes.commands import AttackBook
 from hil.nodes.controller import status_vector
 from hil.nodes.pacing import Pacer
-from hil.nodes.protocol import StartInfo, load_for_run, scenario_digest, with_tick_hz
+from hil.nodes.protocol import StartInfo, scenario_digest
 from hil.nodes.stats import Histogram, NodeStats
 from hil.runtime.plan import NodeCommand, parse_only, plan
 from hil.runtime.results import commanded_attacks
 from hil.scenario import Scenario, assemble
+from hil.scenario.errors import ScenarioError
+from hil.scenario.tick import load_for_run, with_tick_hz
 from tests.e2e.conftest import SCENARIO
 
 
@@ -163,6 +165,9 @@ def test_tick_override_rewrites_the_effective_scenario(sc) -> None:
         sc.text)
     assert with_tick_hz('name = "a"\n[x]\ntick_hz = 3\n', 7.0).startswith("tick_hz = 7.0\n")
     assert load_for_run(SCENARIO, sc.cfg.tick_hz) is not None
+    # An edit the line rule would get wrong is refused, naming the file, never misread.
+    with pytest.raises(ScenarioError, match=r"odd\.toml.*cannot set --tick-hz"):
+        with_tick_hz('tick_hz = """\n5"""\nname = "a"\n', 7.0, "odd.toml")
 
 
 def test_status_vector_matches_the_codec_layout(sc) -> None:

@@ -28,9 +28,9 @@ from hil.net.auth import Signer
 from hil.net.codec import HEADER_SIZE, STATUS_FIELDS, Kind, decode
 from hil.net.keys import load_key
 from hil.net.session import make_config
-from hil.nodes.protocol import load_for_run
 from hil.recording.reader import read_recording
 from hil.report.analysis import analyse
+from hil.scenario.tick import load_for_run
 from hil.sim.engine import Simulation
 from tests.e2e.conftest import SCENARIO, TICK_HZ, LiveRun, alive, output_of, wait_for
 

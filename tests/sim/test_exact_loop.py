@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from hil.core.loop import simulate_agent
-from hil.nodes.protocol import load_for_run
+from hil.scenario.tick import load_for_run
 from hil.sim.engine import Simulation
 from tests.conftest import scenario_path
 

@@ -41,7 +41,7 @@ def test_another_tick_is_the_scenario_a_networked_run_would_use(tmp_path):
     """hil sim --tick-hz simulates exactly the effective scenario of hil run --tick-hz
     (the recording stores it, so a report against a networked run compares like with
     like), with the seed override kept."""
-    from hil.nodes.protocol import load_for_run
+    from hil.scenario.tick import load_for_run
 
     _sim_cli(tmp_path / "t", "--tick-hz", "200", "--seed", "3")
     s = json.loads((tmp_path / "t" / "summary.json").read_text())
