@@ -162,6 +162,21 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
     return Message(k, agent, seq, t_send, t_sim, vals, flags, tag)
 
 
+def decode_expected(buf: bytes | bytearray | memoryview, kind: Kind, agent: int | range,
+                    size: int) -> Message:
+    """``decode``, and the message must be the one its key carries: of ``kind``, for
+    ``agent`` (one agent, or any of a range for a wildcard subscription) and with ``size``
+    values. Every receiving node checks this way, and counts a CodecError as "malformed"."""
+    msg = decode(buf)
+    if msg.kind is not kind:
+        raise CodecError(f"a {msg.kind.name} message where {kind.name} was expected")
+    if msg.agent not in (agent if isinstance(agent, range) else (agent,)):
+        raise CodecError(f"{kind.name} for agent {msg.agent}, not {agent}")
+    if msg.values.size != size:
+        raise CodecError(f"{kind.name} with {msg.values.size} values, not {size}")
+    return msg
+
+
 #: The kinds that travel a pack at a time (only the recorder reads them).
 PACKED_KINDS = frozenset({Kind.TRUTH_X, Kind.TRUTH_UA, Kind.STATUS})
 

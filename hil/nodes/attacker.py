@@ -38,7 +38,7 @@ import zenoh
 from zenoh.handlers import Callback
 
 from hil.net import keyexpr as kx
-from hil.net.codec import CodecError, Kind, Message, decode, encode
+from hil.net.codec import CodecError, Kind, Message, decode_expected, encode
 from hil.nodes import state
 from hil.nodes.base import Node, NodeArgs
 from hil.nodes.commands import AttackBook
@@ -182,13 +182,11 @@ class AttackerNode(Node):
         agent 3 put on agent 1's key would otherwise reach plant 3 from a foreign publisher.
         """
         try:
-            msg = decode(sample.payload.to_bytes())
+            msg = decode_expected(sample.payload.to_bytes(), kind, range(1, self.sc.n + 1),
+                                  self.sc.p)
         except CodecError:
-            self.stats.reject("malformed")
-            return None
-        if msg.kind is not kind or not 1 <= msg.agent <= self.sc.n \
-                or msg.values.size != self.sc.p \
-                or not str(sample.key_expr).endswith(f"/{msg.agent}/{leaf}"):
+            msg = None
+        if msg is None or not str(sample.key_expr).endswith(f"/{msg.agent}/{leaf}"):
             self.stats.reject("malformed")
             return None
         return msg

@@ -38,7 +38,15 @@ import numpy as np
 
 from hil.core.controller import ControlStep, consensus_input
 from hil.net.auth import Verifier
-from hil.net.codec import LAG_OLDER, STATUS_FIELDS, CodecError, Kind, decode, encode, slip_lag
+from hil.net.codec import (
+    LAG_OLDER,
+    STATUS_FIELDS,
+    CodecError,
+    Kind,
+    decode_expected,
+    encode,
+    slip_lag,
+)
 from hil.nodes.base import Node, NodeArgs
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
@@ -193,12 +201,9 @@ class ControllerNode(Node):
             j, payload, rx = self.yhat_in.popleft()
             self.stats.msgs_in += 1
             try:
-                msg = decode(payload)
+                msg = decode_expected(payload, Kind.YHAT, j + 1, self.sc.p)
             except CodecError:
-                self.stats.reject("malformed_yhat")
-                continue
-            if msg.kind is not Kind.YHAT or msg.agent != j + 1 or msg.values.size != self.sc.p:
-                self.stats.reject("malformed_yhat")
+                self.stats.reject("malformed_yhat")  # "malformed" counts measurements
                 continue
             self.stats.received("yhat", msg.t_send_ns, rx)
             if msg.seq > self.yhat_seq[j]:

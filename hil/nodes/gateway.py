@@ -38,7 +38,7 @@ from zenoh.handlers import Callback
 
 from hil.net import keyexpr as kx
 from hil.net.auth import Signer
-from hil.net.codec import FLAG_SLIP, SLIP_BITS, CodecError, Kind, decode
+from hil.net.codec import FLAG_SLIP, SLIP_BITS, CodecError, Kind, decode_expected
 from hil.nodes.base import Node, NodeArgs
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
@@ -86,11 +86,8 @@ class GatewayNode(Node):
         st = self.stats
         st.msgs_in += 1
         try:
-            msg = decode(sample.payload.to_bytes())
+            msg = decode_expected(sample.payload.to_bytes(), Kind.Y, self.agent, self.sc.p)
         except CodecError:
-            st.reject("malformed")
-            return
-        if msg.kind is not Kind.Y or msg.agent != self.agent or msg.values.size != self.sc.p:
             st.reject("malformed")
             return
         st.received("y", msg.t_send_ns, rx)

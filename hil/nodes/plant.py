@@ -48,7 +48,7 @@ import numpy as np
 from hil.core.plant import propagate
 from hil.files import write_atomic
 from hil.net import keyexpr as kx
-from hil.net.codec import CodecError, Kind, decode, encode, slip_flags
+from hil.net.codec import CodecError, Kind, decode_expected, encode, slip_flags
 from hil.nodes import state
 from hil.nodes.base import Node, NodeArgs
 from hil.nodes.protocol import StartInfo
@@ -142,11 +142,8 @@ class PlantNode(Node):
             payload, rx = self.inbox.popleft()
             self.stats.msgs_in += 1
             try:
-                msg = decode(payload)
+                msg = decode_expected(payload, Kind.UC, self.agent, self.sc.p)
             except CodecError:
-                self.stats.reject("malformed")
-                continue
-            if msg.kind is not Kind.UC or msg.agent != self.agent or msg.values.size != self.sc.p:
                 self.stats.reject("malformed")
                 continue
             self.stats.received("uc", msg.t_send_ns, rx)

@@ -101,3 +101,21 @@ def test_a_pack_splits_into_the_messages_put_in_it() -> None:
     for bad in (whole[:-1], whole + b"HL", b"XX" + whole[2:]):
         with pytest.raises(CodecError):
             codec.split(bad)
+
+
+def test_decode_expected_takes_only_what_the_key_carries() -> None:
+    """Every receiving node's one check: right kind, right agent (or any of a range), right
+    size; anything else is a CodecError saying which (counted "malformed")."""
+    from hil.net.codec import decode_expected
+
+    good = encode(Kind.UC, 2, 7, 1, 0.5, [1.0, 2.0])
+    assert decode_expected(good, Kind.UC, 2, 2).seq == 7
+    assert decode_expected(good, Kind.UC, range(1, 4), 2).agent == 2
+    for kind, agent, size, says in [(Kind.Y, 2, 2, "where Y was expected"),
+                                    (Kind.UC, 3, 2, "agent 2, not 3"),
+                                    (Kind.UC, range(3, 6), 2, "agent 2"),
+                                    (Kind.UC, 2, 3, "2 values, not 3")]:
+        with pytest.raises(CodecError, match=says):
+            decode_expected(good, kind, agent, size)
+    with pytest.raises(CodecError, match="shorter"):
+        decode_expected(good[:10], Kind.UC, 2, 2)
