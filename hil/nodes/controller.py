@@ -106,7 +106,7 @@ class ControllerNode(Node):
         self.meas_in: deque[tuple[bytes, int]] = deque()
         self.yhat_in: deque[tuple[int, bytes, int]] = deque()
         self.status_every = sc.cfg.record.status_every
-        self.seq = 0
+        self.steps = 0  # control steps taken (health "steps")
         self.waiting_ticks = 0
         self.rearms = 0
         self.alarms = 0
@@ -233,7 +233,7 @@ class ControllerNode(Node):
         if seq % self.status_every == 0:
             self.pub_status.add(encode(Kind.STATUS, a, seq // self.status_every, now, t,
                                        status_vector(step, self.verifier.counts)))
-        self.seq += 1
+        self.steps += 1
 
     def finish(self) -> None:
         """Verify (and count) what arrived after the last tick, so that the final health
@@ -248,7 +248,7 @@ class ControllerNode(Node):
         rejected = dict(self.stats.rejected)
         rejected.update({r: c for r, c in counts.items() if r != "ok" and c})
         doc: dict[str, object] = {"accepted": counts["ok"], "rejected": rejected,
-                                  "steps": self.seq, "waiting_ticks": self.waiting_ticks,
+                                  "steps": self.steps, "waiting_ticks": self.waiting_ticks,
                                   "alarms": self.alarms, "rearms": self.rearms,
                                   "model_errors": self.model_errors,
                                   "unsettled": self.unsettled,
