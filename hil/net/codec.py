@@ -177,6 +177,11 @@ def decode_expected(buf: bytes | bytearray | memoryview, kind: Kind, agent: int 
     return msg
 
 
+#: The kind of message each key carries, by its topic and leaf (``agent/<i>/y``: Y).
+CARRIES = {("agent", "y"): Kind.Y, ("agent", "meas"): Kind.MEAS, ("agent", "yhat"): Kind.YHAT,
+           ("agent", "u"): Kind.U, ("agent", "uc"): Kind.UC, ("agent", "status"): Kind.STATUS,
+           ("truth", "x"): Kind.TRUTH_X, ("truth", "ua"): Kind.TRUTH_UA}
+
 #: The kinds that travel a pack at a time (only the recorder reads them).
 PACKED_KINDS = frozenset({Kind.TRUTH_X, Kind.TRUTH_UA, Kind.STATUS})
 

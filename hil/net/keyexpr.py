@@ -165,16 +165,49 @@ def _split_run(k: str) -> tuple[str, list[str]]:
 def parse(k: str) -> KeyParts:
     """Parse a concrete key of a run; any other key is a ValueError naming it."""
     run_id, segs = _split_run(k)
+    return _parts(run_id, segs, f"key {k!r}")
+
+
+def _parts(run_id: str, segs: list[str], shown: str) -> KeyParts:
     try:
         _check_shape(tuple(segs), given=tuple(segs))
     except ValueError as e:
-        raise ValueError(f"key {k!r}: {e}") from None
+        raise ValueError(f"{shown}: {e}") from None
     topic = segs[0]
     if topic in SINGLETONS:
         return KeyParts(run_id, topic, None, segs[1])
     if topic == "node":
         return KeyParts(run_id, topic, None, segs[2], node=segs[1])
     return KeyParts(run_id, topic, int(segs[1]), segs[2])
+
+
+def channel(topic: str, ident: int | str, leaf: str) -> str:
+    """A key without its ``hil/<run-id>/`` prefix, e.g. ``agent/3/meas``: the topic of its
+    MCAP channel in a recording (``channel("agent", 3, "meas")``; validated as ``key``)."""
+    parts = (topic, str(ident), leaf)
+    _check_shape(parts, given=(topic, ident, leaf))
+    return "/".join(parts)
+
+
+def agent_channel(agent: int, leaf: str) -> str:
+    """``agent/<i>/<leaf>``, a recording's channel topic."""
+    return channel("agent", agent, leaf)
+
+
+def truth_channel(agent: int, leaf: str) -> str:
+    """``truth/<i>/<leaf>``, a recording's channel topic."""
+    return channel("truth", agent, leaf)
+
+
+def node_channel(name: str, leaf: str = "health") -> str:
+    """``node/<name>/<leaf>``, a recording's channel topic."""
+    return channel("node", name, leaf)
+
+
+def parse_channel(topic: str) -> KeyParts:
+    """Parse a recording's channel topic (a key without ``hil/<run-id>/``); the run id of
+    the result is empty. Any other text is a ValueError naming it."""
+    return _parts("", topic.split("/"), f"channel {topic!r}")
 
 
 def topic(k: str) -> str:

@@ -33,16 +33,12 @@ from collections import deque
 import zenoh
 
 from hil.net import keyexpr as kx
-from hil.net.codec import HEADER, MAGIC, PACKED_KINDS, CodecError, Kind, split
+from hil.net.codec import CARRIES, HEADER, MAGIC, PACKED_KINDS, CodecError, split
 from hil.nodes.base import Node, NodeArgs, NodeError
 from hil.nodes.protocol import StartInfo
 from hil.recording.writer import RecordingWriter
 from hil.scenario.load import Scenario
 
-#: Channel kind of each recorded topic, from its first and last key segments.
-KIND_OF = {("agent", "y"): Kind.Y, ("agent", "meas"): Kind.MEAS, ("agent", "yhat"): Kind.YHAT,
-           ("agent", "u"): Kind.U, ("agent", "uc"): Kind.UC, ("agent", "status"): Kind.STATUS,
-           ("truth", "x"): Kind.TRUTH_X, ("truth", "ua"): Kind.TRUTH_UA}
 #: Queue marker of the run metadata (compared by identity: no key can be this object).
 RUN_META = "\0run"
 FLUSH_NS = 1_000_000_000
@@ -204,12 +200,13 @@ class RecorderNode(Node):
         """(MCAP channel id, is JSON, carries packs) of a key; (-1, False, False) for keys
         that are not recorded."""
         topic = key[len(self.prefix):] if key.startswith(self.prefix) else key
-        parts = topic.split("/")
-        if len(parts) != 3:
+        try:
+            parts = kx.parse_channel(topic)
+        except ValueError:
             return -1, False, False
-        if parts[0] == "node" and parts[2] == "health":
+        if parts.topic == "node" and parts.leaf == "health":
             return self.writer.json_channel(topic), True, False
-        kind = KIND_OF.get((parts[0], parts[2]))
+        kind = CARRIES.get((parts.topic, parts.leaf))
         if kind is None:
             return -1, False, False
         return self.writer.channel(topic, kind), False, kind in PACKED_KINDS

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hil.net.codec import FLAG_UNSIGNED, MAGIC, STATUS_FIELDS, VERSION, Kind
+from hil.net import keyexpr as kx
+from hil.net.codec import CARRIES, FLAG_UNSIGNED, MAGIC, STATUS_FIELDS, VERSION, Kind
 from hil.recording.reader import Series
 from hil.recording.writer import RecordingWriter
 from hil.scenario.load import Scenario
@@ -40,16 +41,17 @@ def channels(tr: Trace, sc: Scenario) -> list[tuple[str, Kind, Array, Array]]:
     out = []
     for i in range(sc.n):
         a, m = i + 1, sc.models[i].m
-        out += [
-            (f"truth/{a}/x", Kind.TRUTH_X, truth, tr.x[truth, i, :m]),
-            (f"truth/{a}/ua", Kind.TRUTH_UA, truth, tr.ua[truth, i]),
-            (f"agent/{a}/y", Kind.Y, every_tick, tr.y[:, i]),
-            (f"agent/{a}/meas", Kind.MEAS, np.flatnonzero(tr.event[:, i]), tr.y[tr.event[:, i], i]),
-            (f"agent/{a}/yhat", Kind.YHAT, every_tick, tr.yhat[:, i]),
-            (f"agent/{a}/u", Kind.U, every_tick, tr.u[:, i]),
-            (f"agent/{a}/uc", Kind.UC, every_tick, tr.uc[:, i]),
-            (f"agent/{a}/status", Kind.STATUS, stat, status_values(tr, i)[stat]),
-        ]
+        events = np.flatnonzero(tr.event[:, i])
+        for topic, leaf, ticks, values in [
+                ("truth", "x", truth, tr.x[truth, i, :m]),
+                ("truth", "ua", truth, tr.ua[truth, i]),
+                ("agent", "y", every_tick, tr.y[:, i]),
+                ("agent", "meas", events, tr.y[events, i]),
+                ("agent", "yhat", every_tick, tr.yhat[:, i]),
+                ("agent", "u", every_tick, tr.u[:, i]),
+                ("agent", "uc", every_tick, tr.uc[:, i]),
+                ("agent", "status", stat, status_values(tr, i)[stat])]:
+            out.append((kx.channel(topic, a, leaf), CARRIES[topic, leaf], ticks, values))
     return out
 
 

@@ -292,7 +292,7 @@ def test_controller_rejections_never_reach_the_observer(sc, tmp_path) -> None:
                           "add": lambda _self, b: sent.append(b)})()  # a Packer's add, too
     ctl.pub_u = ctl.pub_yhat = ctl.pub_status = sink
     ctl.tick(0, 0.0005)
-    assert len(sent) == 3 and ctl.seq == 1
+    assert len(sent) == 3 and ctl.steps == 1
 
 
 def test_controller_uses_measurements_by_their_tick_and_bounds_the_model_error_of_a_late_one(

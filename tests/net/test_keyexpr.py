@@ -68,3 +68,19 @@ def test_topic_keeps_unknown_keys_of_a_run() -> None:
     assert kx.topic("hil/r/custom/thing") == "custom/thing"
     with pytest.raises(ValueError):
         kx.topic("elsewhere/r/x")
+
+
+def test_channel_topics_are_keys_without_the_run() -> None:
+    """A recording's channel topic is built and parsed here like a key, and is exactly the
+    key without ``hil/<run-id>/``."""
+    assert kx.agent_channel(3, "meas") == "agent/3/meas" == kx.topic(kx.agent_key("r", 3, "meas"))
+    assert kx.truth_channel(2, "ua") == "truth/2/ua" and kx.node_channel("plant-1") == \
+        "node/plant-1/health"
+    p = kx.parse_channel("agent/12/status")
+    assert (p.topic, p.agent, p.leaf, p.node) == ("agent", 12, "status", None)
+    assert kx.parse_channel("node/gateway-2/health").node == "gateway-2"
+    for bad in ("agent/0/y", "agent/1/nope", "agent/1", "other/1/y", "agent/01/y"):
+        with pytest.raises(ValueError, match="channel"):
+            kx.parse_channel(bad)
+    with pytest.raises(ValueError):
+        kx.agent_channel(1, "bogus")
