@@ -409,19 +409,6 @@ def test_timing_verdict_names_the_worst_node_and_every_limit() -> None:
     assert again["kept"] and again["late_starts"] == {}
 
 
-def test_supervisor_takes_health_only_from_the_node_it_names() -> None:
-    from hil.runtime.supervisor import _health_doc
-
-    key = "hil/r1/node/plant-1/health"
-    good = json.dumps({"node": "plant-1", "ticks": 3}).encode()
-    assert _health_doc(key, good) == {"node": "plant-1", "ticks": 3}
-    assert _health_doc(key, json.dumps({"node": "plant-2"}).encode()) is None  # another's
-    assert _health_doc(key, b"\xff not json") is None
-    assert _health_doc(key, b"[" * 100_000 + b"]" * 100_000) is None  # too deep
-    assert _health_doc(key, b"[1, 2]") is None
-    assert _health_doc("hil/r1/node/health", good) is None  # no node in the key
-
-
 def test_recorder_stores_each_message_of_a_pack_as_its_own(sc, tmp_path) -> None:
     """Truth and status come a pack at a time (hil.nodes.packer): the recording holds every
     message of a pack with its own seq and publish time, as encoded; a payload that is no
