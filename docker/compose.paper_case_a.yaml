@@ -71,7 +71,7 @@ services:
     environment:
       <<: *environment
       HIL_NODE: "plant-1"
-    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "1", "--realtime"]
+    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--agent", "1", "--connect", "tcp/router:7447", "--realtime"]
     ulimits:
       rtprio: 30
   plant-2:
@@ -80,7 +80,7 @@ services:
     environment:
       <<: *environment
       HIL_NODE: "plant-2"
-    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "2", "--realtime"]
+    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--agent", "2", "--connect", "tcp/router:7447", "--realtime"]
     ulimits:
       rtprio: 30
   plant-3:
@@ -89,7 +89,7 @@ services:
     environment:
       <<: *environment
       HIL_NODE: "plant-3"
-    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "3", "--realtime"]
+    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--agent", "3", "--connect", "tcp/router:7447", "--realtime"]
     ulimits:
       rtprio: 30
   plant-4:
@@ -98,7 +98,7 @@ services:
     environment:
       <<: *environment
       HIL_NODE: "plant-4"
-    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "4", "--realtime"]
+    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--agent", "4", "--connect", "tcp/router:7447", "--realtime"]
     ulimits:
       rtprio: 30
   plant-5:
@@ -107,7 +107,7 @@ services:
     environment:
       <<: *environment
       HIL_NODE: "plant-5"
-    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "5", "--realtime"]
+    command: ["python", "-m", "hil.cli.node", "plant", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--agent", "5", "--connect", "tcp/router:7447", "--realtime"]
     ulimits:
       rtprio: 30
   gateway-1:
@@ -116,7 +116,7 @@ services:
     environment:
       <<: *environment
       HIL_NODE: "gateway-1"
-    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "1", "--realtime", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--agent", "1", "--connect", "tcp/router:7447", "--keys", "/run/secrets", "--realtime"]
     secrets: ["agent-1.key"]
     ulimits:
       rtprio: 30
@@ -126,7 +126,7 @@ services:
     environment:
       <<: *environment
       HIL_NODE: "gateway-2"
-    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "2", "--realtime", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--agent", "2", "--connect", "tcp/router:7447", "--keys", "/run/secrets", "--realtime"]
     secrets: ["agent-2.key"]
     ulimits:
       rtprio: 30
@@ -136,7 +136,7 @@ services:
     environment:
       <<: *environment
       HIL_NODE: "gateway-3"
-    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "3", "--realtime", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--agent", "3", "--connect", "tcp/router:7447", "--keys", "/run/secrets", "--realtime"]
     secrets: ["agent-3.key"]
     ulimits:
       rtprio: 30
@@ -146,7 +146,7 @@ services:
     environment:
       <<: *environment
       HIL_NODE: "gateway-4"
-    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "4", "--realtime", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--agent", "4", "--connect", "tcp/router:7447", "--keys", "/run/secrets", "--realtime"]
     secrets: ["agent-4.key"]
     ulimits:
       rtprio: 30
@@ -156,7 +156,7 @@ services:
     environment:
       <<: *environment
       HIL_NODE: "gateway-5"
-    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "5", "--realtime", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "gateway", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--agent", "5", "--connect", "tcp/router:7447", "--keys", "/run/secrets", "--realtime"]
     secrets: ["agent-5.key"]
     ulimits:
       rtprio: 30
@@ -166,7 +166,7 @@ services:
     environment:
       <<: *environment
       HIL_NODE: "controller-1"
-    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "1", "--realtime", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--agent", "1", "--connect", "tcp/router:7447", "--keys", "/run/secrets", "--realtime"]
     secrets: ["agent-1.key"]
     ulimits:
       rtprio: 30
@@ -176,7 +176,7 @@ services:
     environment:
       <<: *environment
       HIL_NODE: "controller-2"
-    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "2", "--realtime", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--agent", "2", "--connect", "tcp/router:7447", "--keys", "/run/secrets", "--realtime"]
     secrets: ["agent-2.key"]
     ulimits:
       rtprio: 30
@@ -186,7 +186,7 @@ services:
     environment:
       <<: *environment
       HIL_NODE: "controller-3"
-    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "3", "--realtime", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--agent", "3", "--connect", "tcp/router:7447", "--keys", "/run/secrets", "--realtime"]
     secrets: ["agent-3.key"]
     ulimits:
       rtprio: 30
@@ -196,7 +196,7 @@ services:
     environment:
       <<: *environment
       HIL_NODE: "controller-4"
-    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "4", "--realtime", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--agent", "4", "--connect", "tcp/router:7447", "--keys", "/run/secrets", "--realtime"]
     secrets: ["agent-4.key"]
     ulimits:
       rtprio: 30
@@ -206,7 +206,7 @@ services:
     environment:
       <<: *environment
       HIL_NODE: "controller-5"
-    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--connect", "tcp/router:7447", "--agent", "5", "--realtime", "--keys", "/run/secrets"]
+    command: ["python", "-m", "hil.cli.node", "controller", "--scenario", "/etc/hil/paper_case_a.toml", "--run-id", "${HIL_RUN_ID:-paper_case_a}", "--agent", "5", "--connect", "tcp/router:7447", "--keys", "/run/secrets", "--realtime"]
     secrets: ["agent-5.key"]
     ulimits:
       rtprio: 30

@@ -43,7 +43,8 @@ from pathlib import Path, PurePosixPath
 from hil.deploy import yamlout
 from hil.deploy.yamlout import MERGE, Alias, Anchor
 from hil.net.keys import key_path
-from hil.runtime.plan import NodeCommand, NodeSpec, plan
+from hil.nodes.options import KEYED, NodeArgs
+from hil.runtime.plan import NodeSpec, plan
 from hil.runtime.procs import CHILD_ENV
 
 ROUTER = "router"
@@ -146,11 +147,10 @@ def router_service(opts: ComposeOptions) -> dict:
 
 def node_service(opts: ComposeOptions, spec: NodeSpec) -> dict:
     """One node process, with the supervisor's own command line for it."""
-    keyed = spec.kind in ("gateway", "controller")
-    cmd = NodeCommand(opts.scenario_target, opts.run_id_ref, ROUTER_ENDPOINT,
-                      SECRETS_DIR if keyed else None, None, attack=True, defense=True,
-                      tick_hz=opts.tick_hz, realtime=True)
-    argv = ["python", *cmd.argv(spec)[1:]]  # the image's python, not this interpreter
+    keyed = spec.kind in KEYED
+    node = NodeArgs("", opts.scenario_target, opts.run_id_ref, connect=(ROUTER_ENDPOINT,),
+                    keys=SECRETS_DIR, tick_hz=opts.tick_hz, realtime=True)
+    argv = ["python", "-m", "hil.cli.node", *node.for_node(spec.kind, spec.agent).argv()]
     secrets = [key_path("", spec.agent).name] if keyed and spec.agent else None
     svc = _service(opts, spec.name, argv, secrets=secrets)
     # SCHED_FIFO for the image's non-root user: RLIMIT_RTPRIO allows it without

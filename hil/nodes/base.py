@@ -37,7 +37,6 @@ import threading
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
 from types import FrameType
 from typing import ClassVar
 
@@ -49,6 +48,7 @@ from hil.net import keyexpr as kx
 from hil.net.acl import CredentialsError, client_security
 from hil.net.keys import KeyFileError, KeyFilePermissionWarning, load_key
 from hil.net.session import Security, make_config
+from hil.nodes.options import NodeArgs
 from hil.nodes.pacing import Pacer, realtime, realtime_threads, set_timer_slack
 from hil.nodes.packer import Packer, pack_size
 from hil.nodes.protocol import StartInfo, node_name, scenario_digest
@@ -62,32 +62,6 @@ MAX_DRAIN_S = 60.0
 
 class NodeError(UserError):
     """A node cannot run as asked (bad arguments, missing key, no start): one line."""
-
-
-@dataclass(frozen=True)
-class NodeArgs:
-    """Command-line facts of one node process (``hil node KIND ...``)."""
-
-    kind: str
-    scenario: str
-    run_id: str
-    agent: int | None = None
-    connect: tuple[str, ...] = ()
-    listen: tuple[str, ...] = ()
-    keys: str | None = None
-    out: str | None = None
-    attack: bool = True
-    defense: bool = True
-    start_timeout_s: float = 120.0
-    spin_us: float | None = None
-    #: Paced nodes' pacing thread under SCHED_FIFO (hil.nodes.pacing.realtime).
-    realtime: bool = False
-    lowlatency: bool = False
-    mode: str = "peer"
-    #: ``user:password`` file of this node (secure runs: hil.net.acl).
-    credentials: str | None = None
-    #: CA certificate that the run's TLS router must present (hil.net.tls).
-    tls_ca: str | None = None
 
 
 def default_listen(connect: tuple[str, ...]) -> tuple[str, ...]:

@@ -23,6 +23,7 @@
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -34,6 +35,7 @@ from rich.console import Console
 
 from hil.errors import UserError
 from hil.net.session import free_port, make_config, tcp_endpoint
+from hil.nodes.options import NodeArgs
 from hil.nodes.protocol import StartInfo, scenario_digest
 from hil.nodes.warm import WARM_KINDS, warm_if_cold
 from hil.runtime import runfile
@@ -42,7 +44,7 @@ from hil.runtime.credentials import RunCredentials
 from hil.runtime.drain import drain_recorder
 from hil.runtime.failure import InterruptedRunError, RunFailedError
 from hil.runtime.liveness import LivenessWatch
-from hil.runtime.plan import NodeCommand, NodeSpec, plan
+from hil.runtime.plan import NodeSpec, plan
 from hil.runtime.procs import Child, process_start_ns, stop_all
 from hil.runtime.progress import Progress
 from hil.runtime.restarts import END_MARGIN_S, RestartPolicy
@@ -186,14 +188,17 @@ class Supervisor:
 
     def _spawn(self, endpoint: str, keys: str | None) -> None:
         cfg, secrets = self.cfg, self.creds.secrets
-        cmd = NodeCommand(cfg.sc.path, cfg.run_id, endpoint, keys,
-                          str(self.recording) if self.recording else None, cfg.attack,
-                          cfg.defense, cfg.tick_hz, cfg.spin_us, cfg.lowlatency, cfg.mode,
-                          str(secrets.dir) if cfg.secure and secrets else None,
-                          str(secrets.ca) if cfg.tls and secrets else None,
-                          cfg.realtime)
+        common = NodeArgs(
+            "", cfg.sc.path, cfg.run_id, connect=(endpoint,), keys=keys,
+            out=str(self.recording) if self.recording else None, attack=cfg.attack,
+            defense=cfg.defense, tick_hz=cfg.tick_hz, mode=cfg.mode, lowlatency=cfg.lowlatency,
+            spin_us=cfg.spin_us, realtime=cfg.realtime,
+            tls_ca=str(secrets.ca) if cfg.tls and secrets else None)
+        users = secrets.user_file if cfg.secure and secrets else None
         for spec in plan(cfg.sc.n, cfg.kinds):
-            child = Child(spec.name, cmd.argv(spec), self.log_dir / f"{spec.name}.log")
+            argv = [sys.executable, "-m", "hil.cli.node",
+                    *common.for_node(spec.kind, spec.agent, users).argv()]
+            child = Child(spec.name, argv, self.log_dir / f"{spec.name}.log")
             child.start()
             self.children.append(child)
 
