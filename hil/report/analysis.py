@@ -68,14 +68,6 @@ class Analysis:
             self.ch, self.agents, self.duration_s, self.designs, self.tick_s, self.decaying,
             self.summary["defense"], spread_without_defense))
 
-    def focus_agent(self) -> int | None:
-        """The attacked agent shown in the passivity and estimate figures: first detected."""
-        rows = [a for a in self.summary["agents"] if a["attacked"]]
-        if not rows:
-            return None
-        found = [a for a in rows if a["detected_at_s"] is not None]
-        return min(found, key=lambda a: a["detected_at_s"])["id"] if found else rows[0]["id"]
-
 
 def load(path: str | Path) -> Recording:
     """Read a recording (a truncated one as far as it goes); not MCAP is a RecordingError."""

@@ -34,7 +34,6 @@ def document(a: Analysis, figures: list[Rendered], comparison: dict | None = Non
         "recording": a.recording,
         "run_metadata": a.run,
         "notes": a.notes,
-        "focus_agent": a.focus_agent(),
         "summary": a.summary,
         "authentication": a.auth,
         "latency": a.latency,

@@ -1,70 +1,65 @@
-"""The report's figures (PNG), drawn from the recording with matplotlib's Agg canvas.
+"""The report's figures, drawn from the recording (hil.report.canvas: PNG and inline SVG).
 
-Figures are sized for a paper's appendix: 6.5 in wide (a full text width), 8-9 pt text,
-200 dpi. Each is built by one small function that returns None when the recording lacks
-what it needs, so that a partial recording still gives the figures it can. No pyplot: a
-Figure on an Agg canvas touches no global state and needs no display.
+Each is built by one small function that returns None when the recording lacks what it
+needs, so that a partial recording still gives the figures it can. The paper's per-agent
+figures (Fig. 2a, 2b) are small multiples: one panel per agent, one shared time axis, each
+panel shaded with that agent's own attack windows.
 """
 
 from __future__ import annotations
 
-import io
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import matplotlib as mpl
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
-from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter, NullLocator
 
 from hil.net.codec import STATUS_FIELDS
+from hil.recording.reader import Series
 from hil.report.analysis import Analysis
+from hil.report.canvas import (
+    COLUMNS_PER_IN,
+    STYLE,
+    WIDTH_IN,
+    finish,
+    grid,
+    new_figure,
+    small_multiples,
+    title_pt,
+)
 from hil.report.jitter import parse_t0_ns, plant_lateness_samples
-from hil.report.latency import LINKS, end_to_end_samples, latency_ms
+from hil.report.latency import LINKS, end_to_end_samples, latency_ms, link_series
 from hil.report.metrics import F, spread_series
 
 Array = np.ndarray
-WIDTH_IN = 6.5
-DPI = 200
-STYLE = {
-    "font.family": "DejaVu Sans", "mathtext.fontset": "dejavusans",
-    "font.size": 8.5, "axes.titlesize": 9, "axes.labelsize": 8.5, "legend.fontsize": 7.5,
-    "xtick.labelsize": 7.5, "ytick.labelsize": 7.5, "axes.grid": True, "grid.alpha": 0.3,
-    "grid.linewidth": 0.5, "lines.linewidth": 1.0, "axes.spines.top": False,
-    "axes.spines.right": False, "legend.frameon": False, "figure.dpi": 100,
-}
 ATTACK = {"color": "#d62728", "alpha": 0.10, "lw": 0}
 DEFENSE_COLOR = "#1f77b4"
 ALARM_COLOR = "#ff7f0e"
+#: One colour per link kind (not tab10: that is the agents' palette).
+LINK_COLORS = dict(zip((link.key for link in LINKS),
+                       (mpl.colormaps["Dark2"](k) for k in range(len(LINKS))), strict=True))
+#: Events of a raster above which it is drawn as one image inside the SVG.
+DENSE_EVENTS = 1500
 
 
 @dataclass
 class Rendered:
-    """One figure as written: its file name, caption and PNG bytes (for the HTML page)."""
+    """One figure as written: its file name, caption, PNG bytes (the file) and the SVG
+    element that the HTML page inlines."""
 
     name: str
     title: str
     caption: str
     png: bytes
+    svg: str
 
     @property
     def filename(self) -> str:
         return f"{self.name}.png"
-
-
-def _figure(height_in: float, rows: int = 1, cols: int = 1, **kw: object) -> tuple[Figure, Array]:
-    fig = Figure(figsize=(WIDTH_IN, height_in), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(rows, cols, squeeze=False, **kw)
-    return fig, axes
-
-
-def _png(fig: Figure) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI)
-    return buf.getvalue()
 
 
 def _agent_colors(n: int) -> list:
@@ -95,7 +90,8 @@ def _agent_row(a: Analysis, i: int) -> dict:
 
 
 def _legend(fig: Figure, ncols: int = 6) -> None:
-    """One legend above the plot for every labelled artist of every axes (first label wins)."""
+    """One legend above the plot for every labelled artist of every axes (first label
+    wins, so small multiples label each of their artists and get each entry once)."""
     seen: dict[str, object] = {}
     for ax in fig.axes:
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
@@ -103,6 +99,54 @@ def _legend(fig: Figure, ncols: int = 6) -> None:
     if seen:
         fig.legend(list(seen.values()), list(seen.keys()), loc="outside upper center",
                    ncols=min(ncols, len(seen)), handlelength=1.6, columnspacing=1.2)
+
+
+def _in_view(t: Array, lo: float, hi: float, margin: float) -> Array:
+    """Samples inside [lo, hi] and within margin of it, so that a line reaches the edges."""
+    return (t >= lo - margin) & (t <= hi + margin)
+
+
+def _column_s(lo: float, hi: float, panels_a_row: int) -> float:
+    """Time covered by one decimation column of a panel (hil.report.canvas)."""
+    return (hi - lo) / (WIDTH_IN / panels_a_row * COLUMNS_PER_IN)
+
+
+def _mask_intervals(t: Array, mask: Array, merge_s: float) -> list[tuple[float, float]]:
+    """Where mask holds, as (start, end) intervals that end one sample period past their
+    last sample; gaps shorter than merge_s are closed: a 1 kHz flag that flickers is one
+    band a column wide, not hundreds of slivers nobody can see."""
+    o = np.argsort(t, kind="stable")
+    t, m = t[o], np.asarray(mask, dtype=bool)[o]
+    if not m.any():
+        return []
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    edges = np.diff(np.r_[0, m.astype(np.int8), 0])
+    starts = t[np.flatnonzero(edges == 1)]
+    ends = t[np.flatnonzero(edges == -1) - 1] + dt
+    apart = starts[1:] - ends[:-1] >= merge_s
+    return list(zip(starts[np.r_[True, apart]].tolist(), ends[np.r_[apart, True]].tolist(),
+                    strict=True))
+
+
+def _bands(ax, intervals: list, end: float, label: str | None = None, **kw: object) -> None:
+    """Full-height bands over (start, end-or-None) intervals; an open one runs to end."""
+    _bars(ax, intervals, 0.5, 1.0, end, transform=ax.get_xaxis_transform(), lw=0, label=label,
+          **kw)
+
+
+def _mark_agent(ax, row: dict) -> None:
+    """An agent panel's attack windows and its detection."""
+    _shade(ax, row["windows"], "attack (this agent)")
+    if row["detected_at_s"] is not None:
+        ax.axvline(row["detected_at_s"], color="k", ls="--", lw=0.7, label="detected")
+
+
+def _agent_panel(ax, i: int, n: int) -> None:
+    """Title agent i's panel, and name it in the SVG (``<g id="...-agent-i">``), so that a
+    reader (or a test) can find each agent's panel in the page."""
+    # On the right: the top left of a panel is where matplotlib puts a y scale (1e-6).
+    ax.set_title(f"agent {i}", loc="right", fontsize=title_pt(n), pad=2)
+    ax.set_gid(f"agent-{i}")
 
 
 def fig_outputs(a: Analysis) -> Figure | None:
@@ -113,7 +157,7 @@ def fig_outputs(a: Analysis) -> Figure | None:
         return None
     windows = _attack_windows(a)
     zoom = _zoom_range(a, windows)
-    fig, ax = _figure(2.6, 1, 2 if zoom else 1, width_ratios=[1, 1] if zoom else None)
+    fig, ax = new_figure(2.6, 1, 2 if zoom else 1, width_ratios=[1, 1] if zoom else None)
     colors = _agent_colors(len(a.agents))
     for col, panel in enumerate(ax[0]):
         for k, (i, y) in enumerate(ys):
@@ -138,78 +182,95 @@ def _zoom_range(a: Analysis, windows: list[tuple[float, float]]) -> tuple[float,
     return max(0.0, windows[0][0] - 0.5), min(a.duration_s, windows[-1][1] + 1.0)
 
 
-def _status_window(a: Analysis, i: int) -> tuple[Array, Array, tuple[float, float]] | None:
-    """Agent i's status rows from the armed detector (the start-up transient is outside the
-    detector's scope, Assumption assum_obs) to 2 s after its last attack."""
-    s = a.ch.get(f"agent/{i}/status")
-    if s is None or len(s) == 0:
-        return None
-    row = _agent_row(a, i)
-    start = row["armed_at_s"] if row["armed_at_s"] is not None else float(s.t_sim[0])
-    if row["windows"]:
-        start = max(start, row["windows"][0][0] - 1.0)
-        end = min(a.duration_s, row["windows"][-1][1] + 2.0)
-    else:
-        end = a.duration_s
-    m = (s.t_sim >= start) & (s.t_sim <= end)
-    return s.t_sim[m], s.values[m], (start, end)
+def _status_span(a: Analysis) -> tuple[float, float]:
+    """The shared time axis of the status figures, to 2 s after the last attack: from 1 s
+    before the first attack, or from the arming of the last detector if that is later (the
+    start-up transient is outside the detectors' scope, Assumption assum_obs, and would
+    dwarf the rest), yet always from before the first attack's onset."""
+    armed = [r["armed_at_s"] for r in a.summary["agents"] if r["armed_at_s"] is not None]
+    start = max(armed, default=0.0)
+    windows = _attack_windows(a)
+    if not windows:
+        return start, a.duration_s
+    onset = windows[0][0]
+    return (min(max(start, onset - 1.0), max(0.0, onset - 0.25)),
+            min(a.duration_s, windows[-1][1] + 2.0))
+
+
+def _status_series(a: Analysis) -> list[tuple[int, Series]]:
+    return [(i, s) for i in a.agents
+            if (s := a.ch.get(f"agent/{i}/status")) is not None and len(s)]
 
 
 def fig_passivity(a: Analysis) -> Figure | None:
-    """Fig. 2a: storage S, its rate dS/dt and the supply u^T yhat of the focus agent."""
-    i = a.focus_agent()
-    got = None if i is None else _status_window(a, i)
-    if got is None:
+    """Fig. 2a for every agent: storage S, its rate dS/dt and the supply u^T yhat, whose
+    inequality u^T yhat >= dS/dt (passivity_inequality) the detector tests. One panel per
+    agent: S on top, the two terms of the inequality below."""
+    series = _status_series(a)
+    if not series:
         return None
-    t, v, span = got
-    row = _agent_row(a, i)
-    fig, ax = _figure(3.4, 2, 1, sharex=True, height_ratios=[1, 1.6])
-    top, bot = ax[0, 0], ax[1, 0]
-    top.plot(t, v[:, F["S"]], color="k", lw=1.0, label=r"$S=\frac{1}{2}\hat{x}^T\hat{x}$")
-    top.set_ylabel("storage $S$")
-    bot.plot(t, v[:, F["dS"]], color="#9467bd", lw=0.8, label=r"$\dot S$")
-    bot.plot(t, v[:, F["supply"]], color="#2ca02c", lw=1.2, label=r"$u^T\hat{y}$")
-    violated = v[:, F["violation"]] > 0.5
-    bot.fill_between(t, 0, 1, where=violated, transform=bot.get_xaxis_transform(),
-                     color=ALARM_COLOR, alpha=0.15, lw=0,
-                     label=r"inequality violated ($u^T\hat y < \dot S$)")
-    bot.set_ylabel(r"$\dot S$, $u^T\hat y$")
-    bot.set_xlabel("time $t$ [s]")
-    for panel in (top, bot):
-        _shade(panel, row["windows"], "attack" if panel is top else None)
-        if row["detected_at_s"] is not None:
-            panel.axvline(row["detected_at_s"], color="k", ls="--", lw=0.8,
-                          label="detected" if panel is top else None)
-    bot.set_xlim(*span)
+    n = len(series)
+    lo, hi = _status_span(a)
+    merge = _column_s(lo, hi, grid(n)[1])
+    fig, cells = small_multiples(n, (1.0, 1.6))
+    for k, ((i, s), (top, bot)) in enumerate(zip(series, cells, strict=True)):
+        m = _in_view(s.t_sim, lo, hi, a.tick_s)
+        t, v = s.t_sim[m], s.values[m]
+        top.plot(t, v[:, F["S"]], color="k", lw=0.8, label=r"$S=\frac{1}{2}\hat{x}^T\hat{x}$")
+        bot.plot(t, v[:, F["dS"]], color="#9467bd", lw=0.7, label=r"$\dot S$")
+        bot.plot(t, v[:, F["supply"]], color="#2ca02c", lw=0.9, label=r"$u^T\hat{y}$")
+        _bands(bot, _mask_intervals(t, v[:, F["violation"]] > 0.5, merge), hi,
+               r"inequality violated ($u^T\hat y < \dot S$)", color=ALARM_COLOR, alpha=0.2)
+        row = _agent_row(a, i)
+        for panel in (top, bot):
+            _mark_agent(panel, row)
+        _agent_panel(top, i, n)
+        if k % grid(n)[1] == 0:
+            top.set_ylabel("$S$")
+            bot.set_ylabel(r"$\dot S$, $u^T\hat y$")
+    cells[0][0].set_xlim(lo, hi)
+    _time_label(fig)
     _legend(fig, 6)
     return fig
 
 
+def _time_label(fig: Figure) -> None:
+    """One time label under a grid of panels, not one per column."""
+    fig.supxlabel("time $t$ [s]", fontsize=STYLE["axes.labelsize"])
+
+
 def fig_attack_estimate(a: Analysis) -> Figure | None:
-    """Fig. 2b: the true injection u^a against the estimate uahat of the focus agent."""
-    i = a.focus_agent()
-    ua, s = a.ch.get(f"truth/{i}/ua"), a.ch.get(f"agent/{i}/status")
-    if i is None or ua is None or s is None or len(ua) == 0 or len(s) == 0:
+    """Fig. 2b for every agent: the true injection u^a against the estimate uahat of
+    (attack_estimate), one panel per agent, defense mode shaded."""
+    got = [(i, ua, s) for i, s in _status_series(a)
+           if (ua := a.ch.get(f"truth/{i}/ua")) is not None and len(ua)]
+    if not got:
         return None
-    row = _agent_row(a, i)
-    nf = len(STATUS_FIELDS)
-    p = min(ua.values.shape[1], s.values.shape[1] - nf)
-    fig, ax = _figure(2.4)
-    panel = ax[0, 0]
-    for c in range(p):
-        sub = f"{i}" if p == 1 else f"{i},{c + 1}"
-        panel.plot(s.t_sim, s.values[:, nf + c], color="#1f77b4", lw=0.7, alpha=0.85,
-                   label=f"$\\hat u^a_{{{sub}}}$ (estimate)")
-        panel.plot(ua.t_sim, ua.values[:, c], color="#d62728", lw=1.5, zorder=3,
-                   label=f"$u^a_{{{sub}}}$ (true)")
-    defense = s.values[:, F["mode"]] > 0.5
-    panel.fill_between(s.t_sim, 0, 1, where=defense, transform=panel.get_xaxis_transform(),
-                       color=DEFENSE_COLOR, alpha=0.08, lw=0, label="defense mode")
-    lo, hi = _zoom_range(a, row["windows"]) or (0.0, a.duration_s)
-    panel.set_xlim(lo, min(a.duration_s, hi + 1.0))
-    panel.set_xlabel("time $t$ [s]")
-    panel.set_ylabel("actuator injection")
-    _legend(fig)
+    n, nf = len(got), len(STATUS_FIELDS)
+    zoom = _zoom_range(a, _attack_windows(a))
+    lo, hi = (zoom[0], min(a.duration_s, zoom[1] + 1.0)) if zoom else (0.0, a.duration_s)
+    # One y scale: a silent estimator reads as silent next to an attacked agent's.
+    fig, cells = small_multiples(n, (1.0,), cell_aspect=0.5, sharey=True)
+    for k, ((i, ua, s), (panel,)) in enumerate(zip(got, cells, strict=True)):
+        p = min(ua.values.shape[1], s.values.shape[1] - nf)
+        ms, mu = _in_view(s.t_sim, lo, hi, a.tick_s), _in_view(ua.t_sim, lo, hi, a.tick_s)
+        for c in range(p):
+            ls = ("-", "--", ":")[c % 3]
+            part = "" if p == 1 else f" (output {c + 1})"
+            panel.plot(s.t_sim[ms], s.values[ms, nf + c], color="#1f77b4", lw=0.7, ls=ls,
+                       alpha=0.9, label=rf"$\hat u^a_i$ estimate{part}")
+            panel.plot(ua.t_sim[mu], ua.values[mu, c], color="#d62728", lw=1.1, ls=ls,
+                       zorder=3, label=f"$u^a_i$ true{part}")
+        row = _agent_row(a, i)
+        _bands(panel, row["defense_intervals"], a.duration_s, "defense mode",
+               color=DEFENSE_COLOR, alpha=0.10)
+        _mark_agent(panel, row)
+        _agent_panel(panel, i, n)
+        if k % grid(n)[1] == 0:
+            panel.set_ylabel("injection")
+    cells[0][0].set_xlim(lo, hi)
+    _time_label(fig)
+    _legend(fig, 6)
     return fig
 
 
@@ -226,11 +287,12 @@ def fig_events(a: Analysis) -> Figure | None:
     ev = _event_times(a)
     if not any(len(t) for _i, t in ev):
         return None
-    fig, ax = _figure(0.9 + 0.22 * len(ev))
+    fig, ax = new_figure(0.9 + 0.22 * len(ev))
     panel = ax[0, 0]
     colors = _agent_colors(len(ev))
+    dense = sum(len(t) for _i, t in ev) > DENSE_EVENTS
     panel.eventplot([t for _i, t in ev], lineoffsets=[i for i, _t in ev], linelengths=0.7,
-                    linewidths=0.5, colors=colors)
+                    linewidths=0.5, colors=colors, rasterized=dense)
     _shade(panel, _attack_windows(a))
     panel.set_yticks([i for i, _t in ev], [f"{i} ({len(t)})" for i, t in ev])
     panel.set_ylim(len(ev) + 0.6, 0.4)
@@ -252,7 +314,7 @@ def fig_inter_event(a: Analysis) -> Figure | None:
     allv = np.concatenate([v for _i, v in iets])
     lo = min([allv.min(), *bounds.values()]) / 1.6
     bins = np.geomspace(max(lo, 1e-6), allv.max() * 1.6, 50)
-    fig, ax = _figure(2.6)
+    fig, ax = new_figure(2.6)
     panel = ax[0, 0]
     colors = dict(zip(a.agents, _agent_colors(len(a.agents)), strict=True))
     per_agent = len(iets) <= 8
@@ -261,7 +323,7 @@ def fig_inter_event(a: Analysis) -> Figure | None:
             panel.hist(v, bins=bins, histtype="step", color=colors[i], lw=1.1,
                        label=f"agent {i}")
     else:
-        panel.hist(allv, bins=bins, color="0.5", label="all agents")
+        panel.hist(allv, bins=bins, color="0.5", histtype="stepfilled", label="all agents")
     for i, b in sorted(bounds.items()):
         panel.axvline(b, color=colors[i] if per_agent else "k", ls="--", lw=0.9)
     if bounds:
@@ -281,7 +343,7 @@ def fig_modes(a: Analysis) -> Figure | None:
     rows = a.summary["agents"]
     if not rows:
         return None
-    fig, ax = _figure(1.0 + 0.26 * len(rows))
+    fig, ax = new_figure(1.0 + 0.26 * len(rows))
     panel = ax[0, 0]
     end = a.duration_s
     for r in rows:
@@ -306,8 +368,8 @@ def fig_modes(a: Analysis) -> Figure | None:
         Patch(color=ATTACK["color"], alpha=0.18, label="attack active"),
         Patch(color=ALARM_COLOR, label="alarm raised"),
         Patch(color=DEFENSE_COLOR, label="defense mode"),
-        mpl.lines.Line2D([], [], marker="v", color="k", ls="", ms=4, label="true detection"),
-        mpl.lines.Line2D([], [], marker="x", color="#d62728", ls="", ms=5, label="false alarm"),
+        Line2D([], [], marker="v", color="k", ls="", ms=4, label="true detection"),
+        Line2D([], [], marker="x", color="#d62728", ls="", ms=5, label="false alarm"),
     ], ncols=5, loc="outside upper center", handlelength=1.4)
     return fig
 
@@ -332,9 +394,23 @@ def _log_range(values: list[Array]) -> tuple[float, float] | None:
     return lo, hi
 
 
-def _plain_log_axis(axis) -> None:
-    """Log ticks at 1, 2, 5 x 10^k labelled as plain numbers (0.2, 1, 50)."""
-    axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+def _plain_log_axis(axis, span: tuple[float, float] | None = None) -> None:
+    """Log ticks labelled as plain numbers (0.2, 1, 50): at 1, 2, 5 x 10^k over at most
+    two decades of span; over more, at every decade (their labels would collide), with
+    unlabelled minor ticks at 2 and 5 x 10^k (the eight of matplotlib's default are a
+    third of a log figure's drawing time and of its SVG)."""
+    if span is None:
+        axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    else:
+        decades = np.log10(span[1] / span[0])
+        # numticks above the decade count: else, on a short axis, LogLocator skips decades,
+        # and with several subs it then gives no tick at all.
+        numticks = int(np.ceil(decades)) + 2
+        wide = decades > 2
+        axis.set_major_locator(LogLocator(base=10, subs=(1.0,) if wide else (1.0, 2.0, 5.0),
+                                          numticks=numticks))
+        axis.set_minor_locator(LogLocator(base=10, subs=(2.0, 5.0), numticks=numticks)
+                               if wide else NullLocator())
     axis.set_major_formatter(FuncFormatter(lambda x, _pos: f"{x:g}"))
     axis.set_minor_formatter(NullFormatter())
 
@@ -347,40 +423,63 @@ def _log_hist(panel, values_ms: Array, color: str,
     pos = v[v > 0]
     span = span or _log_range([v])
     if span is not None and pos.size:
-        panel.hist(pos, bins=np.geomspace(*span, 60), color=color, alpha=0.75)
+        panel.hist(pos, bins=np.geomspace(*span, 60), color=color, alpha=0.75,
+                   histtype="stepfilled")
         for q, ls, lab in ((50, "-", "p50"), (99, "--", "p99")):
             panel.axvline(np.percentile(v, q, method="inverted_cdf"), color="k", ls=ls, lw=0.8,
                           label=lab)
         panel.set_xscale("log")
         panel.set_xlim(*span)
-        _plain_log_axis(panel.xaxis)
+        _plain_log_axis(panel.xaxis, span)
         panel.set_yscale("log")
         panel.set_ylim(bottom=0.7)
+        _plain_log_axis(panel.yaxis, panel.get_ylim())
     if pos.size < v.size:
         panel.text(0.02, 0.95, f"{v.size - pos.size} at <= 0 ms", transform=panel.transAxes,
                    va="top", fontsize=7)
 
 
-def _link_latencies(a: Analysis, key: str) -> Array:
-    parts = [latency_ms(s) for i in a.agents if (s := a.ch.get(f"agent/{i}/{key}")) is not None]
-    return np.concatenate(parts) if parts else np.zeros(0)
+@dataclass
+class _LinkSamples:
+    """One link's messages per agent: scenario time t_sim and latency (hil.report.latency)."""
+
+    name: str
+    key: str
+    agents: list[int]
+    t: list[Array]
+    ms: list[Array]
+
+    @property
+    def pooled(self) -> Array:
+        return np.concatenate(self.ms)
+
+
+def _link_samples(a: Analysis) -> list[_LinkSamples]:
+    """Every link that carried a message in a networked run (none in a simulated one)."""
+    if a.latency["zero_by_construction"]:
+        return []
+    out = []
+    for link in LINKS:
+        got = link_series(a.ch, link, a.agents)
+        if got:
+            out.append(_LinkSamples(link.name, link.key, [i for i, _s in got],
+                                    [s.t_sim for _i, s in got], [latency_ms(s) for _i, s in got]))
+    return out
 
 
 def fig_latency(a: Analysis) -> Figure | None:
     """Histograms of every link's latency and of the end-to-end delay (networked runs)."""
-    if a.latency["zero_by_construction"]:
-        return None
-    panels = [(link.name, _link_latencies(a, link.key)) for link in LINKS]
-    panels = [(t, v) for t, v in panels if v.size]
+    links = _link_samples(a)
+    panels = [(ln.name, ln.pooled) for ln in links]
     span = _log_range([v for _t, v in panels])
-    e2e = end_to_end_samples(a.ch, a.agents, a.tick_s).wall_ms
+    e2e = end_to_end_samples(a.ch, a.agents, a.tick_s).wall_ms if links else np.zeros(0)
     if e2e.size:
         panels.append(("end to end, wall clock", e2e))
     if not panels:
         return None
     cols = 3
     rows = -(-len(panels) // cols)
-    fig, ax = _figure(1.9 * rows + 0.3, rows, cols)
+    fig, ax = new_figure(1.9 * rows + 0.3, rows, cols)
     for k, panel in enumerate(ax.flat):
         if k >= len(panels):
             panel.set_visible(False)
@@ -396,13 +495,132 @@ def fig_latency(a: Analysis) -> Figure | None:
     return fig
 
 
+def _short(link_name: str) -> str:
+    """A link's name short enough for the title of a third of the page."""
+    return link_name.replace("neighbour controllers", "neighbours")
+
+
+def _ecdf(ax, values_ms: Array, **kw: object) -> None:
+    """Empirical CDF on a log axis: the fraction of messages at or below each latency.
+    Values <= 0 (two hosts' clocks) cannot be placed: the curve starts at their share."""
+    v = np.asarray(values_ms, dtype=float)
+    pos = np.sort(v[v > 0])
+    if pos.size:
+        frac = (v.size - pos.size + np.arange(1, pos.size + 1)) / v.size
+        # Steps show each of a few hundred messages; past that they are narrower than the
+        # decimation's columns (hil.report.canvas) and would only double the vertices.
+        steps = "steps-post" if pos.size <= 300 else "default"
+        ax.plot(pos, frac, drawstyle=steps, **kw)
+
+
+def _cdf_axes(ax, span: tuple[float, float]) -> None:
+    ax.set_xscale("log")
+    ax.set_xlim(*span)
+    _plain_log_axis(ax.xaxis, span)
+    ax.set_ylim(0, 1.02)
+    for q in (0.5, 0.99):
+        ax.axhline(q, color="0.45", ls=":", lw=0.7)
+
+
+def fig_latency_cdf(a: Analysis) -> Figure | None:
+    """Empirical CDFs of link latency on a log axis: (a) the links compared, all agents
+    pooled, with the end-to-end wall time; then one panel per link, one curve per agent."""
+    links = _link_samples(a)
+    if not links:
+        return None
+    e2e = end_to_end_samples(a.ch, a.agents, a.tick_s).wall_ms
+    span = _log_range([ln.pooled for ln in links] + [e2e])
+    rows, cols = -(-(len(links) + 1) // 3), min(3, len(links) + 1)
+    fig, ax = new_figure(1.75 * rows + 0.45, rows, cols, sharex=True, sharey=True)
+    panels = list(ax.flat)
+    first = panels[0]
+    for ln in links:
+        _ecdf(first, ln.pooled, color=LINK_COLORS[ln.key], lw=1.1, label=_short(ln.name))
+    _ecdf(first, e2e, color="k", ls="--", lw=1.0, label="end to end (wall)")
+    first.set_title("(a) links, all agents", loc="left", fontsize=7.5)
+    colors = dict(zip(a.agents, _agent_colors(len(a.agents)), strict=True))
+    many = len(a.agents) > 10
+    for k, (ln, panel) in enumerate(zip(links, panels[1:], strict=False)):
+        for i, v in zip(ln.agents, ln.ms, strict=True):
+            _ecdf(panel, v, color=colors[i], lw=0.5 if many else 0.9,
+                  label=None if many else f"agent {i}")
+        panel.set_title(f"({chr(ord('b') + k)}) {_short(ln.name)}", loc="left", fontsize=7.5)
+    for k, panel in enumerate(panels):
+        if k > len(links):
+            panel.set_visible(False)
+            continue
+        _cdf_axes(panel, span)
+        if k % cols == 0:
+            panel.set_ylabel("fraction at or below")
+        if k + cols > len(links):
+            panel.set_xlabel("latency [ms]")
+            panel.tick_params(labelbottom=True)
+    _legend(fig, 4)
+    return fig
+
+
+def _binned_p50(t: Array, v: Array, lo: float, hi: float, bins: int) -> tuple[Array, Array]:
+    """Median (nearest rank) of v in each of bins equal slices of [lo, hi] of t, at the
+    slices' centres; empty slices are left out."""
+    width = (hi - lo) / bins
+    b = np.clip(np.floor((t - lo) / width), 0, bins - 1).astype(np.int64)
+    o = np.lexsort((v, b))
+    b, v = b[o], v[o]
+    starts = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
+    counts = np.diff(np.r_[starts, len(b)])
+    return lo + (b[starts] + 0.5) * width, v[starts + (counts - 1) // 2]
+
+
+#: Slices of the run over which the latency-over-time figure takes its running median.
+TIME_BINS = 200
+
+
+def fig_latency_time(a: Analysis) -> Figure | None:
+    """Latency of every message against its scenario time t_sim, one row per link, with
+    the attack windows: spikes line up with the attacks, and with each other across links.
+    The dots are one rasterized layer (a 1 kHz run has hundreds of thousands)."""
+    links = _link_samples(a)
+    if not links:
+        return None
+    span = _log_range([ln.pooled for ln in links])
+    colors = dict(zip(a.agents, _agent_colors(len(a.agents)), strict=True))
+    windows = _attack_windows(a)
+    fig, ax = new_figure(0.55 + 1.05 * len(links), len(links), 1, sharex=True, sharey=True)
+    for k, (ln, panel) in enumerate(zip(links, ax[:, 0], strict=True)):
+        t, v = np.concatenate(ln.t), ln.pooled
+        c = np.concatenate([np.tile(colors[i], (len(x), 1)) for i, x in zip(
+            ln.agents, ln.t, strict=True)])
+        pos = v > 0
+        # Not antialiased: a few flat colours make the layer's image a fraction of the size.
+        panel.scatter(t[pos], v[pos], s=1.5, c=c[pos], lw=0, rasterized=True,
+                      antialiased=False)
+        if pos.any():
+            panel.plot(*_binned_p50(t[pos], v[pos], 0.0, a.duration_s, TIME_BINS), color="k",
+                       lw=0.7, label="median" if k == 0 else None)
+        _shade(panel, windows, "attack (any agent)" if k == 0 else None)
+        panel.set_title(ln.name, loc="left", fontsize=8, pad=2)
+        panel.set_ylabel("[ms]")
+    panel = ax[0, 0]
+    panel.set_yscale("log")
+    if span:
+        panel.set_ylim(*span)
+        _plain_log_axis(panel.yaxis, span)
+    panel.set_xlim(0, a.duration_s)
+    ax[-1, 0].set_xlabel("scenario time $t$ of the message [s]")
+    if len(a.agents) <= 10:
+        for i in a.agents:
+            panel.plot([], [], ls="", marker="o", ms=3, color=colors[i], label=f"agent {i}")
+    _legend(fig, 7)
+    return fig
+
+
 def fig_jitter(a: Analysis) -> Figure | None:
     """Tick lateness: per node from health (p50, p99, max) and per plant tick from y."""
     nodes = [n for n in a.jitter["nodes"] if n["lateness_max_ms"] is not None]
     plant = plant_lateness_samples(a.ch, a.agents, parse_t0_ns(a.run))
     if not nodes and plant is None:
         return None
-    fig, ax = _figure(2.6, 1, 2 if nodes and plant is not None else 1)
+    fig, ax = new_figure(2.6, 1, 2 if nodes and plant is not None else 1)
     panels = iter(ax[0])
     if nodes:
         panel = next(panels)
@@ -434,7 +652,7 @@ def fig_compare_spread(a: Analysis, b: Analysis) -> Figure | None:
     sa, sb = spread_series(a.ch, a.agents), spread_series(b.ch, b.agents)
     if sa is None or sb is None:
         return None
-    fig, ax = _figure(2.6)
+    fig, ax = new_figure(2.6)
     panel = ax[0, 0]
     panel.plot(*sa, color="#1f77b4", lw=1.0, label=f"this run: {a.label}")
     panel.plot(*sb, color="#d62728", lw=1.0, ls="--", label=f"other: {b.label}")
@@ -459,9 +677,9 @@ def _colour_note(a: Analysis) -> str:
     return f" Colour: agent 1 (dark) to {n} (yellow)." if n > 10 else ""
 
 
-def _focus(a: Analysis) -> str:
-    i = a.focus_agent()
-    return f"agent {i} (the first attacked agent to be detected)" if i else "no attacked agent"
+def _grid_note(a: Analysis) -> str:
+    rows, cols = grid(len(a.agents))
+    return f"One panel per agent ({rows} x {cols}), one time axis"
 
 
 FIGURES = (
@@ -469,14 +687,20 @@ FIGURES = (
                lambda a: "Plant outputs y_i as recorded on agent/<i>/y; red bands: attack "
                "active on at least one agent (non-zero true injection). Right: zoom on the "
                "attack." + _colour_note(a), fig_outputs),
-    FigureSpec("passivity", "Passivity terms (paper Fig. 2a)",
-               lambda a: f"{_focus(a)}: storage S, dS/dt and the supply u^T yhat (status "
-               "fields S, dS, supply); orange: the detector's inequality is violated; dashed: "
-               "first alarm. Shown from the arming of the detector.", fig_passivity),
-    FigureSpec("attack_estimate", "True injection and its estimate (paper Fig. 2b)",
-               lambda a: f"{_focus(a)}: true injection u^a (truth/<i>/ua) and the "
-               "controller's estimate uahat (status); blue band: defense mode, the only mode "
-               "in which the estimator runs.", fig_attack_estimate),
+    FigureSpec("passivity", "Passivity terms of every agent (paper Fig. 2a)",
+               lambda a: f"{_grid_note(a)}, from the arming of the detectors (or 1 s before "
+               "the first attack) to 2 s after the last attack. Top: storage S; bottom: its "
+               "rate dS/dt and the supply u^T yhat (status fields S, dS, supply). Orange: the "
+               "detector's inequality (passivity_inequality) is violated; red: that agent's "
+               "attack windows; dashed: its detection (first alarm in an attack window).",
+               fig_passivity),
+    FigureSpec("attack_estimate", "True injection and its estimate, every agent (paper "
+               "Fig. 2b)",
+               lambda a: f"{_grid_note(a)}, around the attacks. Red line: the true injection "
+               "u^a (truth/<i>/ua); blue line: the controller's estimate uahat (status); "
+               "red band: that agent's attack windows; blue band: its defense mode, the only "
+               "mode in which the estimator runs; dashed: its detection.",
+               fig_attack_estimate),
     FigureSpec("events", "Event raster (paper Fig. 3b)",
                lambda a: "One tick per authenticated measurement (agent/<i>/meas, at its "
                "sample time t_sim); the count per agent is in brackets.", fig_events),
@@ -487,7 +711,20 @@ FIGURES = (
     FigureSpec("modes", "Mode timeline",
                lambda a: "Per agent: attack windows (red), alarm raised (orange), defense "
                "mode (blue), true detection (triangle), false alarms (cross).", fig_modes),
-    FigureSpec("latency", "Link latency",
+    FigureSpec("latency_cdf", "Link latency CDFs, per link and per agent",
+               lambda a: "Fraction of messages delivered within a given latency (log axis, "
+               "ms). (a) The links compared, all agents pooled, and the end-to-end wall "
+               "time (dashed). Then one panel per link, one curve per agent: a curve to the "
+               "right of the others is a slow agent. Dotted: the p50 and p99 levels; a curve "
+               "that starts above 0 has messages at <= 0 ms (two hosts' clocks)."
+               + _colour_note(a), fig_latency_cdf),
+    FigureSpec("latency_time", "Link latency over the run",
+               lambda a: "Latency of every message (one dot, coloured by agent) against the "
+               "scenario time t_sim it carries, one row per link, log scale; black: the "
+               "median over each 1/200 of the run; red bands: an attack active on at least "
+               "one agent. Messages at <= 0 ms are not drawn." + _colour_note(a),
+               fig_latency_time),
+    FigureSpec("latency", "Link latency histograms",
                lambda a: "Receive minus send time of every message per link, all agents "
                "pooled, log scale; solid p50, dashed p99. Last panel: wall time from the "
                "plant tick whose output fired an event to the plant tick that applied the "
@@ -499,6 +736,10 @@ FIGURES = (
 )
 
 
+def _rendered(name: str, title: str, caption: str, fig: Figure) -> Rendered:
+    return Rendered(name, title, caption, *finish(fig, name))
+
+
 def render(a: Analysis, other: Analysis | None = None) -> list[Rendered]:
     """Every figure the recording supports, in the report's order."""
     out = []
@@ -506,13 +747,11 @@ def render(a: Analysis, other: Analysis | None = None) -> list[Rendered]:
         for spec in FIGURES:
             fig = spec.draw(a)
             if fig is not None:
-                out.append(Rendered(spec.name, spec.title, spec.caption(a), _png(fig)))
+                out.append(_rendered(spec.name, spec.title, spec.caption(a), fig))
         if other is not None:
             fig = fig_compare_spread(a, other)
             if fig is not None:
-                out.append(Rendered("compare_spread", "Output spread, both runs",
-                                    "Output spread over time of this run (solid) and the "
-                                    "other (dashed), log scale; red: attack active.",
-                                    _png(fig)))
+                out.append(_rendered("compare_spread", "Output spread, both runs",
+                                     "Output spread over time of this run (solid) and the "
+                                     "other (dashed), log scale; red: attack active.", fig))
     return out
-

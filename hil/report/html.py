@@ -1,12 +1,14 @@
-"""report.html: one self-contained page (inline CSS, PNG figures as base64 data URIs).
+"""report.html: one self-contained page (inline CSS, figures as inline SVG).
 
 The page references nothing outside itself: no scripts, fonts, style sheets or links, so it
-can be mailed, archived and opened offline. Every text is escaped.
+can be mailed, archived and opened offline. Every text is escaped. Figures are vector (the
+browser zooms them without blur; hil.report.canvas keeps them small); the PNGs next to the
+page are the same drawings, for pasting. The page fits a window 800 px wide: a table wider
+than the page scrolls sideways inside its own box, the page itself never does.
 """
 
 from __future__ import annotations
 
-import base64
 from html import escape
 from pathlib import Path
 
@@ -29,14 +31,17 @@ h1 { font-size:24px; margin:0 0 4px; }
 h2 { font-size:18px; margin:34px 0 10px; padding-bottom:4px; border-bottom:2px solid var(--ink); }
 h3 { font-size:15px; margin:22px 0 6px; }
 p.sub { color:var(--mute); margin:0 0 14px; }
-dl.facts { display:grid; grid-template-columns:repeat(4, auto); gap:4px 18px; margin:12px 0;
+dl.facts { display:grid; grid-template-columns:repeat(auto-fill, minmax(190px, 1fr));
+           gap:4px 18px; margin:12px 0;
            padding:10px 14px; background:var(--band); border:1px solid var(--line); }
-dl.facts div { display:flex; gap:6px; } dl.facts dt { color:var(--mute); } dl.facts dd { margin:0; }
+dl.facts div { display:flex; gap:6px; } dl.facts dt { color:var(--mute); white-space:nowrap; }
+dl.facts dd { margin:0; overflow-wrap:anywhere; }
 .note { border-left:4px solid var(--na); background:#fff8e1; padding:8px 12px; margin:10px 0; }
 .keys { display:flex; flex-wrap:wrap; gap:10px; margin:14px 0; }
 .key { flex:1 1 160px; border:1px solid var(--line); padding:8px 12px; }
 .key b { display:block; font-size:20px; } .key span { color:var(--mute); font-size:12px; }
-table { border-collapse:collapse; width:100%; font-size:12.5px; margin:6px 0; }
+.scroll { overflow-x:auto; max-width:100%; margin:6px 0; }
+table { border-collapse:collapse; width:100%; font-size:12.5px; }
 th, td { border-bottom:1px solid var(--line); padding:4px 7px; text-align:right;
          vertical-align:top; }
 th { background:var(--band); font-weight:600; border-bottom:2px solid var(--ink); }
@@ -47,12 +52,15 @@ tr:nth-child(even) td { background:#fbfcfd; }
 td.ok { color:var(--ok); font-weight:600; } td.bad { color:var(--bad); font-weight:600; }
 td.na { color:var(--na); } td.ok, td.bad, td.na { white-space:nowrap; }
 p.tnote, figcaption { color:var(--mute); font-size:12.5px; margin:4px 0 0; }
-figure { margin:18px 0 26px; } figure img { width:100%; height:auto; display:block;
+figure { margin:18px 0 26px; } figure svg { width:100%; height:auto; display:block;
          border:1px solid var(--line); }
+p, figcaption, .note, h1, h3 { overflow-wrap:break-word; }
 figcaption b { color:var(--ink); }
 nav { font-size:13px; margin:8px 0; } nav a { color:var(--ink); margin-right:14px; }
 footer { margin-top:40px; color:var(--mute); font-size:12px; border-top:1px solid var(--line);
          padding-top:8px; }
+@media (max-width:900px) { main { padding:18px 14px 32px; } table { font-size:12px; }
+                           th, td { padding:3px 4px; } }
 @media print { main { max-width:none; padding:0; } h2 { break-after:avoid; }
                figure, table { break-inside:avoid; } }
 """
@@ -85,14 +93,13 @@ def table_html(t: TableData) -> str:
             cells.append(f"<td{attr}>{escape(v)}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
     note = f'<p class="tnote">{escape(t.note)}</p>' if t.note else ""
-    return (f"<h3>{escape(t.title)}</h3><table><thead><tr>{head}</tr></thead>"
-            f"<tbody>{''.join(body)}</tbody></table>{note}")
+    return (f'<h3>{escape(t.title)}</h3><div class="scroll"><table><thead><tr>{head}</tr>'
+            f"</thead><tbody>{''.join(body)}</tbody></table></div>{note}")
 
 
 def figure_html(f: Rendered, number: int) -> str:
-    data = base64.b64encode(f.png).decode("ascii")
-    return (f'<figure id="fig-{escape(f.name)}"><img alt="{escape(f.title)}" '
-            f'src="data:image/png;base64,{data}"><figcaption><b>Figure {number}. '
+    svg = f.svg.replace("<svg", f'<svg role="img" aria-label="{escape(f.title)}"', 1)
+    return (f'<figure id="fig-{escape(f.name)}">{svg}<figcaption><b>Figure {number}. '
             f"{escape(f.title)}.</b> {escape(f.caption)}</figcaption></figure>")
 
 
@@ -139,19 +146,22 @@ def _section(anchor: str, title: str, body: str) -> str:
     return f'<section id="{anchor}"><h2>{escape(title)}</h2>{body}</section>'
 
 
+def _tables(*ts: TableData | None) -> str:
+    return "".join(table_html(t) for t in ts if t is not None)
+
+
 def _latency_body(a: Analysis, figs: dict[str, str]) -> str:
     parts = [table_html(tables.latency(a))]
     if a.latency["zero_by_construction"]:
         n = sum(r["count"] for r in a.latency["links"])
-        parts.append(f'<p class="note">No latency histogram: all {n:,} link messages have '
+        parts.append(f'<p class="note">No latency figures: all {n:,} link messages have '
                      "log_time = publish_time (a simulated run on a virtual clock: zero by "
                      "construction, not a measurement).</p>")
-    parts.append(table_html(tables.end_to_end(a)))
-    if not a.latency["zero_by_construction"]:
-        parts += [table_html(tables.stages(a)), figs.get("latency", "")]
-        offset = tables.clock_offset(a)
-        if offset is not None:
-            parts.append(table_html(offset))
+        return "".join([*parts, table_html(tables.end_to_end(a))])
+    parts += [_tables(tables.latency_per_agent(a)), figs.get("latency_cdf", ""),
+              figs.get("latency_time", ""),
+              _tables(tables.end_to_end(a), tables.stages(a)), figs.get("latency", ""),
+              _tables(tables.clock_offset(a))]
     return "".join(parts)
 
 
@@ -160,13 +170,11 @@ def _jitter_body(a: Analysis, figs: dict[str, str]) -> str:
     if not a.jitter["nodes"] and plant is None:
         return ('<p class="note">No jitter data: the recording holds no node/&lt;name&gt;/health '
                 "messages and no run t0 (a simulated run has neither: its clock is virtual)."
-                "</p>" + table_html(tables.health_fields()))
+                "</p>")
     parts = [table_html(tables.jitter(a))] if a.jitter["nodes"] else []
     if a.jitter.get("real_time"):
         parts.insert(0, f'<p class="note">{escape(timing_line(a.jitter["real_time"]))}</p>')
-    if plant is not None:
-        parts.append(table_html(plant))
-    parts += [figs.get("jitter", ""), table_html(tables.health_fields())]
+    parts += [_tables(plant), figs.get("jitter", "")]
     return "".join(parts)
 
 

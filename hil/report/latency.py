@@ -116,16 +116,23 @@ def _loss_row(loss: dict[str, int], received: int) -> dict:
     return {**loss, "loss_ratio": loss["lost"] / sent if sent else 0.0}
 
 
+def link_series(ch: dict[str, Series], link: Link, agents: list[int]) -> list[tuple[int, Series]]:
+    """(agent, series) of a link for every agent whose series holds a message."""
+    out = []
+    for i in agents:
+        s = ch.get(f"agent/{i}/{link.key}")
+        if s is not None and len(s):
+            out.append((i, s))
+    return out
+
+
 def link_stats(ch: dict[str, Series], link: Link, agents: list[int]) -> dict:
     """A link's latency distribution and loss, pooled over agents and per agent."""
     per_agent: dict[str, dict] = {}
     pooled: list[Array] = []
     total = {"lost": 0, "duplicates": 0, "reordered": 0}
     received = 0
-    for i in agents:
-        s = ch.get(f"agent/{i}/{link.key}")
-        if s is None or len(s) == 0:
-            continue
+    for i, s in link_series(ch, link, agents):
         lat = latency_ms(s)
         loss = sequence_loss(s.seq)
         per_agent[str(i)] = {**distribution(lat), **_loss_row(loss, len(s))}

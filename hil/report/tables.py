@@ -6,13 +6,12 @@ from dataclasses import dataclass, field
 
 from hil.report.analysis import Analysis
 from hil.report.document import compact, num
-from hil.report.jitter import HEALTH_FIELDS
 from hil.report.latency import QUANTILES
 
 #: Columns of prose or names, left-aligned wherever a table is drawn.
 TEXT_COLUMNS = frozenset({
     "claim", "statement", "verdict", "measured", "link", "key", "metric", "node", "kind",
-    "stage", "measure", "phase", "false alarm at [s]", "read as", "JSON keys tried"})
+    "stage", "measure", "phase", "false alarm at [s]"})
 
 
 @dataclass
@@ -137,6 +136,21 @@ def latency(a: Analysis) -> TableData:
                       "p50 [ms]", "p90 [ms]", "p99 [ms]", "max [ms]"], rows, note)
 
 
+def latency_per_agent(a: Analysis) -> TableData | None:
+    """Per agent and link: p50 and p99 latency, so that one slow agent stands out (the
+    pooled table above hides it). None for a simulated run (every latency is zero)."""
+    links = [r for r in a.latency["links"] if r["count"]]
+    if a.latency["zero_by_construction"] or not links:
+        return None
+    rows = [[str(i), *(num(r["per_agent"].get(str(i), {}).get(f"p{q}_ms"), "{:.2f}")
+                       for r in links for q in (50, 99))] for i in a.agents]
+    return TableData(
+        "Latency per agent and link [ms]", ["agent", *(["p50", "p99"] * len(links))], rows,
+        "Nearest-rank percentiles of each agent's messages on each link ('-': none "
+        "received); report.json holds p90, max and the loss per agent too.",
+        groups=[("", 1), *((r["link"], 2) for r in links)])
+
+
 def clock_offset(a: Analysis) -> TableData | None:
     """The NTP-style offset estimate of hil.report.clock, None without the receivers' minima."""
     c = a.latency.get("clock") or {}
@@ -191,17 +205,6 @@ def jitter(a: Analysis) -> TableData:
                       "msgs out", "rejections"], rows,
                      "p50: median of the health windows' p50; p99, max: worst window. "
                      "Counters are totals over the run (restarts added up).")
-
-
-def health_fields() -> TableData:
-    """The health JSON contract, printed where a reader of the jitter table needs it."""
-    meaning = {"duration": "ms (from a _ns/_us/_ms/_s suffix; none: s)",
-               "counter": "cumulative count (restarts added up)", "text": "string"}
-    rows = [[f.name, ", ".join(f.stems), meaning[f.kind] + (
-        "; an object of parts is summed" if f.parts else "")] for f in HEALTH_FIELDS]
-    return TableData("Health fields read from node/<name>/health (JSON; any may be missing)",
-                     ["field", "JSON keys tried", "read as"], rows,
-                     "Nested objects are flattened with '_' before the look-up.")
 
 
 def plant_lateness(a: Analysis) -> TableData | None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -25,6 +26,7 @@ class _Refs(HTMLParser):
     def __init__(self) -> None:
         super().__init__()
         self.urls: list[str] = []
+        self.ids: list[str] = []
         self.tags: set[str] = set()
         self.styles: list[str] = []
         self._in_style = False
@@ -33,7 +35,8 @@ class _Refs(HTMLParser):
         self.tags.add(tag)
         self._in_style = tag == "style"
         self.urls += [v or "" for k, v in attrs if k in URL_ATTRS]
-        self.styles += [v or "" for k, v in attrs if k == "style"]
+        self.ids += [v or "" for k, v in attrs if k == "id"]
+        self.styles += [v or "" for k, v in attrs if k == "style" or "url(" in (v or "")]
 
     def handle_data(self, data: str) -> None:
         if self._in_style:
@@ -49,7 +52,8 @@ def run_report(*args: str) -> str:
 def test_files_of_a_report(synthetic_report: Path) -> None:
     doc = json.loads((synthetic_report / "report.json").read_text())
     assert set(doc["figures"]) >= {"outputs", "passivity", "attack_estimate", "events",
-                                   "inter_event", "modes", "latency", "jitter"}
+                                   "inter_event", "modes", "latency", "latency_cdf",
+                                   "latency_time", "jitter"}
     for name in doc["figures"].values():
         assert (synthetic_report / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert doc["summary"]["scenario"] == "synthetic_pair"
@@ -60,15 +64,20 @@ def test_page_references_nothing_outside_itself(synthetic_report: Path) -> None:
     page = (synthetic_report / "report.html").read_text()
     refs = _Refs()
     refs.feed(page)
-    assert refs.urls, "the page has its figures inline"
+    # inside the figures: links to their own parts, and the images of rasterized layers
     outside = [u for u in refs.urls if not (u.startswith("data:image/png;base64,")
                                             or u.startswith("#"))]
     assert outside == []
-    assert not refs.tags & FOREIGN_TAGS
+    assert not refs.tags & (FOREIGN_TAGS | {"img"})
     css = " ".join(refs.styles).lower()
-    assert "url(" not in css and "@import" not in css
-    assert sum(u.startswith("data:") for u in refs.urls) == len(
-        json.loads((synthetic_report / "report.json").read_text())["figures"])
+    assert "@import" not in css
+    assert set(re.findall(r"url\(([^)]*)\)", css)) <= {f"#{i}" for i in refs.ids}
+    assert {u[1:] for u in refs.urls if u.startswith("#")} <= set(refs.ids)
+    assert len(refs.ids) == len(set(refs.ids))
+    # every figure is vector, inline
+    figures = json.loads((synthetic_report / "report.json").read_text())["figures"]
+    assert sorted(i for i in refs.ids if i.startswith("svg-")) == sorted(
+        f"svg-{name}" for name in figures)
 
 
 def test_json_to_stdout(synthetic: Synthetic, tmp_path: Path) -> None:
