@@ -132,7 +132,7 @@ class Supervisor:
         launched_ns, startup_s = process_start_ns(time.time_ns()), None
         try:
             if set(cfg.kinds) & set(WARM_KINDS):
-                warm_if_cold(cfg.sc)  # one compile here, not one in every node at once
+                self._warm()
             keys = self.creds.key_dir(cfg.keys)
             endpoint = self._endpoint()
             self._open_watch(endpoint)
@@ -160,6 +160,15 @@ class Supervisor:
                           startup_s)
 
     # ----- the steps --------------------------------------------------------------------
+
+    def _warm(self) -> None:
+        """One compile here, not one in every node at once (hil.nodes.warm)."""
+        t = time.monotonic()
+        with self.console.status("first run of this code: compiling the nodes' kernels once"):
+            warmed = warm_if_cold(self.cfg.sc)
+        if warmed:
+            self.console.print(f"compiled the nodes' kernels in {time.monotonic() - t:.1f} s "
+                               "(cached for the next runs)", highlight=False)
 
     def _endpoint(self) -> str:
         cfg = self.cfg

@@ -11,6 +11,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+import sysconfig
 import time
 import zipfile
 from collections.abc import Iterator
@@ -149,12 +150,20 @@ def test_the_images_install_steps_build(tmp_path: Path) -> None:
 
 def _the_installed_wheel_runs_shipped_scenarios(wheel: Path, tmp_path: Path) -> None:
     """The wheel, installed (not editable) in a fresh environment that borrows this one's
-    dependencies, lists and checks a shipped scenario by name, away from any checkout."""
+    dependencies, lists and checks a shipped scenario by name, away from any checkout.
+
+    The dependencies are borrowed with a .pth line naming this interpreter's site-packages
+    (``--system-site-packages`` would give the base Python's, not this venv's); the editable
+    install of hil there is a .pth file of its own, which a borrowed directory does not run."""
     env_dir, away = tmp_path / "venv", tmp_path / "elsewhere"
     away.mkdir()
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip",
-                    str(env_dir)], check=True, timeout=60)
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(env_dir)], check=True,
+                   timeout=60)
     py = str(env_dir / "bin" / "python")
+    own = subprocess.run([py, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+                         capture_output=True, text=True, check=True).stdout.strip()
+    borrowed = dict.fromkeys(sysconfig.get_path(k) for k in ("purelib", "platlib"))
+    (Path(own) / "borrowed.pth").write_text("\n".join(borrowed) + "\n")
     subprocess.run([sys.executable, "-m", "pip", "--python", py, "install", "-q", "--no-deps",
                     str(wheel)], check=True, capture_output=True, timeout=120)
 
