@@ -120,9 +120,12 @@ class SwitchingLaw:
             raise ValueError(f"unknown switching policy {policy!r}; use one of {POLICIES}")
         self.policy = policy
         self.params = (policy == "hysteresis", max(1, int(release_ticks)))
-        self.level = np.ascontiguousarray(np.broadcast_to(release_level, (n,)), dtype=float)
+        # Copies (np.array), never views: a broadcast view of one agent is read-only, another
+        # type to numba than the writable copy a warm-up makes, so a node would compile
+        # controller_step again at its first tick.
+        self.level = np.array(np.broadcast_to(release_level, (n,)), dtype=float)
         #: per agent: whether its alarm switches it to defense mode
-        self.defense_enabled = np.ascontiguousarray(np.broadcast_to(
+        self.defense_enabled = np.array(np.broadcast_to(
             np.asarray(defense_enabled, dtype=np.bool_), (n,)))
         self.alarm = np.zeros(n, dtype=np.bool_)
         self.quiet = np.zeros(n, dtype=np.int64)

@@ -157,7 +157,11 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
         raise CodecError("non-finite value")
     if not math.isfinite(t_sim):
         raise CodecError("non-finite t_sim")
-    vals = np.frombuffer(b, dtype=_F8, count=n, offset=HEADER_SIZE)
+    # A writable copy: a read-only view is another type to numba, so every kernel fed a
+    # received value would compile a second signature in the middle of a run (measured on
+    # a first run: three controllers and two gateways compiling at once, 61% of deadlines
+    # missed); the copy costs well under a microsecond for a few values.
+    vals = np.frombuffer(b, dtype=_F8, count=n, offset=HEADER_SIZE).copy()
     tag = b[HEADER_SIZE + 8 * n:] if tag_len else b""
     return Message(k, agent, seq, t_send, t_sim, vals, flags, tag)
 

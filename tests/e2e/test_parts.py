@@ -446,3 +446,50 @@ def test_recorder_stores_each_message_of_a_pack_as_its_own(sc, tmp_path) -> None
     assert got.raw["agent/2/status"] == msgs
     assert status.publish_time.tolist() == [1000, 1001, 1002, 1003, 1004]
     assert got.undecodable == 1 and got.raw["truth/1/x"] == [b"HL-not-a-pack"]
+
+
+def _signatures() -> dict[str, int]:
+    """How many signatures each compiled kernel of hil.core has in this process."""
+    import importlib
+    import pkgutil
+
+    from numba.core.registry import CPUDispatcher
+
+    import hil.core
+
+    out = {}
+    for info in pkgutil.iter_modules(hil.core.__path__):
+        mod = importlib.import_module(f"hil.core.{info.name}")
+        for name, obj in vars(mod).items():
+            if isinstance(obj, CPUDispatcher) and obj.__module__ == mod.__name__:
+                out[f"{info.name}.{name}"] = len(obj.signatures)
+    return out
+
+
+def test_warm_up_compiles_every_signature_the_run_uses(sc, tmp_path) -> None:
+    """A node's warm-up must leave nothing to compile mid-run: a kernel fed a received
+    value (a read-only view, before the codec copied it) compiled a second signature at
+    the first message, in every node at once, on the first run of a fresh install."""
+    from hil.net.auth import Signer
+    from hil.net.codec import Kind, encode
+    from hil.net.keys import load_key
+
+    gw, ctl, plant = (_node(k, sc, tmp_path) for k in ("gateway", "controller", "plant"))
+    for node in (gw, ctl, plant):
+        node.warm_up()
+    before = _signatures()
+    start = StartInfo("r", time.time_ns(), 1.0, 1000.0, "x", "d")
+    sink = type("P", (), {"put": lambda _self, b: None, "add": lambda _self, b: None})()
+    gw.pub_meas = sink
+    gw._on_y(_Sample(encode(Kind.Y, 1, 0, time.time_ns(), 0.0, [5.0])))
+    ctl.pub_u = ctl.pub_yhat = ctl.pub_status = sink
+    signer = Signer(load_key(tmp_path / "keys", 1), "r", 1)
+    ctl.meas_in.append((signer.sign(0, time.time_ns(), 0.0, [1.5]), time.time_ns()))
+    ctl.yhat_in.append((1, encode(Kind.YHAT, 2, 0, time.time_ns(), 0.0, [0.5]), 0))
+    ctl.tick(0, 0.0)
+    plant.started(start)
+    plant.pub_y = plant.pub_x = sink
+    plant.inbox.append((encode(Kind.UC, 1, 0, 0, 0.0, [1.0]), time.time_ns()))
+    plant.tick(0, 0.0)
+    plant.tick(1, sc.dt)
+    assert _signatures() == before
