@@ -1,11 +1,13 @@
 """Fill numba's on-disk kernel cache exactly as the node processes call the kernels.
 
 Each node kind's own ``warm_up`` is run on agent 1 (every agent's kernels have the same
-types), so the signatures compiled are the ones a node process uses. Run once before a
+types), so the signatures compiled are the ones a node process uses (the warm-up must call
+them with the run's very types: a read-only array is another type to numba, and
+tests/e2e/test_parts.py checks that the real path adds no signature). Run once before a
 run's nodes start (``hil run`` does, and the image build), it turns 17 processes compiling
 the same kernels at once into one compile, after which each node loads them from the cache:
-measured on 2 cores with an empty cache, start-up of case A went from 45 s, with three
-controllers starting after t0, to 16 s.
+measured on 2 cores with an empty cache (case A, 100 Hz), start-up took 24 s, 10 s of it
+compiling, against 51 s before with nodes compiling mid-run.
 
 With a warm cache the warm-up itself costs 2-3 s of start-up (imports and loading), so
 ``warm_if_cold`` skips it when a stamp says this code was warmed already: numba keys its
