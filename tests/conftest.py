@@ -28,6 +28,14 @@ def sim_summary(name: str, seed: int | None = None, attacks: bool = True,
     return res.summary
 
 
+@pytest.fixture(scope="session")
+def sc():
+    """The paper's case A as a run loads it (hil.scenario.tick.load_for_run)."""
+    from hil.scenario.tick import load_for_run
+
+    return load_for_run(str(scenario_path("paper_case_a")))
+
+
 @pytest.fixture
 def summary_of():
     return sim_summary

@@ -25,6 +25,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from hil.bench.common import Row, Target, interleaved, no_gc
+from hil.net import keyexpr as kx
 from hil.net.codec import FLAG_UNSIGNED, STATUS_FIELDS, TAG_SIZE, Kind, encode
 from hil.recording.writer import MESSAGE_ENCODING, SCHEMA_ENCODING, RecordingWriter, schema_text
 
@@ -45,10 +46,11 @@ def message_mix(count: int) -> list[Message]:
     while len(out) < count:
         ns = tick * 1_000_000
         for a in range(1, AGENTS + 1):
-            chans = [(f"agent/{a}/{leaf}", kind, n) for leaf, kind, n in shapes]
-            chans += [(f"truth/{a}/x", Kind.TRUTH_X, 3), (f"truth/{a}/ua", Kind.TRUTH_UA, 1)]
+            chans = [(kx.agent_channel(a, leaf), kind, n) for leaf, kind, n in shapes]
+            chans += [(kx.truth_channel(a, "x"), Kind.TRUTH_X, 3),
+                      (kx.truth_channel(a, "ua"), Kind.TRUTH_UA, 1)]
             if tick % 10 == a % 10:
-                chans.append((f"agent/{a}/meas", Kind.MEAS, 1))
+                chans.append((kx.agent_channel(a, "meas"), Kind.MEAS, 1))
             for topic, kind, n in chans:
                 flags, tag = (FLAG_UNSIGNED, bytes(TAG_SIZE)) if kind is Kind.MEAS else (0, b"")
                 payload = encode(kind, a, tick, ns, tick / TICK_HZ, rng.normal(size=n), flags,

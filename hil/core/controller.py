@@ -16,13 +16,20 @@ of N agents; a network node runs the same class with N = 1.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from hil.core.detector import DetectorTerms, PassivityDetector, detector_step
+from hil.core.detector import (
+    DetectorParams,
+    DetectorState,
+    DetectorTerms,
+    PassivityDetector,
+    detector_step,
+)
 from hil.core.estimator import AttackEstimator, estimator_reset, estimator_step
 from hil.core.jit import jit, mv, norm_rows
-from hil.core.observer import Observer, observer_step
+from hil.core.observer import Observer, ObserverParams, observer_step
 
 Array = np.ndarray
 
@@ -145,20 +152,55 @@ class SwitchingLaw:
         return raised, released
 
 
+class LawState(NamedTuple):
+    """The switching law's state (alarm, ticks quiet) and its release level, per agent."""
+
+    alarm: Array
+    quiet: Array
+    level: Array
+
+
+class ControllerArgs(NamedTuple):
+    """What controller_step reads and updates besides (ybar, u^n): the bank's parts."""
+
+    obs: ObserverParams
+    xhat: Array
+    #: the observer input of the previous tick (what the plant applies over this one)
+    u_prev: Array
+    G: Array
+    uahat: Array
+    det_params: DetectorParams
+    det_state: DetectorState
+    law_params: tuple  # (hysteresis, release_ticks)
+    law_state: LawState
+    defense_enabled: Array
+
+
+class ControllerOut(NamedTuple):
+    """What controller_step writes, per agent: the control and the detector's terms."""
+
+    u: Array
+    yhat: Array
+    uahat_used: Array
+    mode: Array
+    terms: DetectorTerms
+    raised: Array
+    released: Array
+
+
 @jit
-def controller_step(ybar, un, obs, xhat, u_prev, G, uahat, det_params, det_state, law_params,
-                    law_state, defense_enabled, out):
+def controller_step(ybar, un, args, out):
     """One controller tick of every agent (the order of ControllerBank.step), in place.
 
-    obs = (Ad, Bd, Hd, C); u_prev the observer input of the previous tick (what the plant
-    applies over this one, hil.core.observer); law_state = (alarm, quiet, level);
-    out = (u, yhat, uahat_used, mode, S, dS, supply, statistic, threshold, violation, flag,
-    raised, released, armed).
+    args: ControllerArgs; out: ControllerOut (records read by field name).
     """
-    Ad, Bd, Hd, C = obs
-    alarm, quiet, level = law_state
-    (u, yhat, uahat_used, mode, S, dS, supply, stat, thr, viol, flag, raised, released,
-     armed) = out
+    Ad, Bd, Hd, C = args.obs.Ad, args.obs.Bd, args.obs.Hd, args.obs.C
+    xhat, u_prev, G, uahat = args.xhat, args.u_prev, args.G, args.uahat
+    alarm, quiet, level = args.law_state.alarm, args.law_state.quiet, args.law_state.level
+    defense_enabled = args.defense_enabled
+    u, yhat, uahat_used, mode = out.u, out.yhat, out.uahat_used, out.mode
+    terms, raised, released = out.terms, out.raised, out.released
+    flag, viol = terms.flag, terms.violation
     n, p = un.shape
     mv(C, xhat, yhat)
     innovation = ybar - yhat
@@ -168,12 +210,11 @@ def controller_step(ybar, un, obs, xhat, u_prev, G, uahat, det_params, det_state
         for j in range(p):
             uahat_used[k, j] = uahat[k, j]
             u[k, j] = un[k, j] - uahat[k, j] if defense[k] else un[k, j]
-    detector_step(u_prev, yhat, xhat, innovation, det_params, det_state,
-                  (S, dS, supply, stat, thr, viol, flag, armed))
+    detector_step(u_prev, yhat, xhat, innovation, args.det_params, args.det_state, terms)
     estimator_step(G, uahat, innovation, defense)
     nrm = np.empty(n)
     norm_rows(uahat, nrm)
-    law_update(flag, viol, nrm, alarm, quiet, law_params, level, raised, released)
+    law_update(flag, viol, nrm, alarm, quiet, args.law_params, level, raised, released)
     changed = np.empty(n, dtype=np.bool_)
     for k in range(n):
         changed[k] = raised[k] or released[k]
@@ -198,20 +239,19 @@ class ControllerBank:
         self.n = observer.xhat.shape[0]
         self.p = observer.P
 
-    def kernel_args(self) -> tuple:
-        """The arguments of controller_step after (ybar, un), without ``out``."""
+    def kernel_args(self) -> ControllerArgs:
+        """The bank's parts as controller_step takes them (views: it updates them)."""
         law = self.law
-        return (self.observer.params(), self.observer.xhat, self.observer.u_prev,
-                self.estimator.G,
-                self.estimator.uahat, self.detector.params, self.detector.state, law.params,
-                (law.alarm, law.quiet, law.level), law.defense_enabled)
+        return ControllerArgs(self.observer.params(), self.observer.xhat, self.observer.u_prev,
+                              self.estimator.G, self.estimator.uahat, self.detector.params,
+                              self.detector.state, law.params,
+                              LawState(law.alarm, law.quiet, law.level), law.defense_enabled)
 
-    def new_out(self) -> tuple:
+    def new_out(self) -> ControllerOut:
         n, p = self.n, self.p
         b = lambda: np.empty(n, dtype=np.bool_)  # noqa: E731
-        f = lambda: np.empty(n)  # noqa: E731
-        return (np.empty((n, p)), np.empty((n, p)), np.empty((n, p)),
-                np.empty(n, dtype=np.int64), f(), f(), f(), f(), f(), b(), b(), b(), b(), b())
+        return ControllerOut(np.empty((n, p)), np.empty((n, p)), np.empty((n, p)),
+                             np.empty(n, dtype=np.int64), self.detector.new_out(), b(), b())
 
     def step(self, ybar: Array, un: Array) -> ControlStep:
         """One controller tick given the latest authenticated ybar and u^n of every agent.
@@ -224,13 +264,10 @@ class ControllerBank:
         """
         out = self.new_out()
         controller_step(np.ascontiguousarray(ybar, dtype=float),
-                        np.ascontiguousarray(un, dtype=float), *self.kernel_args(), out)
+                        np.ascontiguousarray(un, dtype=float), self.kernel_args(), out)
         return step_of(out, self.law.alarm)
 
 
-def step_of(out: tuple, alarm: Array) -> ControlStep:
-    (u, yhat, uahat, mode, S, dS, supply, stat, thr, viol, flag, raised, released,
-     armed) = out
-    return ControlStep(u, yhat, uahat, mode, alarm.copy(),
-                       DetectorTerms(S, dS, supply, stat, thr, viol, flag, armed), raised,
-                       released)
+def step_of(out: ControllerOut, alarm: Array) -> ControlStep:
+    return ControlStep(out.u, out.yhat, out.uahat_used, out.mode, alarm.copy(), out.terms,
+                       out.raised, out.released)

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -51,9 +52,9 @@ Array = np.ndarray
 FORMS = ("instantaneous", "windowed")
 
 
-@dataclass(frozen=True)
-class DetectorTerms:
-    """Per-agent passivity terms of one tick (recorded in status messages)."""
+class DetectorTerms(NamedTuple):
+    """Per-agent passivity terms of one tick (recorded in status messages); also the
+    ``out`` of detector_step, which fills it in place."""
 
     S: Array
     dS: Array
@@ -65,24 +66,64 @@ class DetectorTerms:
     armed: Array
 
 
+class DetectorParams(NamedTuple):
+    """The detectors' constants (see detector_step); per agent unless said otherwise."""
+
+    form: int  # 0 instantaneous, 1 windowed (all agents)
+    W: int  # window ticks (all agents)
+    dt: float
+    confirm: int  # consecutive violating ticks of a detection
+    A: Array
+    B: Array
+    H: Array
+    P: Array
+    nu: Array
+    noise: Array
+    env: Array  # the initial error's envelope of r_bar, per tick
+    env_len: Array
+    arm_ticks: Array
+    res: Array  # the storage solver's residual
+    unit_len: Array  # length of the unit envelope (0: none)
+    delay: int  # decision delay, ticks (all agents)
+
+
+class DetectorState(NamedTuple):
+    """The detectors' state, updated in place (see detector_step)."""
+
+    ticks: Array
+    streak: Array
+    stat_ring: Array
+    thr_ring: Array
+    filled: Array
+    kk: Array  # one value: the ticks run
+    faults: Array
+    pending: Array
+    decide: Array
+    settled: Array  # one value: the last tick whose test is final
+
+
 @jit
 def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
     """One tick of the passivity test for every agent (see the module docstring).
 
-    params = (form, W, dt, confirm, A, B, H, P, nu, noise, env, env_len, arm_ticks, res,
-    unit_len, delay), form 0 instantaneous and 1 windowed; state = (ticks, streak, stat_ring,
-    thr_ring, filled, kk, faults, pending, decide, settled) is updated in place
+    params: DetectorParams; state: DetectorState, updated in place
     (``faults[k, kk % unit_len[k]]``: the model errors' share of r_bar at this tick,
     consumed; ``pending[i % (delay + 1), k]``: the violation of tick i, decided in tick
     order from ``decide[k]`` on, up to tick ``settled[0]`` (the caller knows no measurement
-    can change their tests) and at the latest ``delay`` ticks after their own); out = (S, dS,
-    supply, statistic, threshold, violation, flag, armed), ``violation`` and ``flag`` of the
-    ticks decided at this one (with delay 0: this tick's own).
+    can change their tests) and at the latest ``delay`` ticks after their own); out: a
+    DetectorTerms, ``violation`` and ``flag`` of the ticks decided at this one (with delay 0:
+    this tick's own). Every record is read by field name.
     """
-    (form, W, dt, confirm, A, B, H, P, nu, noise, env, env_len, arm_ticks, res, unit_len,
-     delay) = params
-    ticks, streak, stat_ring, thr_ring, filled, kk, faults, pending, decide, settled = state
-    S, dS, supply, stat, thr, violation, flag, armed = out
+    form, W, dt, confirm = params.form, params.W, params.dt, params.confirm
+    A, B, H, P, nu, noise = params.A, params.B, params.H, params.P, params.nu, params.noise
+    env, env_len, arm_ticks, res = params.env, params.env_len, params.arm_ticks, params.res
+    unit_len, delay = params.unit_len, params.delay
+    ticks, streak, stat_ring, thr_ring = state.ticks, state.streak, state.stat_ring, \
+        state.thr_ring
+    filled, kk, faults, pending = state.filled, state.kk, state.faults, state.pending
+    decide, settled = state.decide, state.settled
+    S, dS, supply, stat, thr = out.S, out.dS, out.supply, out.statistic, out.threshold
+    violation, flag, armed = out.violation, out.flag, out.armed
     n, m = xhat.shape
     p = yhat.shape[1]
     now = kk[0]
@@ -198,14 +239,15 @@ class PassivityDetector:
         env = np.zeros((n, int(env_len.max())))
         for k, a in enumerate(agents):
             env[k, : len(a.envelope)] = a.envelope
-        self.params = (
+        self.params = DetectorParams(
             FORMS.index(form), W, float(dt), max(1, int(confirm_ticks)),
             pad_stack([a.A for a in agents], M, M), pad_stack([a.B for a in agents], M, p),
             pad_stack([a.H for a in agents], M, p), pad_stack([a.P for a in agents], M, M),
             f([a.nu for a in agents]), f([a.noise for a in agents]), env, env_len,
             np.array([a.arm_ticks for a in agents], dtype=np.int64),
             f([max(0.0, a.residual) for a in agents]), unit_len, max(0, int(delay_ticks)))
-        self.state = (np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
+        self.state = DetectorState(
+                      np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
                       np.zeros((W, n)), np.zeros((W, n)), np.zeros(n, dtype=np.int64),
                       np.zeros(1, dtype=np.int64), np.zeros((n, max(1, int(unit_len.max())))),
                       np.zeros((max(0, int(delay_ticks)) + 1, n), dtype=np.bool_),
@@ -215,8 +257,8 @@ class PassivityDetector:
         """Start the arming of the agents in ``mask`` over: their bound holds again only
         once an error as large as the initial one would have decayed (a timing fault of
         the networked loop, hil.nodes.controller)."""
-        self.state[0][np.asarray(mask, dtype=np.bool_)] = 0
-        self.state[1][np.asarray(mask, dtype=np.bool_)] = 0
+        self.state.ticks[np.asarray(mask, dtype=np.bool_)] = 0
+        self.state.streak[np.asarray(mask, dtype=np.bool_)] = 0
 
     def model_error(self, sizes: Array) -> None:
         """Account for estimation errors injected by model errors the loop learned of at
@@ -230,7 +272,7 @@ class PassivityDetector:
         envelope, or with an error of unknown size, arms again.
         """
         sizes = np.asarray(sizes, dtype=float)
-        unit_len, faults, now = self.params[-2], self.state[6], int(self.state[5][0])
+        unit_len, faults, now = self.params.unit_len, self.state.faults, int(self.state.kk[0])
         unknown = ~np.isfinite(sizes) | ((sizes > 0) & (unit_len == 0))
         for k in np.flatnonzero(~unknown & (sizes > 0)):
             L = int(unit_len[k])
@@ -242,7 +284,7 @@ class PassivityDetector:
         """The tests of the ticks up to ``back`` ticks before this one (0: this one too) are
         final: no measurement still on its way can change them (the caller has one of a
         later or the same tick; measurements arrive in order)."""
-        self.state[9][0] = int(self.state[5][0]) - max(0, back)
+        self.state.settled[0] = int(self.state.kk[0]) - max(0, back)
 
     def void(self, first_back: int, last_back: int) -> int:
         """Withdraw the violations of the ticks ``first_back..last_back`` ticks before this
@@ -250,8 +292,8 @@ class PassivityDetector:
         ybar older than the gateway's, a measurement late). Only tests not yet decided can be
         withdrawn; returns how many of those ticks were decided already (their test stood on
         a wrong innovation)."""
-        delay, now = int(self.params[-1]), int(self.state[5][0])
-        pending, decide = self.state[7], self.state[8]
+        delay, now = int(self.params.delay), int(self.state.kk[0])
+        pending, decide = self.state.pending, self.state.decide
         first_back, last_back = max(1, first_back), min(last_back, now)
         decided = 0
         for back in range(first_back, last_back + 1):
@@ -265,17 +307,17 @@ class PassivityDetector:
     @property
     def ticks(self) -> Array:
         """Ticks each detector has run (since its controller's first measurement)."""
-        return self.state[0]
+        return self.state.ticks
 
-    def new_out(self) -> tuple:
+    def new_out(self) -> DetectorTerms:
         n = self.n
-        return (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
-                np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_),
-                np.empty(n, dtype=np.bool_))
+        return DetectorTerms(np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+                             np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_),
+                             np.empty(n, dtype=np.bool_))
 
     def step(self, u_obs: Array, yhat: Array, xhat: Array, innovation: Array) -> DetectorTerms:
         """Evaluate the passivity inequality for one tick."""
         out = self.new_out()
         c = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
         detector_step(c(u_obs), c(yhat), c(xhat), c(innovation), self.params, self.state, out)
-        return DetectorTerms(*out)
+        return out

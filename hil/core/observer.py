@@ -22,6 +22,7 @@ tick's observer input, kept in ``u_prev``.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -42,6 +43,15 @@ def observer_step(Ad, Bd, Hd, xhat, u_obs, innovation):
     xhat[:, :] = tmp
 
 
+class ObserverParams(NamedTuple):
+    """The discretised observer of every agent (observer), padded to a common size."""
+
+    Ad: Array
+    Bd: Array
+    Hd: Array
+    C: Array
+
+
 class Observer:
     """N observers; state xhat has shape (N, M) (zero-padded)."""
 
@@ -58,8 +68,8 @@ class Observer:
         #: the observer input of the previous tick: what the plant applies over this one
         self.u_prev = np.zeros((len(models), P))
 
-    def params(self) -> tuple:
-        return (self.Ad, self.Bd, self.Hd, self.C)
+    def params(self) -> ObserverParams:
+        return ObserverParams(self.Ad, self.Bd, self.Hd, self.C)
 
     def output(self) -> Array:
         """yhat = C xhat."""

@@ -10,11 +10,23 @@ eta, never the observer state (docs/design.md, note 4).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from hil.core.jit import jit
 
 Array = np.ndarray
+
+
+class TriggerParams(NamedTuple):
+    """The per-agent constants of (event_cond) and (aux), in trigger_step's order."""
+
+    lhs_gain: Array
+    omega: Array
+    dc1: Array
+    decay: Array
+    inflow: Array
 
 
 @jit
@@ -58,8 +70,8 @@ class EventTrigger:
         condition's guarantee."""
         self.primed[np.asarray(mask, dtype=np.bool_)] = False
 
-    def params(self) -> tuple:
-        return (self.lhs_gain, self.omega, self.dc1, self.decay, self.inflow)
+    def params(self) -> TriggerParams:
+        return TriggerParams(self.lhs_gain, self.omega, self.dc1, self.decay, self.inflow)
 
     def step(self, y: Array) -> Array:
         """Feed the outputs of one tick; returns the boolean mask of agents that fire.

@@ -42,10 +42,13 @@ import os
 import secrets
 from collections.abc import Iterable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
+from hil.net import keyexpr as kx
 from hil.net.session import Security
 
+START = kx.singleton("control")
 READ_ONLY = ("observer",)  # a watcher: may read everything except the truth
 
 #: Declarations the router forwards to clients (a publisher learns whether anyone
@@ -79,32 +82,33 @@ def _reads(*keys: str) -> list[Right]:
 
 def _node(name: str) -> list[Right]:
     """What every node process does: health, liveliness token, the start message."""
-    return [*_sends("put", f"node/{name}/health"),
-            *_sends("liveliness_token", f"node/{name}/alive"), *_reads("control/start")]
+    return [*_sends("put", kx.node_channel(name, "health")),
+            *_sends("liveliness_token", kx.node_channel(name, "alive")), *_reads(START)]
 
 
 def rights(n: int) -> dict[str, list[Right]]:
     """Every user of a run with n agents and what it may do (see the module docstring)."""
     out: dict[str, list[Right]] = {}
     for i in range(1, n + 1):
-        a = f"agent/{i}"
-        out[f"plant-{i}"] = [*_sends("put", f"{a}/y", f"truth/{i}/x"), *_reads(f"{a}/uc")]
-        out[f"gateway-{i}"] = [*_sends("put", f"{a}/meas"), *_reads(f"{a}/y")]
-        out[f"controller-{i}"] = [*_sends("put", f"{a}/u", f"{a}/yhat", f"{a}/status"),
-                                  *_reads(f"{a}/meas", "agent/*/yhat")]
-    out["attacker"] = [*_sends("put", "agent/*/uc", "truth/*/ua"),
-                       *_reads("agent/*/meas", "agent/*/u", "agent/*/y"),
-                       *_sends("declare_queryable", "attacker/cmd"),
-                       *_sends("reply", "attacker/cmd"), Right("egress", "query", "attacker/cmd")]
+        a = partial(kx.agent_channel, i)
+        out[f"plant-{i}"] = [*_sends("put", a("y"), kx.truth_channel(i, "x")), *_reads(a("uc"))]
+        out[f"gateway-{i}"] = [*_sends("put", a("meas")), *_reads(a("y"))]
+        out[f"controller-{i}"] = [*_sends("put", a("u"), a("yhat"), a("status")),
+                                  *_reads(a("meas"), kx.every("agent", "yhat"))]
+    cmd = kx.singleton("attacker")
+    out["attacker"] = [*_sends("put", kx.every("agent", "uc"), kx.every("truth", "ua")),
+                       *_reads(*(kx.every("agent", leaf) for leaf in ("meas", "u", "y"))),
+                       *_sends("declare_queryable", cmd), *_sends("reply", cmd),
+                       Right("egress", "query", cmd)]
     out["recorder"] = _reads("**")
     for name in list(out):
         out[name] += _node(name)
-    alive = "node/*/alive"
-    out["supervisor"] = [*_sends("put", "control/start"),
-                         *_reads("control/start", "node/*/health"),
+    alive = kx.every("node", "alive")
+    out["supervisor"] = [*_sends("put", START),
+                         *_reads(START, kx.every("node", "health")),
                          *_sends("declare_liveliness_subscriber", alive),
                          *_sends("liveliness_query", alive), Right("egress", "reply", alive)]
-    out["cli"] = [*_sends("query", "attacker/cmd"), Right("egress", "reply", "attacker/cmd")]
+    out["cli"] = [*_sends("query", cmd), Right("egress", "reply", cmd)]
     for watcher in READ_ONLY:
         out[watcher] = [*_sends("declare_subscriber", "**"),
                         *(Right("egress", "put", k) for k in ("agent/**", "node/**",

@@ -92,11 +92,26 @@ _SMALL_N = 64
 _VALUES_STRUCTS = [struct.Struct(f"<{n}d") for n in range(_SMALL_N + 1)]
 
 
+#: The controller's state in a STATUS message: its mode, the switching law's alarm, then
+#: the detector's terms (the names of hil.core.detector.DetectorTerms and of the
+#: simulator's Trace).
+STATUS_STATE = ("mode", "alarm", "flag", "armed", "violation", "S", "dS", "supply",
+                "statistic", "threshold")
+#: The measurement authentication counters in a STATUS message (0 in a simulated run).
+STATUS_COUNTERS = ("accepted", "rejected_tag", "rejected_agent", "rejected_replay",
+                   "rejected_stale", "rejected_malformed")
 #: Leading values of a STATUS message, then uahat (p values).
-STATUS_FIELDS = ("mode", "alarm", "flag", "armed", "violation", "S", "dS", "supply", "statistic",
-                 "threshold",
-                 "accepted", "rejected_tag", "rejected_agent", "rejected_replay",
-                 "rejected_stale", "rejected_malformed")
+STATUS_FIELDS = STATUS_STATE + STATUS_COUNTERS
+
+
+def status_rows(columns: dict[str, object], uahat: np.ndarray) -> np.ndarray:
+    """STATUS values, one row per tick of ``uahat`` (ticks x p; one tick: p values):
+    STATUS_FIELDS, each from ``columns`` (a scalar or one value per tick; missing: 0),
+    then uahat. The one layout that the controller node and the simulator write."""
+    u = np.atleast_2d(np.asarray(uahat, dtype=float))
+    lead = [np.broadcast_to(np.asarray(columns.get(f, 0.0), dtype=float), (u.shape[0],))
+            for f in STATUS_FIELDS]
+    return np.hstack([np.stack(lead, axis=1), u])
 
 
 class CodecError(ValueError):

@@ -204,6 +204,20 @@ def node_channel(name: str, leaf: str = "health") -> str:
     return channel("node", name, leaf)
 
 
+def every(topic: str, leaf: str) -> str:
+    """One leaf of every agent or node, relative to the run: ``agent/*/yhat`` (the ACL's
+    key expressions, which the router prefixes with ``hil/<run-id>/``)."""
+    channel(topic, "x" if topic == "node" else 1, leaf)  # validates topic and leaf
+    return f"{topic}/*/{leaf}"
+
+
+def singleton(topic: str) -> str:
+    """The one key of ``attacker`` or ``control``, relative to the run (``control/start``)."""
+    if topic not in SINGLETONS:
+        raise ValueError(f"{topic!r} has no single key: expected one of {', '.join(SINGLETONS)}")
+    return f"{topic}/{SINGLETONS[topic]}"
+
+
 def parse_channel(topic: str) -> KeyParts:
     """Parse a recording's channel topic (a key without ``hil/<run-id>/``); the run id of
     the result is empty. Any other text is a ValueError naming it."""

@@ -40,12 +40,13 @@ from hil.core.controller import ControlStep, consensus_input
 from hil.net.auth import Verifier
 from hil.net.codec import (
     LAG_OLDER,
-    STATUS_FIELDS,
+    STATUS_STATE,
     CodecError,
     Kind,
     decode_expected,
     encode,
     slip_lag,
+    status_rows,
 )
 from hil.nodes.base import Node, NodeArgs
 from hil.scenario import assemble
@@ -63,14 +64,10 @@ COUNTERS = {"accepted": "ok", "rejected_tag": "tag", "rejected_agent": "agent",
 
 def status_vector(step: ControlStep, counts: dict[str, int]) -> Array:
     """STATUS values of one controller tick (N = 1): STATUS_FIELDS then uahat."""
-    tm = step.terms
-    vals = {"mode": step.mode[0], "alarm": step.alarm[0], "flag": tm.flag[0],
-            "armed": tm.armed[0], "violation": tm.violation[0], "S": tm.S[0], "dS": tm.dS[0],
-            "supply": tm.supply[0], "statistic": tm.statistic[0],
-            "threshold": tm.threshold[0]}
-    vals.update({f: counts.get(r, 0) for f, r in COUNTERS.items()})
-    lead = np.array([float(vals.get(f, 0.0)) for f in STATUS_FIELDS])
-    return np.concatenate([lead, step.uahat[0]])
+    state = {f: getattr(step if f in ("mode", "alarm") else step.terms, f)[0]
+             for f in STATUS_STATE}
+    return status_rows({**state, **{f: counts.get(r, 0) for f, r in COUNTERS.items()}},
+                       step.uahat[0])[0]
 
 
 class ControllerNode(Node):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hil.net import keyexpr as kx
 from hil.net.codec import STATUS_FIELDS
 from hil.recording.reader import Series
 
@@ -41,7 +42,7 @@ def authentication(ch: dict[str, Series], agents: list[int]) -> dict:
     """
     rows = []
     for i in agents:
-        s = ch.get(f"agent/{i}/status")
+        s = ch.get(kx.agent_channel(i, "status"))
         counts = agent_counts(s) if s is not None else None
         if counts is not None:
             rows.append({"id": i, **counts,

@@ -18,6 +18,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter, NullLocator
 
+from hil.net import keyexpr as kx
 from hil.net.codec import STATUS_FIELDS
 from hil.recording.reader import Series
 from hil.report.analysis import Analysis
@@ -151,7 +152,7 @@ def _agent_panel(ax, i: int, n: int) -> None:
 
 def fig_outputs(a: Analysis) -> Figure | None:
     """Fig. 3a: every agent's output, the whole run and a zoom on the attack."""
-    ys = [(i, a.ch.get(f"agent/{i}/y")) for i in a.agents]
+    ys = [(i, a.ch.get(kx.agent_channel(i, "y"))) for i in a.agents]
     ys = [(i, y) for i, y in ys if y is not None and len(y)]
     if not ys:
         return None
@@ -199,7 +200,7 @@ def _status_span(a: Analysis) -> tuple[float, float]:
 
 def _status_series(a: Analysis) -> list[tuple[int, Series]]:
     return [(i, s) for i in a.agents
-            if (s := a.ch.get(f"agent/{i}/status")) is not None and len(s)]
+            if (s := a.ch.get(kx.agent_channel(i, "status"))) is not None and len(s)]
 
 
 def fig_passivity(a: Analysis) -> Figure | None:
@@ -243,7 +244,7 @@ def fig_attack_estimate(a: Analysis) -> Figure | None:
     """Fig. 2b for every agent: the true injection u^a against the estimate uahat of
     (attack_estimate), one panel per agent, defense mode shaded."""
     got = [(i, ua, s) for i, s in _status_series(a)
-           if (ua := a.ch.get(f"truth/{i}/ua")) is not None and len(ua)]
+           if (ua := a.ch.get(kx.truth_channel(i, "ua"))) is not None and len(ua)]
     if not got:
         return None
     n, nf = len(got), len(STATUS_FIELDS)
@@ -277,7 +278,7 @@ def fig_attack_estimate(a: Analysis) -> Figure | None:
 def _event_times(a: Analysis) -> list[tuple[int, Array]]:
     out = []
     for i in a.agents:
-        m = a.ch.get(f"agent/{i}/meas")
+        m = a.ch.get(kx.agent_channel(i, "meas"))
         out.append((i, np.sort(m.t_sim) if m is not None else np.zeros(0)))
     return out
 

@@ -26,6 +26,7 @@ from datetime import datetime
 
 import numpy as np
 
+from hil.net import keyexpr as kx
 from hil.recording.reader import Recording, Series
 from hil.report.latency import distribution
 
@@ -203,7 +204,7 @@ def _plant_lateness(ch: dict[str, Series], agents: list[int],
     """Per plant, ms between each y publication and its tick's deadline t0 + t_sim."""
     out = {}
     for i in agents:
-        y = ch.get(f"agent/{i}/y")
+        y = ch.get(kx.agent_channel(i, "y"))
         if y is not None and len(y):
             out[i] = (y.publish_time - t0_ns - np.round(y.t_sim * 1e9)).astype(float) / 1e6
     return out

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hil.net import keyexpr as kx
 from hil.recording.reader import Series
 
 Array = np.ndarray
@@ -120,7 +121,7 @@ def link_series(ch: dict[str, Series], link: Link, agents: list[int]) -> list[tu
     """(agent, series) of a link for every agent whose series holds a message."""
     out = []
     for i in agents:
-        s = ch.get(f"agent/{i}/{link.key}")
+        s = ch.get(kx.agent_channel(i, link.key))
         if s is not None and len(s):
             out.append((i, s))
     return out
@@ -188,7 +189,7 @@ class _Chain:
 
 def _chain(ch: dict[str, Series], i: int) -> _Chain | None:
     """Follow each event of agent i to the plant tick that applied the response."""
-    series = [ch.get(f"agent/{i}/{k}") for k in ("y", "meas", "u", "uc")]
+    series = [ch.get(kx.agent_channel(i, k)) for k in ("y", "meas", "u", "uc")]
     if any(s is None or len(s) == 0 for s in series):
         return None
     y, meas, u, uc = (_Sender(s) for s in series)  # type: ignore[arg-type]

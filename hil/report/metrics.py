@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hil.net import keyexpr as kx
 from hil.net.codec import STATUS_FIELDS
 from hil.recording.reader import Series
 
@@ -108,9 +109,9 @@ def _inside(t: float, windows: list[tuple[float, float]]) -> tuple[float, float]
 def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25,
                   grace_s: float = 0.0) -> AgentMetrics:
     """Metrics of agent i (1-based) from its channels (``grace_s``: the module docstring)."""
-    windows = attack_windows(ch.get(f"truth/{i}/ua"), join_gap_s)
+    windows = attack_windows(ch.get(kx.truth_channel(i, "ua")), join_gap_s)
     credit = [(a, b + grace_s) for a, b in windows]
-    status = ch.get(f"agent/{i}/status")
+    status = ch.get(kx.agent_channel(i, "status"))
     alarms: list[tuple[float, float | None]] = []
     defense: list[tuple[float, float | None]] = []
     armed_at = None
@@ -122,12 +123,12 @@ def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25,
     onset = windows[0][0] if windows else None
     detected_at = next((a for a, _ in alarms if _inside(a, credit)), None)
     false_times = [a for a, _ in alarms if not _inside(a, credit)]
-    meas = ch.get(f"agent/{i}/meas")
+    meas = ch.get(kx.agent_channel(i, "meas"))
     n_events = len(meas) if meas is not None else 0
     min_iet = None
     if meas is not None and len(meas) > 1:
         min_iet = float(np.min(np.diff(np.sort(meas.t_sim))))
-    y = ch.get(f"agent/{i}/y")
+    y = ch.get(kx.agent_channel(i, "y"))
     sigma = None
     if y is not None and len(y) > 1:
         dy = np.linalg.norm(np.diff(y.values, axis=0), axis=1) / np.maximum(np.diff(y.t_sim),
@@ -140,13 +141,13 @@ def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25,
             _inside(detected_at, credit) or (onset, 0))[0],
         false_alarms=len(false_times), false_alarm_times_s=false_times, alarms=alarms,
         armed_at_s=armed_at, events=n_events, min_inter_event_s=min_iet, sigma=sigma,
-        max_estimation_error=_estimation_error(ch.get(f"truth/{i}/ua"), status),
+        max_estimation_error=_estimation_error(ch.get(kx.truth_channel(i, "ua")), status),
         defense_intervals=defense, returned_to_normal_s=_return_to_normal(detected_at, alarms),
         missed_windows=[w for w, c in zip(windows, credit, strict=True)
                         if not any(_inside(a, [c]) for a, _ in alarms)
                         and not any(a < w[0] and (b is None or b > w[0]) for a, b in alarms)],
-        detections=_per_window(windows, credit, alarms, ch.get(f"truth/{i}/ua")),
-        estimate_rms_ratio=_rms_ratio(ch.get(f"truth/{i}/ua"), status, windows))
+        detections=_per_window(windows, credit, alarms, ch.get(kx.truth_channel(i, "ua"))),
+        estimate_rms_ratio=_rms_ratio(ch.get(kx.truth_channel(i, "ua")), status, windows))
 
 
 def _per_window(windows: list[tuple[float, float]], credit: list[tuple[float, float]],
@@ -216,7 +217,7 @@ def _estimation_error(ua: Series | None, status: Series | None) -> float | None:
 
 def spread_series(ch: dict[str, Series], agents: list[int]) -> tuple[Array, Array] | None:
     """(t, spread(t)) on agent 1's plant ticks; None when an agent has no output at all."""
-    ys = [ch.get(f"agent/{i}/y") for i in agents]
+    ys = [ch.get(kx.agent_channel(i, "y")) for i in agents]
     if not ys or any(y is None or len(y) == 0 for y in ys):
         return None
     t = ys[0].t_sim
@@ -256,8 +257,8 @@ def phases_of(metrics: list[AgentMetrics], t_end: float) -> dict[str, tuple[floa
 def event_rates(ch: dict[str, Series], agents: list[int],
                 phases: dict[str, tuple[float, float]]) -> dict[str, float | None]:
     """Events per second per agent in each phase (all agents pooled)."""
-    times = np.concatenate([ch[f"agent/{i}/meas"].t_sim for i in agents
-                            if f"agent/{i}/meas" in ch] or [np.zeros(0)])
+    times = np.concatenate([ch[kx.agent_channel(i, "meas")].t_sim for i in agents
+                            if kx.agent_channel(i, "meas") in ch] or [np.zeros(0)])
     out: dict[str, float | None] = {}
     for name, (a, b) in phases.items():
         out[name] = None if b <= a else float(

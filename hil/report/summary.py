@@ -15,6 +15,7 @@ import numpy as np
 
 from hil.core.attacks import AttackSpec
 from hil.core.design import AgentDesign
+from hil.net import keyexpr as kx
 from hil.recording.reader import Series
 from hil.report import claims as claims_mod
 from hil.report.metrics import agent_metrics, event_rates, output_spread, phases_of
@@ -57,7 +58,7 @@ def summarise(ch: dict[str, Series], agents: list[int], duration: float,
 
 
 def _rate(ch: dict[str, Series], i: int, a: float | None, b: float) -> float | None:
-    meas = ch.get(f"agent/{i}/meas")
+    meas = ch.get(kx.agent_channel(i, "meas"))
     if a is None or b - a <= 0 or meas is None:
         return None
     return float(((meas.t_sim >= a) & (meas.t_sim < b)).sum() / (b - a))

@@ -15,7 +15,8 @@ classes (condition-triggered attacks, which need the outputs tick by tick).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from typing import NamedTuple
 
 import numpy as np
 
@@ -29,9 +30,20 @@ from hil.scenario.load import Scenario
 Array = np.ndarray
 CHUNK = 2000
 
-FLOATS = ("y", "x", "yhat", "u", "uc", "ua", "uahat", "S", "dS", "supply", "statistic",
-          "threshold")
 BOOLS = ("event", "alarm", "flag", "armed", "violation")
+
+
+class PlantArrays(NamedTuple):
+    Ad: Array
+    Bd: Array
+    C: Array
+    x: Array
+
+
+class TriggerState(NamedTuple):
+    ybar: Array
+    eta: Array
+    primed: Array
 
 
 @dataclass
@@ -60,58 +72,62 @@ class Trace:
     meta: dict = field(default_factory=dict)
 
 
+#: The rows of a chunk of the trace that run_ticks writes, by name: Trace's arrays.
+TraceRows = NamedTuple("TraceRows", [(f.name, Array) for f in fields(Trace)
+                                     if f.name not in ("t", "meta")])
+
+
 @jit
 def run_ticks(k0, ua, plant, uc_held, trig, trig_state, cons, ctrl, ctrl_out, buf, record):
     """Ticks k0 .. k0 + len(ua) - 1 of the closed loop (see the module docstring).
 
-    buf holds the trace arrays (written at row k - k0 when ``record``), in the order
-    (y, x, yhat, u, uc, ua, uahat, S, dS, supply, statistic, threshold, event, alarm,
-    flag, armed, violation, mode).
+    plant: PlantArrays; trig: TriggerParams; trig_state: TriggerState; cons: the consensus
+    law's (K, indptr, indices, data); ctrl: ControllerArgs; ctrl_out: ControllerOut; buf: a
+    TraceRows, written at row k - k0 when ``record``.
     """
-    Ad, Bd, C, x = plant
-    ybar, eta, primed = trig_state
+    Ad, Bd, C, x = plant.Ad, plant.Bd, plant.C, plant.x
+    ybar, eta, primed = trig_state.ybar, trig_state.eta, trig_state.primed
     K, indptr, indices, data = cons
-    (obs, xhat, u_prev, G, uahat, det_params, det_state, law_params, law_state,
-     defense_enabled) = ctrl
-    (u, yhat, uahat_used, mode, S, dS, supply, stat, thr, viol, flag, _r, _rel,
-     armed) = ctrl_out
+    xhat, alarm = ctrl.xhat, ctrl.law_state.alarm
+    u, yhat, uahat_used, mode = ctrl_out.u, ctrl_out.yhat, ctrl_out.uahat_used, ctrl_out.mode
+    tm = ctrl_out.terms
     n, P = ybar.shape
     y = np.empty((n, P))
     fired = np.empty(n, dtype=np.bool_)
     yhat_all = np.empty((n, P))
     un = np.empty((n, P))
     uc = np.empty((n, P))
-    Co = obs[3]
+    Co = ctrl.obs.C
     for r in range(ua.shape[0]):
         mv(C, x, y)
-        trigger_step(y, ybar, eta, primed, trig[0], trig[1], trig[2], trig[3], trig[4], fired)
+        trigger_step(y, ybar, eta, primed, trig.lhs_gain, trig.omega, trig.dc1, trig.decay,
+                     trig.inflow, fired)
         mv(Co, xhat, yhat_all)
         consensus_apply(K, indptr, indices, data, yhat_all, un)
         if record:
-            buf[1][r, :, :] = x
-        controller_step(ybar, un, obs, xhat, u_prev, G, uahat, det_params, det_state,
-                        law_params, law_state, defense_enabled, ctrl_out)
+            buf.x[r, :, :] = x
+        controller_step(ybar, un, ctrl, ctrl_out)
         for i in range(n):
             for j in range(P):
                 uc[i, j] = u[i, j] + ua[r, i, j]
         if record:
-            buf[0][r, :, :] = y
-            buf[2][r, :, :] = yhat
-            buf[3][r, :, :] = u
-            buf[4][r, :, :] = uc
-            buf[5][r, :, :] = ua[r]
-            buf[6][r, :, :] = uahat_used
-            buf[7][r, :] = S
-            buf[8][r, :] = dS
-            buf[9][r, :] = supply
-            buf[10][r, :] = stat
-            buf[11][r, :] = thr
-            buf[12][r, :] = fired
-            buf[13][r, :] = law_state[0]
-            buf[14][r, :] = flag
-            buf[15][r, :] = armed
-            buf[16][r, :] = viol
-            buf[17][r, :] = mode
+            buf.y[r, :, :] = y
+            buf.yhat[r, :, :] = yhat
+            buf.u[r, :, :] = u
+            buf.uc[r, :, :] = uc
+            buf.ua[r, :, :] = ua[r]
+            buf.uahat[r, :, :] = uahat_used
+            buf.S[r, :] = tm.S
+            buf.dS[r, :] = tm.dS
+            buf.supply[r, :] = tm.supply
+            buf.statistic[r, :] = tm.statistic
+            buf.threshold[r, :] = tm.threshold
+            buf.event[r, :] = fired
+            buf.alarm[r, :] = alarm
+            buf.flag[r, :] = tm.flag
+            buf.armed[r, :] = tm.armed
+            buf.violation[r, :] = tm.violation
+            buf.mode[r, :] = mode
         plant_step(Ad, Bd, x, uc_held)
         for i in range(n):
             for j in range(P):
@@ -148,14 +164,15 @@ class Simulation:
 
     def _compiled(self, T: int, buf: dict[str, Array], trace: bool) -> None:
         pl, tr = self.plants, self.triggers
-        plant = (pl.Ad, pl.Bd, pl.C, pl.x)
+        plant = PlantArrays(pl.Ad, pl.Bd, pl.C, pl.x)
         ctrl = self.bank.kernel_args()
         out = self.bank.new_out()
         for k0 in range(0, T, CHUNK):
             k1 = min(T, k0 + CHUNK)
             ua = self.schedule.inject_many(np.arange(k0, k1) * self.sc.dt)
             rows = _rows(buf, k0, k1) if trace else _rows(buf, 0, 0)
-            run_ticks(k0, ua, plant, self.uc_held, tr.params(), (tr.ybar, tr.eta, tr.primed),
+            run_ticks(k0, ua, plant, self.uc_held, tr.params(),
+                      TriggerState(tr.ybar, tr.eta, tr.primed),
                       self.consensus.args(), ctrl, out, rows, trace)
 
     def _stepwise(self, T: int, buf: dict[str, Array], trace: bool) -> None:
@@ -186,8 +203,8 @@ def _alloc(T: int, n: int, p: int, M: int) -> dict[str, Array]:
     return b
 
 
-def _rows(b: dict[str, Array], k0: int, k1: int) -> tuple:
-    return tuple(b[k][k0:k1] for k in (*FLOATS, *BOOLS, "mode"))
+def _rows(b: dict[str, Array], k0: int, k1: int) -> TraceRows:
+    return TraceRows(**{k: b[k][k0:k1] for k in TraceRows._fields})
 
 
 def _store(b: dict[str, Array], k: int, y: Array, x: Array, step, uc: Array, ua: Array,

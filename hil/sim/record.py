@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from hil.net import keyexpr as kx
-from hil.net.codec import CARRIES, FLAG_UNSIGNED, MAGIC, STATUS_FIELDS, VERSION, Kind
+from hil.net.codec import CARRIES, FLAG_UNSIGNED, MAGIC, STATUS_STATE, VERSION, Kind, status_rows
 from hil.recording.reader import Series
 from hil.recording.writer import RecordingWriter
 from hil.scenario.load import Scenario
@@ -21,14 +21,7 @@ Array = np.ndarray
 
 def status_values(tr: Trace, i: int) -> Array:
     """STATUS values of agent i (0-based) for every tick: STATUS_FIELDS then uahat."""
-    T = len(tr.t)
-    z = np.zeros(T)
-    cols = {"mode": tr.mode[:, i], "alarm": tr.alarm[:, i], "flag": tr.flag[:, i],
-            "armed": tr.armed[:, i], "violation": tr.violation[:, i], "S": tr.S[:, i],
-            "dS": tr.dS[:, i], "supply": tr.supply[:, i], "statistic": tr.statistic[:, i],
-            "threshold": tr.threshold[:, i]}
-    lead = np.stack([np.asarray(cols.get(f, z), dtype=float) for f in STATUS_FIELDS], axis=1)
-    return np.hstack([lead, tr.uahat[:, i]])
+    return status_rows({f: getattr(tr, f)[:, i] for f in STATUS_STATE}, tr.uahat[:, i])
 
 
 def channels(tr: Trace, sc: Scenario) -> list[tuple[str, Kind, Array, Array]]:

@@ -14,7 +14,7 @@ from hil.core.design import (
 from hil.core.loop import SampledLoop, radius
 from hil.core.model import AgentModel, zoh
 from hil.core.storage import find_storage, lmi_matrix
-from tests.core.test_model import OSC_B, OSC_C, case_a
+from tests.builders import OSC_B, OSC_C, case_a
 
 
 def adhoc_error_matrix(m: AgentModel, H: np.ndarray, G: np.ndarray, dt: float) -> np.ndarray:

@@ -4,14 +4,7 @@ import scipy.linalg as sla
 
 from hil.core.graph import Graph
 from hil.core.model import AgentModel, controllable, observable, passivity, relative_degree, zoh
-
-OSC_B = np.array([[0.0], [1.0]])
-OSC_C = np.array([[0.0, 1.0]])
-
-
-def case_a(i: int) -> AgentModel:
-    A = i * np.array([[-6, i, 0.5 * i], [i, -9, 0.4 * i], [0.5 * i, 0.4 * i, -9.0]])
-    return AgentModel(A, i * np.array([[0.0], [0.0], [0.5]]), np.array([[2.0 / i, 0, 0]]))
+from tests.builders import OSC_B, OSC_C, case_a
 
 
 def test_zoh_matches_integral_of_matrix_exponential():

@@ -8,7 +8,7 @@ from hil.core.controller import SwitchingLaw
 from hil.core.detector import DetectorConstants, PassivityDetector
 from hil.core.estimator import AttackEstimator
 from hil.core.trigger import EventTrigger
-from tests.core.test_model import case_a
+from tests.builders import case_a
 
 
 def trigger(omega: float = 1.0, gamma: float = 99.0) -> EventTrigger:

@@ -151,3 +151,27 @@ def start_run(tmp_path: Path) -> Iterator[Callable[..., LiveRun]]:
 
 def output_of(tmp: Path, run_id: str) -> str:
     return (tmp / f"{run_id}.out").read_text(errors="replace")
+
+
+def node_pids(run: LiveRun) -> dict[str, int]:
+    """name -> pid of the run's node processes (from their command lines)."""
+    out = {}
+    for pid in run.pids:
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                argv = f.read().split(b"\0")
+        except OSError:
+            continue
+        if b"hil.cli.node" in argv:
+            k = argv.index(b"hil.cli.node")
+            kind = argv[k + 1].decode()
+            agent = argv[argv.index(b"--agent") + 1].decode() if b"--agent" in argv else None
+            out[f"{kind}-{agent}" if agent else kind] = pid
+    return out
+
+
+def started(run: LiveRun) -> None:
+    wait_for(lambda: "t = " in output_of(run.out.parent, run.run_id) or run.proc.poll()
+             is not None, 120, "the run to start")
+    assert run.proc.poll() is None, output_of(run.out.parent, run.run_id)
+    run.snapshot_pids()

@@ -13,39 +13,23 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.conftest import SCENARIO, LiveRun, alive, hil, output_of, wait_for
+from tests.e2e.conftest import (
+    SCENARIO,
+    LiveRun,
+    alive,
+    hil,
+    node_pids,
+    output_of,
+    started,
+)
 
 pytestmark = pytest.mark.net
 
 
-def _node_pids(run: LiveRun) -> dict[str, int]:
-    """name -> pid of the run's node processes (from their command lines)."""
-    out = {}
-    for pid in run.pids:
-        try:
-            with open(f"/proc/{pid}/cmdline", "rb") as f:
-                argv = f.read().split(b"\0")
-        except OSError:
-            continue
-        if b"hil.cli.node" in argv:
-            k = argv.index(b"hil.cli.node")
-            kind = argv[k + 1].decode()
-            agent = argv[argv.index(b"--agent") + 1].decode() if b"--agent" in argv else None
-            out[f"{kind}-{agent}" if agent else kind] = pid
-    return out
-
-
-def _started(run: LiveRun) -> None:
-    wait_for(lambda: "t = " in output_of(run.out.parent, run.run_id) or run.proc.poll()
-             is not None, 120, "the run to start")
-    assert run.proc.poll() is None, output_of(run.out.parent, run.run_id)
-    run.snapshot_pids()
-
-
 def test_a_dying_node_is_named_and_everything_stops(start_run: Callable[..., LiveRun]) -> None:
     run = start_run(f"die{secrets.token_hex(2)}", 30.0, "--no-attack")
-    _started(run)
-    victim = _node_pids(run)["controller-3"]
+    started(run)
+    victim = node_pids(run)["controller-3"]
     os.kill(victim, signal.SIGKILL)
     assert run.wait(60) == 1
     out = output_of(start_run.tmp, run.run_id)
@@ -56,7 +40,7 @@ def test_a_dying_node_is_named_and_everything_stops(start_run: Callable[..., Liv
 
 def test_sigterm_stops_the_run_cleanly(start_run: Callable[..., LiveRun]) -> None:
     run = start_run(f"term{secrets.token_hex(2)}", 30.0, "--no-attack")
-    _started(run)
+    started(run)
     run.proc.send_signal(signal.SIGTERM)
     assert run.wait(60) == 130
     out = output_of(start_run.tmp, run.run_id)

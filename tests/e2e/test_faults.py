@@ -28,9 +28,17 @@ from hil.recording.reader import read_recording
 from hil.runtime.results import merge_restarts
 from hil.scenario.errors import ScenarioError
 from hil.scenario.load import load_scenario
-from tests.e2e.conftest import SCENARIO, LiveRun, alive, hil, output_of, wait_for
-from tests.e2e.test_failures import _node_pids, _started
-from tests.e2e.test_parts import _node, _Sample
+from tests.builders import Sample, make_node
+from tests.e2e.conftest import (
+    SCENARIO,
+    LiveRun,
+    alive,
+    hil,
+    node_pids,
+    output_of,
+    started,
+    wait_for,
+)
 
 LEASE_S = 2.0
 #: Detection of a frozen node may take the lease plus this (poll periods, a loaded machine).
@@ -86,7 +94,7 @@ def test_a_restarted_attacker_takes_up_the_commanded_attacks(tmp_path, monkeypat
     sc = load_scenario(SCENARIO)
     t0 = time.time_ns() - 3 * 10**9  # the run started 3 s ago
     start = StartInfo("r", t0, 60.0, sc.cfg.tick_hz, sc.name, "d")
-    first = _node("attacker", sc, tmp_path, agent=None)
+    first = make_node("attacker", sc, tmp_path, agent=None)
     first.started(start)
     for cmd in ({"op": "start", "agent": 3, "amplitude": 7, "frequency": 2, "duration": 20},
                 {"op": "start", "agent": 9},  # refused: not journalled
@@ -96,7 +104,7 @@ def test_a_restarted_attacker_takes_up_the_commanded_attacks(tmp_path, monkeypat
     assert [q.replies[0]["ok"]] == [True]
     journal = runfile.attack_journal("r", t0)
     assert len(journal.read_text().splitlines()) == 2
-    again = _node("attacker", sc, tmp_path, agent=None)
+    again = make_node("attacker", sc, tmp_path, agent=None)
     again.started(start)  # a restart: the same run, the same t0
     assert again.restored == 2
     assert [e.id for e in again.book.entries] == [e.id for e in first.book.entries]
@@ -119,7 +127,7 @@ def test_a_restarted_plant_carries_its_state_on_over_the_gap(tmp_path, monkeypat
     sc = load_scenario(SCENARIO)
     start = StartInfo("r", time.time_ns(), 60.0, sc.cfg.tick_hz, sc.name, "d")
     sink = type("P", (), {"put": lambda _self, b: None, "add": lambda _self, b: None})()
-    first = _node("plant", sc, tmp_path, agent=2)
+    first = make_node("plant", sc, tmp_path, agent=2)
     first.started(start)
     first.pub_y = first.pub_x = sink
     for k in range(250):
@@ -127,7 +135,7 @@ def test_a_restarted_plant_carries_its_state_on_over_the_gap(tmp_path, monkeypat
     first.health()  # writes the checkpoint of tick 200 (every 0.1 s)
     ckpt = json.loads(runfile.plant_checkpoint("r", start.t0_ns, 2).read_text())
     assert ckpt["k"] == 200
-    again = _node("plant", sc, tmp_path, agent=2)
+    again = make_node("plant", sc, tmp_path, agent=2)
     again.started(start)
     again.pub_y = again.pub_x = sink
     x_before = again.bank.x.copy()  # the scenario's initial state
@@ -157,21 +165,21 @@ def test_a_restarted_gateway_is_accepted_and_a_rejoining_controller_gets_a_fresh
     from hil.net.keys import load_key
 
     sc = load_scenario(SCENARIO)
-    first_gw = _node("gateway", sc, tmp_path)  # makes the keys
+    first_gw = make_node("gateway", sc, tmp_path)  # makes the keys
     verifier = Verifier(load_key(tmp_path / "keys", 1), "r", 1, 5.0)
 
     def feed(gw, ks: range, value: Callable[[int], float]) -> list[bytes]:
         sent: list[bytes] = []
         gw.pub_meas = type("P", (), {"put": lambda _self, b: sent.append(b)})()
         for k in ks:
-            gw._on_y(_Sample(encode(Kind.Y, 1, k, time.time_ns(), k / 250, [value(k)])))
+            gw._on_y(Sample(encode(Kind.Y, 1, k, time.time_ns(), k / 250, [value(k)])))
         return sent
 
     first = feed(first_gw, range(200), lambda k: 10.0 * np.sin(k / 7))
     assert len(first) > 5
     assert all(verifier.check(m)[1] == "ok" for m in first)
     # a fresh process (the restart) sees the plant's later ticks: every event is accepted
-    gw = _node("gateway", sc, tmp_path)
+    gw = make_node("gateway", sc, tmp_path)
     again = feed(gw, range(230, 330), lambda k: 10.0 * np.sin(k / 7))
     assert again and all(verifier.check(m)[1] == "ok" for m in again)
     # steady output: no event, until the controller's token appears (it restarted)
@@ -261,9 +269,9 @@ def test_killed_and_frozen_nodes_are_named_restarted_and_plants_fail_safe(
                     scenario=sc)
     frozen = None
     try:
-        _started(run)
+        started(run)
         time.sleep(2.0)  # detectors armed (about 1.5 s at 250 Hz)
-        pids = _node_pids(run)
+        pids = node_pids(run)
         kill_ns = time.time_ns()
         for name in KILLED:
             os.kill(pids[name], signal.SIGKILL)
@@ -325,9 +333,9 @@ def test_killed_and_frozen_nodes_are_named_restarted_and_plants_fail_safe(
 @pytest.mark.net
 def test_a_killed_recorder_leaves_a_readable_file(start_run: Callable[..., LiveRun]) -> None:
     run = start_run(f"rec{secrets.token_hex(2)}", 20.0, "--no-attack", "--no-defense")
-    _started(run)
+    started(run)
     time.sleep(3.0)
-    victim = _node_pids(run)["recorder"]
+    victim = node_pids(run)["recorder"]
     os.kill(victim, signal.SIGKILL)
     kill_ns = time.time_ns()
     assert run.wait(90) == 1
@@ -363,9 +371,9 @@ def test_a_frozen_attacker_is_restarted_and_the_recorder_keeps_recording(
                     scenario=sc)
     frozen = None
     try:
-        _started(run)
+        started(run)
         time.sleep(1.0)
-        frozen = _node_pids(run)["attacker"]
+        frozen = node_pids(run)["attacker"]
         os.kill(frozen, signal.SIGSTOP)
         t_stop = time.monotonic()
         _wait_output(run, rf"node attacker \(pid {frozen}\) is frozen", LEASE_S + 30)

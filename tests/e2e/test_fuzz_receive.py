@@ -19,16 +19,12 @@ from hil.nodes.commands import START_FIELDS, AttackBook
 from hil.nodes.protocol import StartInfo
 from hil.nodes.recorder import RecorderNode
 from hil.recording.reader import read_recording
-from hil.scenario.tick import load_for_run
+from tests.builders import Sample, make_node
 from tests.e2e.conftest import SCENARIO
-from tests.e2e.test_parts import _node, _Sample
 
 NESTED = b"[" * 100_000 + b"]" * 100_000
 
 
-@pytest.fixture(scope="module")
-def sc():
-    return load_for_run(SCENARIO)
 
 
 #: Any JSON value a hostile client could put in a field, including overflowing floats.
@@ -79,7 +75,7 @@ class _Query:
 
 
 def test_the_attacker_counts_refused_commands_and_answers_each(sc, tmp_path) -> None:
-    att = _node("attacker", sc, tmp_path, agent=None)
+    att = make_node("attacker", sc, tmp_path, agent=None)
     bad = [NESTED, b"\xff", b"[]", b'{"op": "start", "agent": 1, "frequency": 1e308}',
            b'{"op": "forge", "agent": 99}', b'{"op": "stop"}']
     for payload in [*bad, b'{"op": "list"}']:
@@ -92,14 +88,14 @@ def test_the_attacker_counts_refused_commands_and_answers_each(sc, tmp_path) -> 
 
 
 def test_only_foreign_start_messages_are_counted_after_the_start(sc, tmp_path) -> None:
-    gw = _node("gateway", sc, tmp_path)
+    gw = make_node("gateway", sc, tmp_path)
     start = StartInfo("r", 10**18, 1.0, sc.cfg.tick_hz, sc.name, "d").to_json()
-    gw._on_start(_Sample(b"not json"))
-    gw._on_start(_Sample(start))
+    gw._on_start(Sample(b"not json"))
+    gw._on_start(Sample(start))
     for _ in range(3):
-        gw._on_start(_Sample(start))  # the leader repeats it until t0: not bad input
+        gw._on_start(Sample(start))  # the leader repeats it until t0: not bad input
     for payload in (b"", NESTED, start.replace(b'"r"', b'"x"'), b'{"run_id": 1}'):
-        gw._on_start(_Sample(payload))
+        gw._on_start(Sample(payload))
     assert gw.start is not None and gw.start.run_id == "r"
     assert gw.stats.rejected == {"start": 5}
 
@@ -132,7 +128,7 @@ def test_a_signed_measurement_of_the_wrong_size_spends_no_sequence_number(sc, tm
     from hil.net.auth import Signer
     from hil.net.keys import load_key
 
-    ctl = _node("controller", sc, tmp_path, agent=3)
+    ctl = make_node("controller", sc, tmp_path, agent=3)
     sign = Signer(load_key(tmp_path / "keys", 3), "r", 3).sign
     now = time.time_ns()
     ctl.meas_in.extend([(sign(1000, now, 0.0, [1.0, 2.0]), now), (sign(1, now, 0.0, [4.0]), now)])
@@ -145,7 +141,7 @@ def test_the_attacker_forwards_a_u_only_on_its_own_agents_key(sc, tmp_path) -> N
     """A foreign u for agent 3 put on agent 1's key used to reach plant 3."""
     import time
 
-    att = _node("attacker", sc, tmp_path, agent=None)
+    att = make_node("attacker", sc, tmp_path, agent=None)
     att.t0_ns = time.time_ns()
     sent: list[tuple[int, bytes]] = []
 
@@ -156,10 +152,10 @@ def test_the_attacker_forwards_a_u_only_on_its_own_agents_key(sc, tmp_path) -> N
     att.pub_uc = [sink(a) for a in range(1, sc.n + 1)]
     att.pub_ua = [sink(-a) for a in range(1, sc.n + 1)]
     u3 = encode(Kind.U, 3, 0, time.time_ns(), 0.0, [1.0])
-    att._on_u(_Sample(u3, "hil/r/agent/1/u"))
-    att._on_u(_Sample(u3, "hil/r/agent/13/u"))
+    att._on_u(Sample(u3, "hil/r/agent/1/u"))
+    att._on_u(Sample(u3, "hil/r/agent/13/u"))
     assert sent == [] and att.stats.rejected == {"malformed": 2}
-    att._on_u(_Sample(u3, "hil/r/agent/3/u"))
+    att._on_u(Sample(u3, "hil/r/agent/3/u"))
     assert [a for a, _ in sent if a > 0] == [3]
 
 

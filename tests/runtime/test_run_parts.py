@@ -109,3 +109,16 @@ def test_run_keys_are_the_given_ones_else_a_full_keys_dir_else_fresh(
     (tmp_path / "keys" / "agent-2.key").write_text("not hex")
     with pytest.raises(UserError, match="agent-2"):
         RunCredentials("r", 3, both, quiet).key_dir("keys")
+
+
+def test_a_process_knows_its_own_launch_time() -> None:
+    """The start-up time ``hil run`` prints counts from the process's launch: a process
+    that slept 0.5 s after its imports reads an age of at least that, and not much more."""
+    import subprocess
+    import sys
+
+    probe = ("import time; from hil.runtime.procs import process_start_ns; time.sleep(0.5); "
+             "print((time.time_ns() - process_start_ns(0)) / 1e9)")
+    age = float(subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                               check=True, timeout=60).stdout)
+    assert 0.5 <= age < 10.0

@@ -1,35 +1,27 @@
-"""The pieces of the networked run that need no network: commands, statistics, pacing,
-the start message, tick overrides, the node plan. Fast; run on every commit."""
+"""The parts of the node processes, each without a network: attack commands, statistics,
+pacing, the start message, the plant, gateway, controller and recorder loops fed by hand,
+and their warm-up."""
 
 from __future__ import annotations
 
 import json
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from hil.core.attacks import AttackSpec
-from hil.nodes.base import Node
 from hil.nodes.commands import AttackBook
 from hil.nodes.controller import status_vector
 from hil.nodes.options import NodeArgs
 from hil.nodes.pacing import Pacer
-from hil.nodes.protocol import StartInfo, scenario_digest
+from hil.nodes.protocol import StartInfo
 from hil.nodes.stats import Histogram, NodeStats
-from hil.runtime.plan import parse_only, plan
 from hil.runtime.results import commanded_attacks
-from hil.scenario import Scenario, assemble
-from hil.scenario.errors import ScenarioError
-from hil.scenario.tick import load_for_run, with_tick_hz
+from hil.scenario import assemble
+from tests.builders import Sample, make_node
 from tests.e2e.conftest import SCENARIO
-
-
-@pytest.fixture(scope="module")
-def sc():
-    return load_for_run(SCENARIO)
 
 
 def _cmd(book: AttackBook, t: float, **cmd: object) -> dict:
@@ -159,18 +151,6 @@ def test_start_message_round_trip_and_errors() -> None:
             StartInfo.from_json(bad)
 
 
-def test_tick_override_rewrites_the_effective_scenario(sc) -> None:
-    fast = load_for_run(SCENARIO, 500.0)
-    assert fast.cfg.tick_hz == 500.0 and fast.dt == 0.002
-    assert "tick_hz = 500.0" in fast.text and scenario_digest(fast.text) != scenario_digest(
-        sc.text)
-    assert with_tick_hz('name = "a"\n[x]\ntick_hz = 3\n', 7.0).startswith("tick_hz = 7.0\n")
-    assert load_for_run(SCENARIO, sc.cfg.tick_hz) is not None
-    # An edit the line rule would get wrong is refused, naming the file, never misread.
-    with pytest.raises(ScenarioError, match=r"odd\.toml.*cannot set --tick-hz"):
-        with_tick_hz('tick_hz = """\n5"""\nname = "a"\n', 7.0, "odd.toml")
-
-
 def test_status_vector_matches_the_codec_layout(sc) -> None:
     bank = assemble.controllers(sc, [0])
     step = bank.step(np.zeros((1, sc.p)), np.zeros((1, sc.p)))
@@ -182,57 +162,10 @@ def test_status_vector_matches_the_codec_layout(sc) -> None:
     assert len(v) == len(STATUS_FIELDS) + sc.p
 
 
-def test_plan_and_node_command_lines(sc) -> None:
-    names = [s.name for s in plan(sc.n)]
-    assert names[0] == "recorder" and names[-1] == "attacker" and len(names) == 17
-    assert parse_only("plants,gateways") == ("plant", "gateway")
-    common = NodeArgs("", SCENARIO, "r1", connect=("tcp/127.0.0.1:7447",), keys="keys",
-                      out="out.mcap", attack=False, defense=False, tick_hz=400.0, spin_us=20.0)
-    argv = {s.name: common.for_node(s.kind, s.agent).argv() for s in plan(sc.n)}
-    assert "--keys" in argv["gateway-1"] and "--keys" not in argv["plant-1"]
-    assert "--out" in argv["recorder"] and "--out" not in argv["attacker"]
-    assert "--no-attack" in argv["attacker"] and "--no-defense" in argv["controller-2"]
-    assert "--no-attack" not in argv["controller-2"] and "--spin-us" in argv["plant-3"]
-    assert "400.0" in argv["plant-3"] and "--spin-us" not in argv["controller-1"]
-
-
-def test_node_options_read_back_what_they_write(sc) -> None:
-    """One type writes a node's argv and reads it back through ``hil node``'s own parser."""
-    from hil.cli.node import node as node_cmd
-
-    full = NodeArgs("controller", SCENARIO, "r1", agent=3, connect=("tcp/a:1", "tcp/b:2"),
-                    listen=("tcp/127.0.0.1:0",), keys="k", defense=False, start_timeout_s=5.0,
-                    tick_hz=250.0, mode="client", lowlatency=True, spin_us=3.5, realtime=True,
-                    credentials="c.txt", tls_ca="ca.pem")
-    for args in (full, NodeArgs("recorder", SCENARIO, "r1", connect=("tcp/a:1",), out="o")):
-        kind, *rest = args.argv()
-        ctx = node_cmd.make_context("node", [kind, *rest])
-        assert NodeArgs.from_params(ctx.params["kind"], ctx.params) == args
-
-
-class _Sample:
-    """Just enough of a zenoh.Sample for a node's callback."""
-
-    def __init__(self, payload: bytes, key: str = "hil/r/agent/1/y") -> None:
-        self.payload = type("Z", (), {"to_bytes": lambda _self: payload})()
-        self.key_expr = key
-
-
-def _node(kind: str, sc: Scenario, tmp_path: Path, agent: int | None = 1) -> Node:
-    from hil.net.keys import generate
-    from hil.nodes import node_class
-
-
-    keys = tmp_path / "keys"
-    if not keys.exists():
-        generate(keys, sc.n)
-    return node_class(kind)(NodeArgs(kind, SCENARIO, "r", agent, keys=str(keys)), sc)
-
-
 def test_plant_applies_commands_by_their_tick_and_has_a_watchdog(sc, tmp_path) -> None:
     from hil.net.codec import Kind, encode
 
-    plant = _node("plant", sc, tmp_path)
+    plant = make_node("plant", sc, tmp_path)
     plant.started(StartInfo("r", 0, 1.0, 1000.0, "x", "d"))
     for seq, v in ((0, 1.0), (2, 3.0), (1, 2.0), (4, 5.0)):  # seq 1 arrives after seq 2
         plant.inbox.append((encode(Kind.UC, 1, seq, 0, 0.0, [v]), 10))
@@ -253,7 +186,7 @@ def test_plant_applies_commands_by_their_tick_and_has_a_watchdog(sc, tmp_path) -
 def test_plant_flags_a_slip_with_the_lag_of_the_command_it_applied(sc, tmp_path) -> None:
     from hil.net.codec import Kind, decode, encode, slip_lag
 
-    plant = _node("plant", sc, tmp_path)
+    plant = make_node("plant", sc, tmp_path)
     plant.started(StartInfo("r", time.time_ns(), 1.0, 1000.0, "x", "d"))
     ys: list[int | None] = []
     sink = type("P", (), {"put": lambda _self, b: ys.append(slip_lag(decode(b).flags)),
@@ -276,13 +209,13 @@ def test_gateway_signs_events_and_drops_bad_samples(sc, tmp_path) -> None:
     from hil.net.codec import Kind, encode
     from hil.net.keys import load_key
 
-    gw = _node("gateway", sc, tmp_path)
+    gw = make_node("gateway", sc, tmp_path)
     sent: list[bytes] = []
     gw.pub_meas = type("P", (), {"put": lambda _self, b: sent.append(b)})()
-    gw._on_y(_Sample(encode(Kind.Y, 1, 0, time.time_ns(), 0.0, [5.0])))  # first: always fires
-    gw._on_y(_Sample(encode(Kind.Y, 1, 0, time.time_ns(), 0.0, [9.0])))  # duplicate seq
-    gw._on_y(_Sample(encode(Kind.Y, 2, 1, time.time_ns(), 0.0, [5.0])))  # another agent's
-    gw._on_y(_Sample(b"\x00" * 40))
+    gw._on_y(Sample(encode(Kind.Y, 1, 0, time.time_ns(), 0.0, [5.0])))  # first: always fires
+    gw._on_y(Sample(encode(Kind.Y, 1, 0, time.time_ns(), 0.0, [9.0])))  # duplicate seq
+    gw._on_y(Sample(encode(Kind.Y, 2, 1, time.time_ns(), 0.0, [5.0])))  # another agent's
+    gw._on_y(Sample(b"\x00" * 40))
     assert len(sent) == 1 and gw.stats.rejected == {"replay": 1, "malformed": 2}
     v = Verifier(load_key(tmp_path / "keys", 1), "r", 1, 5.0)
     msg, reason = v.check(sent[0])
@@ -293,7 +226,7 @@ def test_controller_rejections_never_reach_the_observer(sc, tmp_path) -> None:
     from hil.net.auth import Signer
     from hil.net.keys import load_key
 
-    ctl = _node("controller", sc, tmp_path, agent=2)
+    ctl = make_node("controller", sc, tmp_path, agent=2)
     good = Signer(load_key(tmp_path / "keys", 2), "r", 2)
     forged = Signer(bytes(32), "r", 2)
     now = time.time_ns()
@@ -319,19 +252,19 @@ def test_controller_uses_measurements_by_their_tick_and_bounds_the_model_error_o
     from hil.net.codec import LAG_OLDER, slip_flags
     from hil.net.keys import load_key
 
-    ctl = _node("controller", sc, tmp_path, agent=1)
+    ctl = make_node("controller", sc, tmp_path, agent=1)
     det = ctl.bank.detector
     sign, dt, now = Signer(load_key(tmp_path / "keys", 1), "r", 1).sign, sc.dt, time.time_ns()
 
     def pending_bound() -> float:  # the model errors' share of r_bar at the next tick
-        return float(det.state[6][0, int(det.state[5][0]) % det.params[-2][0]])
+        return float(det.state.faults[0, int(det.state.kk[0]) % det.params.unit_len[0]])
 
     ctl.meas_in.extend([(sign(0, now, 0.0, [1.0]), now), (sign(1, now, 6 * dt, [6.0]), now)])
     ctl._take_meas(5)  # tick 6's measurement waits for tick 6 (this controller woke early)
     assert ctl.ybar.tolist() == [1.0] and len(ctl.meas_ahead) == 1
     ctl._take_meas(6)
     assert ctl.ybar.tolist() == [6.0] and ctl.model_errors == 0 and pending_bound() == 0.0
-    det.state[0][:] = 500  # armed
+    det.state.ticks[:] = 500  # armed
     ctl.meas_in.append((sign(2, now, 7 * dt, [7.0]), now))
     ctl._take_meas(9)  # tick 7's measurement at tick 9: ticks 7, 8 ran on tick 6's
     size = 2 * float(np.linalg.norm(ctl.Hd @ np.array([1.0])))
@@ -356,10 +289,10 @@ def test_a_loose_key_file_is_one_warning_line_in_the_node_log(sc, tmp_path, caps
     keys = tmp_path / "keys"
     generate(keys, sc.n)
     key_path(keys, 1).chmod(0o644)
-    _node("gateway", sc, tmp_path)
+    make_node("gateway", sc, tmp_path)
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("gateway-1: warning: ") and "chmod 600" in err[0]
-    _node("gateway", sc, tmp_path, agent=2)  # a private key file: nothing said
+    make_node("gateway", sc, tmp_path, agent=2)  # a private key file: nothing said
     assert capsys.readouterr().err == ""
 
 
@@ -398,31 +331,6 @@ def test_node_garbage_collector_is_kept_off_the_tick_path() -> None:
     finally:
         gc.unfreeze()
         gc.set_threshold(*before)
-
-
-def test_timing_verdict_names_the_worst_node_and_every_limit() -> None:
-    from hil.report.timing import timing, timing_line
-
-    ok = {"ticks": 1000, "deadline_misses": 0, "lateness": {"p99_us": 150.0}}
-    nodes = {"plant-1": ok, "controller-1": {**ok, "deadline_misses": 1}, "recorder": {}}
-    links = {"y": {"missing": 0}}
-    t = timing(nodes, links, 1000.0)
-    assert t["kept"] and t["worst_node"] == "controller-1" and t["worst_miss_ratio"] == 0.001
-    assert timing_line(t).startswith("timing: real time kept")
-    late = {**nodes, "plant-1": {**ok, "lateness": {"p99_us": 250.0}}}  # 25% of the period
-    assert not timing(late, links, 1000.0)["kept"]
-    lost = timing(nodes, {"y": {"missing": 3}}, 1000.0)
-    assert not lost["kept"] and "3 messages not recorded" in timing_line(lost)
-    missed = timing({"plant-1": {**ok, "deadline_misses": 20}}, links, 1000.0)
-    assert not missed["kept"] and "did NOT keep real time" in timing_line(missed)
-    assert "no paced node" in timing_line(timing({"recorder": {}}, links, 1000.0))
-    stalled = timing({**nodes, "recorder": {"stalls": 2}}, links, 1000.0)
-    assert not stalled["kept"] and "the recorder stalled 2 time(s)" in timing_line(stalled)
-    # a first process that began after t0 missed the run's first ticks; a restarted one may
-    began = timing({**nodes, "plant-1": {**ok, "first_tick": 304}}, links, 1000.0)
-    assert not began["kept"] and "started after t0: plant-1 (tick 304)" in timing_line(began)
-    again = timing({**nodes, "plant-1": {**ok, "first_tick": 304, "restarts": 1}}, links, 1e3)
-    assert again["kept"] and again["late_starts"] == {}
 
 
 def test_recorder_stores_each_message_of_a_pack_as_its_own(sc, tmp_path) -> None:
@@ -474,14 +382,14 @@ def test_warm_up_compiles_every_signature_the_run_uses(sc, tmp_path) -> None:
     from hil.net.codec import Kind, encode
     from hil.net.keys import load_key
 
-    gw, ctl, plant = (_node(k, sc, tmp_path) for k in ("gateway", "controller", "plant"))
+    gw, ctl, plant = (make_node(k, sc, tmp_path) for k in ("gateway", "controller", "plant"))
     for node in (gw, ctl, plant):
         node.warm_up()
     before = _signatures()
     start = StartInfo("r", time.time_ns(), 1.0, 1000.0, "x", "d")
     sink = type("P", (), {"put": lambda _self, b: None, "add": lambda _self, b: None})()
     gw.pub_meas = sink
-    gw._on_y(_Sample(encode(Kind.Y, 1, 0, time.time_ns(), 0.0, [5.0])))
+    gw._on_y(Sample(encode(Kind.Y, 1, 0, time.time_ns(), 0.0, [5.0])))
     ctl.pub_u = ctl.pub_yhat = ctl.pub_status = sink
     signer = Signer(load_key(tmp_path / "keys", 1), "r", 1)
     ctl.meas_in.append((signer.sign(0, time.time_ns(), 0.0, [1.5]), time.time_ns()))
