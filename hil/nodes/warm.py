@@ -6,8 +6,9 @@ them with the run's very types: a read-only array is another type to numba, and
 tests/e2e/test_parts.py checks that the real path adds no signature). Run once before a
 run's nodes start (``hil run`` does, and the image build), it turns 17 processes compiling
 the same kernels at once into one compile, after which each node loads them from the cache:
-measured on 2 cores with an empty cache (case A, 100 Hz), start-up took 24 s, 10 s of it
-compiling, against 51 s before with nodes compiling mid-run.
+measured on 2 cores with an empty cache (case A, 100 Hz), start-up took 24-26 s, 10 s of
+it compiling, and no node compiled after t0 (before, five did, and missed up to 61% of
+their deadlines).
 
 With a warm cache the warm-up itself costs 2-3 s of start-up (imports and loading), so
 ``warm_if_cold`` skips it when a stamp says this code was warmed already: numba keys its

@@ -127,23 +127,3 @@ def pid_alive(pid: int) -> bool:
             return f.read().split(")")[-1].split()[0] != "Z"
     except OSError:
         return True
-
-
-def process_start_ns(default_ns: int) -> int:
-    """When this process was started (wall clock, ns), from /proc; ``default_ns`` elsewhere
-    (the start-up time ``hil run`` prints counts from the launch, imports included).
-
-    The process's age is taken on one clock, the time since boot of /proc/uptime and of the
-    start time in /proc/self/stat, then subtracted from now: /proc/stat's ``btime`` (the
-    wall-clock boot time) moves when a virtual machine's wall clock is stepped after a
-    pause, which made a 22 s start-up print as 54 s."""
-    now_ns = time.time_ns()
-    try:
-        with open("/proc/self/stat", encoding="ascii") as f:
-            start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])
-        with open("/proc/uptime", encoding="ascii") as f:
-            uptime_s = float(f.read().split()[0])
-    except (OSError, ValueError, IndexError):
-        return default_ns
-    age_s = max(0.0, uptime_s - start_ticks / os.sysconf("SC_CLK_TCK"))
-    return now_ns - round(age_s * 1e9)

@@ -33,6 +33,7 @@ from types import FrameType
 import zenoh
 from rich.console import Console
 
+from hil import IMPORTED_NS
 from hil.errors import UserError
 from hil.net.session import free_port, make_config, tcp_endpoint
 from hil.nodes.options import NodeArgs
@@ -45,7 +46,7 @@ from hil.runtime.drain import drain_recorder
 from hil.runtime.failure import InterruptedRunError, RunFailedError
 from hil.runtime.liveness import LivenessWatch
 from hil.runtime.plan import NodeSpec, plan
-from hil.runtime.procs import Child, process_start_ns, stop_all
+from hil.runtime.procs import Child, stop_all
 from hil.runtime.progress import Progress
 from hil.runtime.restarts import END_MARGIN_S, RestartPolicy
 from hil.runtime.router import local_endpoint, start_router
@@ -129,7 +130,7 @@ class Supervisor:
         previous = _install_stop_handlers(self._stop)
         endpoint = cfg.connect[0] if cfg.connect else (cfg.listen or "")
         message, code, interrupted = "", 0, False
-        launched_ns, startup_s = process_start_ns(time.time_ns()), None
+        launched_ns, startup_s = IMPORTED_NS, None
         try:
             if set(cfg.kinds) & set(WARM_KINDS):
                 self._warm()

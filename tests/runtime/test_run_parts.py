@@ -111,14 +111,13 @@ def test_run_keys_are_the_given_ones_else_a_full_keys_dir_else_fresh(
         RunCredentials("r", 3, both, quiet).key_dir("keys")
 
 
-def test_a_process_knows_its_own_launch_time() -> None:
-    """The start-up time ``hil run`` prints counts from the process's launch: a process
-    that slept 0.5 s after its imports reads an age of at least that, and not much more."""
+def test_start_up_counts_from_the_launch_not_from_the_pid() -> None:
+    """A shell runs the last command of ``bash -c "a && b"`` in its own process: the
+    launch is when hil was first imported, not when the pid was made."""
     import subprocess
     import sys
 
-    probe = ("import time; from hil.runtime.procs import process_start_ns; time.sleep(0.5); "
-             "print((time.time_ns() - process_start_ns(0)) / 1e9)")
-    age = float(subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                               check=True, timeout=60).stdout)
-    assert 0.5 <= age < 10.0
+    probe = ("import time; import hil; print((time.time_ns() - hil.IMPORTED_NS) / 1e9)")
+    out = subprocess.run(["bash", "-c", f"sleep 1.5 && {sys.executable} -c '{probe}'"],
+                         capture_output=True, text=True, check=True, timeout=60).stdout
+    assert 0.0 <= float(out) < 1.0  # the shell's second before it is not counted
