@@ -37,6 +37,22 @@ POLICIES = ("latched", "hysteresis")
 NORMAL, DEFENSE = 0, 1
 
 
+class ConsensusArgs(NamedTuple):
+    """The consensus gain and the Laplacian rows in CSR form (consensus_apply's order)."""
+
+    K: float
+    indptr: Array
+    indices: Array
+    data: Array
+
+
+class LawParams(NamedTuple):
+    """The switching policy: hysteresis (else latched) and the quiet ticks of a release."""
+
+    hysteresis: bool
+    release_ticks: int
+
+
 @jit
 def consensus_apply(K, indptr, indices, data, yhat, out):
     """out[r] = -K sum_j L[r, j] yhat[j] over the non-zeros of L's rows (CSR)."""
@@ -65,8 +81,8 @@ class Consensus:
         self.data = L[rows, cols].astype(float)
         self.n = L.shape[0]
 
-    def args(self) -> tuple:
-        return (self.K, self.indptr, self.indices, self.data)
+    def args(self) -> ConsensusArgs:
+        return ConsensusArgs(self.K, self.indptr, self.indices, self.data)
 
     def apply(self, yhat: Array) -> Array:
         """u^n of the rows' agents from the estimated outputs of all N agents (N, p)."""
@@ -98,9 +114,9 @@ class ControlStep:
 
 @jit
 def law_update(flag, violation, uahat_norm, alarm, quiet, params, level, raised, released):
-    """One tick of the mode logic, in place; params = (hysteresis, release_ticks), level the
-    per-agent release level."""
-    hysteresis, release_ticks = params
+    """One tick of the mode logic, in place; params: LawParams, level the per-agent release
+    level."""
+    hysteresis, release_ticks = params.hysteresis, params.release_ticks
     for k in range(alarm.shape[0]):
         r = flag[k] and not alarm[k]
         calm = not violation[k] and uahat_norm[k] <= level[k]
@@ -126,7 +142,7 @@ class SwitchingLaw:
         if policy not in POLICIES:
             raise ValueError(f"unknown switching policy {policy!r}; use one of {POLICIES}")
         self.policy = policy
-        self.params = (policy == "hysteresis", max(1, int(release_ticks)))
+        self.params = LawParams(policy == "hysteresis", max(1, int(release_ticks)))
         # Copies (np.array), never views: a broadcast view of one agent is read-only, another
         # type to numba than the writable copy a warm-up makes, so a node would compile
         # controller_step again at its first tick.
@@ -171,7 +187,7 @@ class ControllerArgs(NamedTuple):
     uahat: Array
     det_params: DetectorParams
     det_state: DetectorState
-    law_params: tuple  # (hysteresis, release_ticks)
+    law_params: LawParams
     law_state: LawState
     defense_enabled: Array
 

@@ -81,13 +81,13 @@ TraceRows = NamedTuple("TraceRows", [(f.name, Array) for f in fields(Trace)
 def run_ticks(k0, ua, plant, uc_held, trig, trig_state, cons, ctrl, ctrl_out, buf, record):
     """Ticks k0 .. k0 + len(ua) - 1 of the closed loop (see the module docstring).
 
-    plant: PlantArrays; trig: TriggerParams; trig_state: TriggerState; cons: the consensus
-    law's (K, indptr, indices, data); ctrl: ControllerArgs; ctrl_out: ControllerOut; buf: a
-    TraceRows, written at row k - k0 when ``record``.
+    plant: PlantArrays; trig: TriggerParams; trig_state: TriggerState; cons:
+    ConsensusArgs; ctrl: ControllerArgs; ctrl_out: ControllerOut; buf: a TraceRows, written
+    at row k - k0 when ``record``.
     """
     Ad, Bd, C, x = plant.Ad, plant.Bd, plant.C, plant.x
     ybar, eta, primed = trig_state.ybar, trig_state.eta, trig_state.primed
-    K, indptr, indices, data = cons
+    K, indptr, indices, data = cons.K, cons.indptr, cons.indices, cons.data
     xhat, alarm = ctrl.xhat, ctrl.law_state.alarm
     u, yhat, uahat_used, mode = ctrl_out.u, ctrl_out.yhat, ctrl_out.uahat_used, ctrl_out.mode
     tm = ctrl_out.terms
