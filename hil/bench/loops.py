@@ -97,7 +97,8 @@ def _waiter(period_ns: int, spin_ns: int) -> tuple[Callable[[int], int], str]:
     deadline. Deadlines are absolute: a late tick runs at once, the loop does not drift.
     """
     try:
-        from hil.nodes.pacing import Pacer, set_timer_slack
+        from hil.nodes.pacing import Pacer
+        from hil.sched import set_timer_slack
     except ImportError:
         t0 = time.time_ns() + 2 * period_ns
 

@@ -145,7 +145,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: cannot start router: {e}", file=sys.stderr)
         return 2
     if args.realtime:
-        from hil.nodes.pacing import realtime_threads
+        from hil.sched import realtime_threads
 
         why = realtime_threads(ROUTER_RT_PRIORITY)
         how = f"under SCHED_FIFO {ROUTER_RT_PRIORITY}" if why is None else why

@@ -49,11 +49,12 @@ from hil.net.acl import CredentialsError, client_security
 from hil.net.keys import KeyFileError, KeyFilePermissionWarning, load_key
 from hil.net.session import Security, make_config
 from hil.nodes.options import NodeArgs
-from hil.nodes.pacing import Pacer, realtime, realtime_threads, set_timer_slack
+from hil.nodes.pacing import Pacer
 from hil.nodes.packer import Packer, pack_size
 from hil.nodes.protocol import StartInfo, node_name, scenario_digest
 from hil.nodes.stats import NodeStats
 from hil.scenario.load import Scenario
+from hil.sched import realtime, realtime_threads, set_timer_slack
 
 HEALTH_PERIOD_S = 1.0
 SLICE_S = 0.1
@@ -107,7 +108,7 @@ class Node:
     #: The session stamps what it receives (hil.net.session): the recorder's receive times.
     stamps_receive: ClassVar[bool] = False
     #: With ``--realtime``, the SCHED_FIFO priority of the node's Zenoh threads, where its
-    #: receive callbacks run (hil.nodes.pacing.realtime_threads): the gateway (the sensor
+    #: receive callbacks run (hil.sched.realtime_threads): the gateway (the sensor
     #: path, 25) and the attacker (the actuator hop, 15) work in callbacks; the recorder's
     #: receive stamps (5) must not wait behind the loop. None: they stay normal.
     zenoh_rt_priority: ClassVar[int | None] = None

@@ -66,7 +66,7 @@ class NodeArgs:
     spin_us: float | None = field(default=None, metadata=_opt(
         "--spin-us", "Paced nodes: busy-wait this long before each deadline (default: plant "
         "60, controller 0).", float))
-    #: Paced nodes' pacing thread under SCHED_FIFO (hil.nodes.pacing.realtime).
+    #: Paced nodes' pacing thread under SCHED_FIFO (hil.sched.realtime).
     realtime: bool = field(default=False, metadata=_opt(
         "--realtime", "Paced nodes: pace under SCHED_FIFO (needs CAP_SYS_NICE) instead of "
         "spinning."))

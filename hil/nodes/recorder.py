@@ -163,7 +163,7 @@ class RecorderNode(Node):
     def started(self, start: StartInfo) -> None:
         """Queue the ``run`` metadata: only the writer thread touches the writer. With
         ``--realtime`` the recorder's Zenoh threads go under SCHED_FIFO 5 (its receive
-        stamps must not wait behind the loop: hil.nodes.pacing.realtime_threads)."""
+        stamps must not wait behind the loop: hil.sched.realtime_threads)."""
         with self._stall_lock:
             self.stall.start(start.t0_ns, start.end_ns)
         self.queue.append((RUN_META, start.to_json(), 0))

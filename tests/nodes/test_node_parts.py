@@ -302,7 +302,7 @@ def test_realtime_pacing_is_granted_or_refused_with_a_reason() -> None:
     import os
     import threading
 
-    from hil.nodes.pacing import realtime
+    from hil.sched import realtime
 
     out: dict[str, object] = {}
 
