@@ -16,7 +16,6 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
-from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter, NullLocator
 
 from hil.net import keyexpr as kx
 from hil.net.codec import STATUS_FIELDS
@@ -32,19 +31,21 @@ from hil.report.canvas import (
     small_multiples,
     title_pt,
 )
-from hil.report.jitter import parse_t0_ns, plant_lateness_samples
-from hil.report.latency import LINKS, end_to_end_samples, latency_ms, link_series
+from hil.report.marks import (
+    ALARM_COLOR,
+    ATTACK,
+    DEFENSE_COLOR,
+    DENSE_EVENTS,
+    agent_colors,
+    agent_row,
+    attack_windows,
+    legend,
+    shade,
+)
 from hil.report.metrics import F, spread_series
+from hil.report.timing_figures import fig_jitter, fig_latency, fig_latency_cdf, fig_latency_time
 
 Array = np.ndarray
-ATTACK = {"color": "#d62728", "alpha": 0.10, "lw": 0}
-DEFENSE_COLOR = "#1f77b4"
-ALARM_COLOR = "#ff7f0e"
-#: One colour per link kind (not tab10: that is the agents' palette).
-LINK_COLORS = dict(zip((link.key for link in LINKS),
-                       (mpl.colormaps["Dark2"](k) for k in range(len(LINKS))), strict=True))
-#: Events of a raster above which it is drawn as one image inside the SVG.
-DENSE_EVENTS = 1500
 
 
 @dataclass
@@ -61,45 +62,6 @@ class Rendered:
     @property
     def filename(self) -> str:
         return f"{self.name}.png"
-
-
-def _agent_colors(n: int) -> list:
-    """tab10 for a paper-sized team, a sequential map for larger ones."""
-    cmap = mpl.colormaps["tab10" if n <= 10 else "viridis"]
-    return [cmap(k if n <= 10 else k / max(1, n - 1)) for k in range(n)]
-
-
-def _attack_windows(a: Analysis) -> list[tuple[float, float]]:
-    """Union of every agent's attack windows (the shaded bands of the time plots)."""
-    ws = sorted(tuple(w) for r in a.summary["agents"] for w in r["windows"])
-    out: list[list[float]] = []
-    for s, e in ws:
-        if out and s <= out[-1][1]:
-            out[-1][1] = max(out[-1][1], e)
-        else:
-            out.append([s, e])
-    return [(s, e) for s, e in out]
-
-
-def _shade(ax, windows: list[tuple[float, float]], label: str | None = "attack active") -> None:
-    for k, (s, e) in enumerate(windows):
-        ax.axvspan(s, e, **ATTACK, label=label if k == 0 else None)
-
-
-def _agent_row(a: Analysis, i: int) -> dict:
-    return next(r for r in a.summary["agents"] if r["id"] == i)
-
-
-def _legend(fig: Figure, ncols: int = 6) -> None:
-    """One legend above the plot for every labelled artist of every axes (first label
-    wins, so small multiples label each of their artists and get each entry once)."""
-    seen: dict[str, object] = {}
-    for ax in fig.axes:
-        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
-            seen.setdefault(lab, h)
-    if seen:
-        fig.legend(list(seen.values()), list(seen.keys()), loc="outside upper center",
-                   ncols=min(ncols, len(seen)), handlelength=1.6, columnspacing=1.2)
 
 
 def _in_view(t: Array, lo: float, hi: float, margin: float) -> Array:
@@ -137,7 +99,7 @@ def _bands(ax, intervals: list, end: float, label: str | None = None, **kw: obje
 
 def _mark_agent(ax, row: dict) -> None:
     """An agent panel's attack windows and its detection."""
-    _shade(ax, row["windows"], "attack (this agent)")
+    shade(ax, row["windows"], "attack (this agent)")
     if row["detected_at_s"] is not None:
         ax.axvline(row["detected_at_s"], color="k", ls="--", lw=0.7, label="detected")
 
@@ -156,23 +118,23 @@ def fig_outputs(a: Analysis) -> Figure | None:
     ys = [(i, y) for i, y in ys if y is not None and len(y)]
     if not ys:
         return None
-    windows = _attack_windows(a)
+    windows = attack_windows(a)
     zoom = _zoom_range(a, windows)
     fig, ax = new_figure(2.6, 1, 2 if zoom else 1, width_ratios=[1, 1] if zoom else None)
-    colors = _agent_colors(len(a.agents))
+    colors = agent_colors(len(a.agents))
     for col, panel in enumerate(ax[0]):
         for k, (i, y) in enumerate(ys):
             m = slice(None) if col == 0 else (y.t_sim >= zoom[0]) & (y.t_sim <= zoom[1])
             panel.plot(y.t_sim[m], y.values[m, 0], color=colors[k], lw=0.9,
                        label=f"$y_{{{i}}}$" if col == 0 and len(ys) <= 10 else None)
-        _shade(panel, windows, "attack" if col == 0 else None)
+        shade(panel, windows, "attack" if col == 0 else None)
         panel.set_xlabel("time $t$ [s]")
     ax[0, 0].set_ylabel("output $y_i$")
     ax[0, 0].set_title("(a) whole run", loc="left")
     if zoom:
         ax[0, 1].set_xlim(*zoom)
         ax[0, 1].set_title(f"(b) attack, t in [{zoom[0]:g}, {zoom[1]:g}] s", loc="left")
-    _legend(fig)
+    legend(fig)
     return fig
 
 
@@ -190,7 +152,7 @@ def _status_span(a: Analysis) -> tuple[float, float]:
     dwarf the rest), yet always from before the first attack's onset."""
     armed = [r["armed_at_s"] for r in a.summary["agents"] if r["armed_at_s"] is not None]
     start = max(armed, default=0.0)
-    windows = _attack_windows(a)
+    windows = attack_windows(a)
     if not windows:
         return start, a.duration_s
     onset = windows[0][0]
@@ -222,7 +184,7 @@ def fig_passivity(a: Analysis) -> Figure | None:
         bot.plot(t, v[:, F["supply"]], color="#2ca02c", lw=0.9, label=r"$u^T\hat{y}$")
         _bands(bot, _mask_intervals(t, v[:, F["violation"]] > 0.5, merge), hi,
                r"inequality violated ($u^T\hat y < \dot S$)", color=ALARM_COLOR, alpha=0.2)
-        row = _agent_row(a, i)
+        row = agent_row(a, i)
         for panel in (top, bot):
             _mark_agent(panel, row)
         _agent_panel(top, i, n)
@@ -231,7 +193,7 @@ def fig_passivity(a: Analysis) -> Figure | None:
             bot.set_ylabel(r"$\dot S$, $u^T\hat y$")
     cells[0][0].set_xlim(lo, hi)
     _time_label(fig)
-    _legend(fig, 6)
+    legend(fig, 6)
     return fig
 
 
@@ -248,7 +210,7 @@ def fig_attack_estimate(a: Analysis) -> Figure | None:
     if not got:
         return None
     n, nf = len(got), len(STATUS_FIELDS)
-    zoom = _zoom_range(a, _attack_windows(a))
+    zoom = _zoom_range(a, attack_windows(a))
     lo, hi = (zoom[0], min(a.duration_s, zoom[1] + 1.0)) if zoom else (0.0, a.duration_s)
     # One y scale: a silent estimator reads as silent next to an attacked agent's.
     fig, cells = small_multiples(n, (1.0,), cell_aspect=0.5, sharey=True)
@@ -262,7 +224,7 @@ def fig_attack_estimate(a: Analysis) -> Figure | None:
                        alpha=0.9, label=rf"$\hat u^a_i$ estimate{part}")
             panel.plot(ua.t_sim[mu], ua.values[mu, c], color="#d62728", lw=1.1, ls=ls,
                        zorder=3, label=f"$u^a_i$ true{part}")
-        row = _agent_row(a, i)
+        row = agent_row(a, i)
         _bands(panel, row["defense_intervals"], a.duration_s, "defense mode",
                color=DEFENSE_COLOR, alpha=0.10)
         _mark_agent(panel, row)
@@ -271,7 +233,7 @@ def fig_attack_estimate(a: Analysis) -> Figure | None:
             panel.set_ylabel("injection")
     cells[0][0].set_xlim(lo, hi)
     _time_label(fig)
-    _legend(fig, 6)
+    legend(fig, 6)
     return fig
 
 
@@ -290,18 +252,18 @@ def fig_events(a: Analysis) -> Figure | None:
         return None
     fig, ax = new_figure(0.9 + 0.22 * len(ev))
     panel = ax[0, 0]
-    colors = _agent_colors(len(ev))
+    colors = agent_colors(len(ev))
     dense = sum(len(t) for _i, t in ev) > DENSE_EVENTS
     panel.eventplot([t for _i, t in ev], lineoffsets=[i for i, _t in ev], linelengths=0.7,
                     linewidths=0.5, colors=colors, rasterized=dense)
-    _shade(panel, _attack_windows(a))
+    shade(panel, attack_windows(a))
     panel.set_yticks([i for i, _t in ev], [f"{i} ({len(t)})" for i, t in ev])
     panel.set_ylim(len(ev) + 0.6, 0.4)
     panel.set_ylabel("agent (events)")
     panel.set_xlabel("time $t$ [s]")
     panel.set_xlim(0, a.duration_s)
     panel.grid(axis="y", visible=False)
-    _legend(fig)
+    legend(fig)
     return fig
 
 
@@ -317,7 +279,7 @@ def fig_inter_event(a: Analysis) -> Figure | None:
     bins = np.geomspace(max(lo, 1e-6), allv.max() * 1.6, 50)
     fig, ax = new_figure(2.6)
     panel = ax[0, 0]
-    colors = dict(zip(a.agents, _agent_colors(len(a.agents)), strict=True))
+    colors = dict(zip(a.agents, agent_colors(len(a.agents)), strict=True))
     per_agent = len(iets) <= 8
     if per_agent:
         for i, v in iets:
@@ -335,7 +297,7 @@ def fig_inter_event(a: Analysis) -> Figure | None:
     panel.set_yscale("log")
     panel.set_xlabel("inter-event time [ms]")
     panel.set_ylabel("count")
-    _legend(fig, 4)
+    legend(fig, 4)
     return fig
 
 
@@ -382,272 +344,6 @@ def _bars(ax, intervals: list, y: float, height: float, end: float, **kw: object
         ax.broken_barh(spans, (y - height / 2, height), **kw)
 
 
-def _log_range(values: list[Array]) -> tuple[float, float] | None:
-    """A log axis range holding every positive value, at least one decade wide."""
-    pos = [v[v > 0] for v in values]
-    pos = [p for p in pos if p.size]
-    if not pos:
-        return None
-    lo, hi = min(p.min() for p in pos) / 1.5, max(p.max() for p in pos) * 1.5
-    if hi / lo < 10:
-        mid = np.sqrt(lo * hi)
-        lo, hi = mid / np.sqrt(10), mid * np.sqrt(10)
-    return lo, hi
-
-
-def _plain_log_axis(axis, span: tuple[float, float] | None = None) -> None:
-    """Log ticks labelled as plain numbers (0.2, 1, 50): at 1, 2, 5 x 10^k over at most
-    two decades of span; over more, at every decade (their labels would collide), with
-    unlabelled minor ticks at 2 and 5 x 10^k (the eight of matplotlib's default are a
-    third of a log figure's drawing time and of its SVG)."""
-    if span is None:
-        axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
-    else:
-        decades = np.log10(span[1] / span[0])
-        # numticks above the decade count: else, on a short axis, LogLocator skips decades,
-        # and with several subs it then gives no tick at all.
-        numticks = int(np.ceil(decades)) + 2
-        wide = decades > 2
-        axis.set_major_locator(LogLocator(base=10, subs=(1.0,) if wide else (1.0, 2.0, 5.0),
-                                          numticks=numticks))
-        axis.set_minor_locator(LogLocator(base=10, subs=(2.0, 5.0), numticks=numticks)
-                               if wide else NullLocator())
-    axis.set_major_formatter(FuncFormatter(lambda x, _pos: f"{x:g}"))
-    axis.set_minor_formatter(NullFormatter())
-
-
-def _log_hist(panel, values_ms: Array, color: str,
-              span: tuple[float, float] | None = None) -> None:
-    """Histogram on a log time axis: robust to outliers decades above the bulk; p50 and
-    p99 marked; values <= 0 (clock skew) cannot be placed and are counted in the corner."""
-    v = np.asarray(values_ms, dtype=float)
-    pos = v[v > 0]
-    span = span or _log_range([v])
-    if span is not None and pos.size:
-        panel.hist(pos, bins=np.geomspace(*span, 60), color=color, alpha=0.75,
-                   histtype="stepfilled")
-        for q, ls, lab in ((50, "-", "p50"), (99, "--", "p99")):
-            panel.axvline(np.percentile(v, q, method="inverted_cdf"), color="k", ls=ls, lw=0.8,
-                          label=lab)
-        panel.set_xscale("log")
-        panel.set_xlim(*span)
-        _plain_log_axis(panel.xaxis, span)
-        panel.set_yscale("log")
-        panel.set_ylim(bottom=0.7)
-        _plain_log_axis(panel.yaxis, panel.get_ylim())
-    if pos.size < v.size:
-        panel.text(0.02, 0.95, f"{v.size - pos.size} at <= 0 ms", transform=panel.transAxes,
-                   va="top", fontsize=7)
-
-
-@dataclass
-class _LinkSamples:
-    """One link's messages per agent: scenario time t_sim and latency (hil.report.latency)."""
-
-    name: str
-    key: str
-    agents: list[int]
-    t: list[Array]
-    ms: list[Array]
-
-    @property
-    def pooled(self) -> Array:
-        return np.concatenate(self.ms)
-
-
-def _link_samples(a: Analysis) -> list[_LinkSamples]:
-    """Every link that carried a message in a networked run (none in a simulated one)."""
-    if a.latency["zero_by_construction"]:
-        return []
-    out = []
-    for link in LINKS:
-        got = link_series(a.ch, link, a.agents)
-        if got:
-            out.append(_LinkSamples(link.name, link.key, [i for i, _s in got],
-                                    [s.t_sim for _i, s in got], [latency_ms(s) for _i, s in got]))
-    return out
-
-
-def fig_latency(a: Analysis) -> Figure | None:
-    """Histograms of every link's latency and of the end-to-end delay (networked runs)."""
-    links = _link_samples(a)
-    panels = [(ln.name, ln.pooled) for ln in links]
-    span = _log_range([v for _t, v in panels])
-    e2e = end_to_end_samples(a.ch, a.agents, a.tick_s).wall_ms if links else np.zeros(0)
-    if e2e.size:
-        panels.append(("end to end, wall clock", e2e))
-    if not panels:
-        return None
-    cols = 3
-    rows = -(-len(panels) // cols)
-    fig, ax = new_figure(1.9 * rows + 0.3, rows, cols)
-    for k, panel in enumerate(ax.flat):
-        if k >= len(panels):
-            panel.set_visible(False)
-            continue
-        title, v = panels[k]
-        is_e2e = k == len(panels) - 1 and e2e.size > 0
-        _log_hist(panel, v, "#9467bd" if is_e2e else "#1f77b4", None if is_e2e else span)
-        panel.set_title(title, fontsize=8)
-        panel.set_xlabel("latency [ms]")
-        if k % cols == 0:
-            panel.set_ylabel("messages")
-    _legend(fig)
-    return fig
-
-
-def _short(link_name: str) -> str:
-    """A link's name short enough for the title of a third of the page."""
-    return link_name.replace("neighbour controllers", "neighbours")
-
-
-def _ecdf(ax, values_ms: Array, **kw: object) -> None:
-    """Empirical CDF on a log axis: the fraction of messages at or below each latency.
-    Values <= 0 (two hosts' clocks) cannot be placed: the curve starts at their share."""
-    v = np.asarray(values_ms, dtype=float)
-    pos = np.sort(v[v > 0])
-    if pos.size:
-        frac = (v.size - pos.size + np.arange(1, pos.size + 1)) / v.size
-        # Steps show each of a few hundred messages; past that they are narrower than the
-        # decimation's columns (hil.report.canvas) and would only double the vertices.
-        steps = "steps-post" if pos.size <= 300 else "default"
-        ax.plot(pos, frac, drawstyle=steps, **kw)
-
-
-def _cdf_axes(ax, span: tuple[float, float]) -> None:
-    ax.set_xscale("log")
-    ax.set_xlim(*span)
-    _plain_log_axis(ax.xaxis, span)
-    ax.set_ylim(0, 1.02)
-    for q in (0.5, 0.99):
-        ax.axhline(q, color="0.45", ls=":", lw=0.7)
-
-
-def fig_latency_cdf(a: Analysis) -> Figure | None:
-    """Empirical CDFs of link latency on a log axis: (a) the links compared, all agents
-    pooled, with the end-to-end wall time; then one panel per link, one curve per agent."""
-    links = _link_samples(a)
-    if not links:
-        return None
-    e2e = end_to_end_samples(a.ch, a.agents, a.tick_s).wall_ms
-    span = _log_range([ln.pooled for ln in links] + [e2e])
-    rows, cols = -(-(len(links) + 1) // 3), min(3, len(links) + 1)
-    fig, ax = new_figure(1.75 * rows + 0.45, rows, cols, sharex=True, sharey=True)
-    panels = list(ax.flat)
-    first = panels[0]
-    for ln in links:
-        _ecdf(first, ln.pooled, color=LINK_COLORS[ln.key], lw=1.1, label=_short(ln.name))
-    _ecdf(first, e2e, color="k", ls="--", lw=1.0, label="end to end (wall)")
-    first.set_title("(a) links, all agents", loc="left", fontsize=7.5)
-    colors = dict(zip(a.agents, _agent_colors(len(a.agents)), strict=True))
-    many = len(a.agents) > 10
-    for k, (ln, panel) in enumerate(zip(links, panels[1:], strict=False)):
-        for i, v in zip(ln.agents, ln.ms, strict=True):
-            _ecdf(panel, v, color=colors[i], lw=0.5 if many else 0.9,
-                  label=None if many else f"agent {i}")
-        panel.set_title(f"({chr(ord('b') + k)}) {_short(ln.name)}", loc="left", fontsize=7.5)
-    for k, panel in enumerate(panels):
-        if k > len(links):
-            panel.set_visible(False)
-            continue
-        _cdf_axes(panel, span)
-        if k % cols == 0:
-            panel.set_ylabel("fraction at or below")
-        if k + cols > len(links):
-            panel.set_xlabel("latency [ms]")
-            panel.tick_params(labelbottom=True)
-    _legend(fig, 4)
-    return fig
-
-
-def _binned_p50(t: Array, v: Array, lo: float, hi: float, bins: int) -> tuple[Array, Array]:
-    """Median (nearest rank) of v in each of bins equal slices of [lo, hi] of t, at the
-    slices' centres; empty slices are left out."""
-    width = (hi - lo) / bins
-    b = np.clip(np.floor((t - lo) / width), 0, bins - 1).astype(np.int64)
-    o = np.lexsort((v, b))
-    b, v = b[o], v[o]
-    starts = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
-    counts = np.diff(np.r_[starts, len(b)])
-    return lo + (b[starts] + 0.5) * width, v[starts + (counts - 1) // 2]
-
-
-#: Slices of the run over which the latency-over-time figure takes its running median.
-TIME_BINS = 200
-
-
-def fig_latency_time(a: Analysis) -> Figure | None:
-    """Latency of every message against its scenario time t_sim, one row per link, with
-    the attack windows: spikes line up with the attacks, and with each other across links.
-    The dots are one rasterized layer (a 1 kHz run has hundreds of thousands)."""
-    links = _link_samples(a)
-    if not links:
-        return None
-    span = _log_range([ln.pooled for ln in links])
-    colors = dict(zip(a.agents, _agent_colors(len(a.agents)), strict=True))
-    windows = _attack_windows(a)
-    fig, ax = new_figure(0.55 + 1.05 * len(links), len(links), 1, sharex=True, sharey=True)
-    for k, (ln, panel) in enumerate(zip(links, ax[:, 0], strict=True)):
-        t, v = np.concatenate(ln.t), ln.pooled
-        c = np.concatenate([np.tile(colors[i], (len(x), 1)) for i, x in zip(
-            ln.agents, ln.t, strict=True)])
-        pos = v > 0
-        # Not antialiased: a few flat colours make the layer's image a fraction of the size.
-        panel.scatter(t[pos], v[pos], s=1.5, c=c[pos], lw=0, rasterized=True,
-                      antialiased=False)
-        if pos.any():
-            panel.plot(*_binned_p50(t[pos], v[pos], 0.0, a.duration_s, TIME_BINS), color="k",
-                       lw=0.7, label="median" if k == 0 else None)
-        _shade(panel, windows, "attack (any agent)" if k == 0 else None)
-        panel.set_title(ln.name, loc="left", fontsize=8, pad=2)
-        panel.set_ylabel("[ms]")
-    panel = ax[0, 0]
-    panel.set_yscale("log")
-    if span:
-        panel.set_ylim(*span)
-        _plain_log_axis(panel.yaxis, span)
-    panel.set_xlim(0, a.duration_s)
-    ax[-1, 0].set_xlabel("scenario time $t$ of the message [s]")
-    if len(a.agents) <= 10:
-        for i in a.agents:
-            panel.plot([], [], ls="", marker="o", ms=3, color=colors[i], label=f"agent {i}")
-    _legend(fig, 7)
-    return fig
-
-
-def fig_jitter(a: Analysis) -> Figure | None:
-    """Tick lateness: per node from health (p50, p99, max) and per plant tick from y."""
-    nodes = [n for n in a.jitter["nodes"] if n["lateness_max_ms"] is not None]
-    plant = plant_lateness_samples(a.ch, a.agents, parse_t0_ns(a.run))
-    if not nodes and plant is None:
-        return None
-    fig, ax = new_figure(2.6, 1, 2 if nodes and plant is not None else 1)
-    panels = iter(ax[0])
-    if nodes:
-        panel = next(panels)
-        x = np.arange(len(nodes))
-        for off, key, color in ((-0.27, "lateness_p50_ms", "#2ca02c"),
-                                (0.0, "lateness_p99_ms", "#ff7f0e"),
-                                (0.27, "lateness_max_ms", "#d62728")):
-            panel.bar(x + off, [n[key] or 0.0 for n in nodes], 0.27, color=color,
-                      label=f"node {key.split('_')[1]}")
-        panel.set_xticks(x, [n["node"] for n in nodes], rotation=30, ha="right", fontsize=6.5)
-        panel.set_yscale("log")
-        _plain_log_axis(panel.yaxis)
-        panel.set_ylabel("tick lateness [ms]")
-        panel.set_title("(a) per process, health messages", loc="left")
-    if plant is not None:
-        panel = next(panels)
-        tick_ms = a.tick_s * 1e3
-        _log_hist(panel, plant, "#9467bd", _log_range([plant, np.array([tick_ms])]))
-        panel.axvline(tick_ms, color="k", ls=":", lw=0.9, label="one tick")
-        panel.set_xlabel("publication lateness of plant ticks [ms]")
-        panel.set_ylabel("ticks")
-        panel.set_title("(b) every plant tick", loc="left")
-    _legend(fig)
-    return fig
-
-
 def fig_compare_spread(a: Analysis, b: Analysis) -> Figure | None:
     """Output spread max_i y_i - min_i y_i over time, this run against the other."""
     sa, sb = spread_series(a.ch, a.agents), spread_series(b.ch, b.agents)
@@ -657,11 +353,11 @@ def fig_compare_spread(a: Analysis, b: Analysis) -> Figure | None:
     panel = ax[0, 0]
     panel.plot(*sa, color="#1f77b4", lw=1.0, label=f"this run: {a.label}")
     panel.plot(*sb, color="#d62728", lw=1.0, ls="--", label=f"other: {b.label}")
-    _shade(panel, _attack_windows(a))
+    shade(panel, attack_windows(a))
     panel.set_yscale("log")
     panel.set_xlabel("time $t$ [s]")
     panel.set_ylabel(r"spread $\max_i y_i - \min_i y_i$")
-    _legend(fig, 2)
+    legend(fig, 2)
     return fig
 
 

@@ -22,7 +22,8 @@ from hil.report.canvas import (
     new_figure,
     small_multiples,
 )
-from hil.report.figures import _binned_p50, _mask_intervals
+from hil.report.figures import _mask_intervals
+from hil.report.timing_figures import _binned_p50
 from tests.report.conftest import Synthetic
 
 
