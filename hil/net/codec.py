@@ -105,13 +105,22 @@ STATUS_FIELDS = STATUS_STATE + STATUS_COUNTERS
 
 
 def status_rows(columns: dict[str, object], uahat: np.ndarray) -> np.ndarray:
-    """STATUS values, one row per tick of ``uahat`` (ticks x p; one tick: p values):
-    STATUS_FIELDS, each from ``columns`` (a scalar or one value per tick; missing: 0),
-    then uahat. The one layout that the controller node and the simulator write."""
-    u = np.atleast_2d(np.asarray(uahat, dtype=float))
-    lead = [np.broadcast_to(np.asarray(columns.get(f, 0.0), dtype=float), (u.shape[0],))
-            for f in STATUS_FIELDS]
-    return np.hstack([np.stack(lead, axis=1), u])
+    """STATUS values: STATUS_FIELDS, each from ``columns`` (missing: 0), then uahat. The one
+    layout that the controller node and the simulator write.
+
+    One tick (``uahat`` of p values, scalar columns): one row, built as a list, because the
+    controller node does this every tick (a few microseconds; numpy's stacking of 16
+    one-value arrays cost 30 times that). Many ticks (``uahat`` ticks x p, columns of one
+    value per tick): one row per tick."""
+    u = np.asarray(uahat, dtype=float)
+    if u.ndim == 1:
+        return np.concatenate([np.array([float(columns.get(f, 0.0)) for f in STATUS_FIELDS]),
+                               u])
+    lead = np.zeros((u.shape[0], len(STATUS_FIELDS)))
+    for k, f in enumerate(STATUS_FIELDS):
+        if f in columns:
+            lead[:, k] = columns[f]
+    return np.hstack([lead, u])
 
 
 class CodecError(ValueError):

@@ -67,7 +67,7 @@ def status_vector(step: ControlStep, counts: dict[str, int]) -> Array:
     state = {f: getattr(step if f in ("mode", "alarm") else step.terms, f)[0]
              for f in STATUS_STATE}
     return status_rows({**state, **{f: counts.get(r, 0) for f, r in COUNTERS.items()}},
-                       step.uahat[0])[0]
+                       step.uahat[0])
 
 
 class ControllerNode(Node):
