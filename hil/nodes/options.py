@@ -137,7 +137,7 @@ def click_options(command: Callable) -> Callable:
     for f in reversed(_option_fields()):
         meta = f.metadata
         kw: dict[str, Any] = {"help": meta["help"], "required": meta["required"]}
-        if f.type in ("bool",) or isinstance(f.default, bool):
+        if isinstance(f.default, bool):
             kw["is_flag"] = True
         elif "tuple" in str(f.type):
             kw |= {"multiple": True, "metavar": "EP"}

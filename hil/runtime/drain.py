@@ -9,13 +9,12 @@ import time
 from collections.abc import Callable
 
 from hil.runtime.failure import RunFailedError
-from hil.runtime.procs import Child
+from hil.runtime.procs import POLL_S, Child
 
 #: How long the recorder may take to write its backlog after the run's end.
 RECORDER_DRAIN_S = 60.0
 #: After SIGTERM, how long it may take to write what it has.
 RECORDER_TERM_S = 15.0
-POLL_S = 0.05
 
 
 def drain_recorder(rec: Child, check_stop: Callable[[], None]) -> None:

@@ -31,6 +31,9 @@ from pathlib import Path
 CHILD_ENV = {"PYTHONUNBUFFERED": "1", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
              "MKL_NUM_THREADS": "1"}
 
+#: How often the supervisor's waiting loops look again (s).
+POLL_S = 0.05
+
 
 @dataclass
 class Child:

@@ -9,10 +9,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from hil.runtime.failure import RunFailedError
-from hil.runtime.procs import Child
+from hil.runtime.procs import POLL_S, Child
 
 ROUTER_READY_S = 15.0
-POLL_S = 0.05
 
 
 def local_endpoint(listen: str) -> str:

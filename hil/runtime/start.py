@@ -13,10 +13,10 @@ import zenoh
 
 from hil.net import keyexpr as kx
 from hil.nodes.protocol import StartInfo
+from hil.runtime.procs import POLL_S
 
 #: The start message is repeated this often for the whole run (restarted nodes join).
 START_REPEAT_S = 0.5
-POLL_S = 0.05
 
 
 class StartProtocol:

@@ -46,14 +46,12 @@ from hil.runtime.drain import drain_recorder
 from hil.runtime.failure import InterruptedRunError, RunFailedError
 from hil.runtime.liveness import LivenessWatch
 from hil.runtime.plan import NodeSpec, plan
-from hil.runtime.procs import Child, stop_all
+from hil.runtime.procs import POLL_S, Child, stop_all
 from hil.runtime.progress import Progress
 from hil.runtime.restarts import END_MARGIN_S, RestartPolicy
 from hil.runtime.router import local_endpoint, start_router
 from hil.runtime.start import StartProtocol
 from hil.scenario.load import Scenario
-
-POLL_S = 0.05
 
 
 @dataclass
