@@ -19,6 +19,18 @@ def schema_text(kind: Kind) -> bytes:
             "float64[n]" + (" + HMAC-SHA256 tag[32]" if kind is Kind.MEAS else "")).encode()
 
 
+HEALTH_SCHEMA = ("hil.health", "jsonschema", b'{"type": "object"}')
+
+
+def channel_schema(kind: Kind | None) -> tuple[str, str, bytes, str]:
+    """(schema name, schema encoding, schema data, message encoding) of the channels of a
+    kind (None: a node's health documents, JSON): what the recording and the live view
+    declare, so that a viewer decodes both the same way."""
+    if kind is None:
+        return (*HEALTH_SCHEMA, "json")
+    return kind.name, SCHEMA_ENCODING, schema_text(kind), MESSAGE_ENCODING
+
+
 class RecordingWriter:
     """Appends raw codec payloads to an MCAP file; channels are registered on first use."""
 
@@ -39,9 +51,10 @@ class RecordingWriter:
         if cid is None:
             sid = self._schemas.get(kind)
             if sid is None:
-                sid = self._w.register_schema(kind.name, SCHEMA_ENCODING, schema_text(kind))
+                name, encoding, data, _ = channel_schema(kind)
+                sid = self._w.register_schema(name, encoding, data)
                 self._schemas[kind] = sid
-            cid = self._w.register_channel(topic, MESSAGE_ENCODING, sid,
+            cid = self._w.register_channel(topic, channel_schema(kind)[3], sid,
                                            {"kind": kind.name})
             self._channels[topic] = cid
         return cid
@@ -51,9 +64,10 @@ class RecordingWriter:
         cid = self._channels.get(topic)
         if cid is None:
             if self._json_schema is None:
-                self._json_schema = self._w.register_schema("hil.health", "jsonschema",
-                                                            b'{"type": "object"}')
-            cid = self._w.register_channel(topic, "json", self._json_schema, {"kind": "health"})
+                name, encoding, data, _ = channel_schema(None)
+                self._json_schema = self._w.register_schema(name, encoding, data)
+            cid = self._w.register_channel(topic, channel_schema(None)[3], self._json_schema,
+                                           {"kind": "health"})
             self._channels[topic] = cid
         return cid
 
