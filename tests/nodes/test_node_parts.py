@@ -233,15 +233,16 @@ def test_controller_rejections_never_reach_the_observer(sc, tmp_path) -> None:
     ctl.meas_in.extend([(forged.sign(5, now, 0.0, [99.0]), now),
                         (good.sign(0, now, 0.0, [1.5]), now),
                         (good.sign(0, now, 0.0, [7.0]), now)])  # replayed seq
-    ctl._take_meas(0)
-    assert ctl.ybar is not None and ctl.ybar.tolist() == [1.5]
+    ctl._receive_meas()
+    ctl.loop.take(0)
+    assert ctl.loop.ybar is not None and ctl.loop.ybar.tolist() == [1.5]
     assert ctl.verifier.counts["tag"] == 1 and ctl.verifier.counts["replay"] == 1
     sent: list[bytes] = []
     sink = type("P", (), {"put": lambda _self, b: sent.append(b),
                           "add": lambda _self, b: sent.append(b)})()  # a Packer's add, too
     ctl.pub_u = ctl.pub_yhat = ctl.pub_status = sink
     ctl.tick(0, 0.0005)
-    assert len(sent) == 3 and ctl.steps == 1
+    assert len(sent) == 3 and ctl.loop.steps == 1
 
 
 def test_controller_uses_measurements_by_their_tick_and_bounds_the_model_error_of_a_late_one(
@@ -253,34 +254,40 @@ def test_controller_uses_measurements_by_their_tick_and_bounds_the_model_error_o
     from hil.net.keys import load_key
 
     ctl = make_node("controller", sc, tmp_path, agent=1)
-    det = ctl.bank.detector
+    loop = ctl.loop
+    det = loop.bank.detector
     sign, dt, now = Signer(load_key(tmp_path / "keys", 1), "r", 1).sign, sc.dt, time.time_ns()
 
     def pending_bound() -> float:  # the model errors' share of r_bar at the next tick
         return float(det.state.faults[0, int(det.state.kk[0]) % det.params.unit_len[0]])
 
     ctl.meas_in.extend([(sign(0, now, 0.0, [1.0]), now), (sign(1, now, 6 * dt, [6.0]), now)])
-    ctl._take_meas(5)  # tick 6's measurement waits for tick 6 (this controller woke early)
-    assert ctl.ybar.tolist() == [1.0] and len(ctl.meas_ahead) == 1
-    ctl._take_meas(6)
-    assert ctl.ybar.tolist() == [6.0] and ctl.model_errors == 0 and pending_bound() == 0.0
+    ctl._receive_meas()
+    loop.take(5)  # tick 6's measurement waits for tick 6 (this controller woke early)
+    assert loop.ybar.tolist() == [1.0] and len(loop.meas_ahead) == 1
+    ctl._receive_meas()
+    loop.take(6)
+    assert loop.ybar.tolist() == [6.0] and loop.model_errors == 0 and pending_bound() == 0.0
     det.state.ticks[:] = 500  # armed
     ctl.meas_in.append((sign(2, now, 7 * dt, [7.0]), now))
-    ctl._take_meas(9)  # tick 7's measurement at tick 9: ticks 7, 8 ran on tick 6's
-    size = 2 * float(np.linalg.norm(ctl.Hd @ np.array([1.0])))
-    assert ctl.ybar.tolist() == [7.0] and ctl.late_meas == 1 and ctl.model_errors == 1
+    ctl._receive_meas()
+    loop.take(9)  # tick 7's measurement at tick 9: ticks 7, 8 ran on tick 6's
+    size = 2 * float(np.linalg.norm(loop.Hd @ np.array([1.0])))
+    assert loop.ybar.tolist() == [7.0] and loop.late_meas == 1 and loop.model_errors == 1
     assert pending_bound() == pytest.approx(size * det.unit[0, 0], rel=1e-12)
-    assert det.ticks[0] == 500 and ctl.rearms == 0  # still armed: the bound took it in
-    ctl.u_sent.update({7: np.array([0.5]), 8: np.array([2.0])})
+    assert det.ticks[0] == 500 and loop.rearms == 0  # still armed: the bound took it in
+    loop.u_sent.update({7: np.array([0.5]), 8: np.array([2.0])})
     ctl.meas_in.append((sign(3, now, 10 * dt, [8.0], slip_flags(1)), now))
-    ctl._take_meas(10)  # on time, but its plant applied tick 7's command instead of 8's
-    slip = float(np.linalg.norm(ctl.Bd @ np.array([0.5 - 2.0])))
-    assert ctl.model_errors == 2 and det.ticks[0] == 500
+    ctl._receive_meas()
+    loop.take(10)  # on time, but its plant applied tick 7's command instead of 8's
+    slip = float(np.linalg.norm(loop.Bd @ np.array([0.5 - 2.0])))
+    assert loop.model_errors == 2 and det.ticks[0] == 500
     assert pending_bound() == pytest.approx(size * det.unit[0, 0] + slip * det.unit[0, 0],
                                             rel=1e-12)
     ctl.meas_in.append((sign(4, now, 11 * dt, [8.0], slip_flags(LAG_OLDER)), now))
-    ctl._take_meas(11)  # a command older than the controller remembers: unknown, re-armed
-    assert ctl.rearms == 1 and det.ticks[0] == 0
+    ctl._receive_meas()
+    loop.take(11)  # a command older than the controller remembers: unknown, re-armed
+    assert loop.rearms == 1 and det.ticks[0] == 0
 
 
 def test_a_loose_key_file_is_one_warning_line_in_the_node_log(sc, tmp_path, capsys) -> None:
