@@ -231,3 +231,13 @@ def topic(k: str) -> str:
     recorder keeps whatever arrives under the run, even a key this module does not know.
     """
     return "/".join(_split_run(k)[1])
+
+
+def run_key(run_id: str, topic: str) -> str:
+    """The bus key of a recording's channel topic in run ``run_id``: the inverse of
+    ``topic`` (what the recorder does to a key), for the topics it records
+    (``run_key("r1", "agent/3/meas")`` -> ``hil/r1/agent/3/meas``). A topic that is not one
+    of the documented keys is a ValueError naming it, so a replay never puts on a key
+    outside its run."""
+    parse_channel(topic)
+    return f"{ROOT}/{check_run_id(run_id)}/{topic}"

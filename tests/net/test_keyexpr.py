@@ -84,3 +84,19 @@ def test_channel_topics_are_keys_without_the_run() -> None:
             kx.parse_channel(bad)
     with pytest.raises(ValueError):
         kx.agent_channel(1, "bogus")
+
+
+@pytest.mark.parametrize("k", ["hil/r1/agent/3/meas", "hil/r1/truth/2/x", "hil/r1/agent/1/status",
+                               "hil/r1/node/controller-4/health"])
+def test_run_key_inverts_the_recorders_topic(k: str) -> None:
+    """What the recorder does to a key (``topic``), ``run_key`` undoes, in any run."""
+    assert kx.run_key("r1", kx.topic(k)) == k
+    assert kx.run_key("other", kx.topic(k)) == k.replace("hil/r1/", "hil/other/")
+
+
+@pytest.mark.parametrize(("run_id", "topic"), [
+    ("r1", "agent/*/meas"), ("r1", "**"), ("r1", "agent/1/nope"), ("r1", "custom/thing"),
+    ("bad*", "agent/1/y"), ("a/b", "agent/1/y")])
+def test_run_key_refuses_what_is_not_one_key_of_one_run(run_id: str, topic: str) -> None:
+    with pytest.raises(ValueError):
+        kx.run_key(run_id, topic)
