@@ -14,6 +14,7 @@ from hil.cli.console import console
 from hil.cli.tables import detection_table
 from hil.errors import UserError
 from hil.net.keyexpr import check_run_id
+from hil.nodes.live import DEFAULT_ADDRESS, check_bindable, parse_address, url
 from hil.scenario.tick import load_for_run
 
 
@@ -27,6 +28,25 @@ def _mode(mode: str | None, secure: bool, tls: bool) -> str:
                                  "use --mode client (the default with them)",
                                  param_hint="--mode")
     return "client"
+
+
+def _live_address(address: str | None, kinds: tuple[str, ...]) -> str | None:
+    """The URL of ``--foxglove HOST:PORT`` once it is known to be free (None: no live view).
+    Checked here so that a port in use is one line now, not a dead recorder later."""
+    if address is None:
+        return None
+    if "recorder" not in kinds:
+        raise UserError("--foxglove: the live view is served by the recorder, which this "
+                        "host does not run (--only)")
+    try:
+        host, port = parse_address(address)
+        check_bindable(host, port)
+    except ValueError as exc:
+        raise UserError(f"--foxglove: {exc}") from None
+    except OSError as exc:
+        raise UserError(f"--foxglove {address}: cannot listen there "
+                        f"({exc.strerror or exc})") from None
+    return url(host, port)
 
 
 def default_run_id() -> str:
@@ -73,11 +93,15 @@ def default_run_id() -> str:
                                   "Implies --mode client.")
 @click.option("--lowlatency", is_flag=True,
               help="Zenoh's lowlatency transport: lower latency, no batching, more CPU.")
+@click.option("--foxglove", is_flag=False, flag_value=DEFAULT_ADDRESS, default=None,
+              metavar="[HOST:PORT]",
+              help=f"Serve the run live to the Foxglove app over its WebSocket protocol "
+                   f"(default {DEFAULT_ADDRESS}): the recording's channels, as they arrive.")
 def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
         no_defense: bool, run_id: str | None, listen: str | None, connect: tuple[str, ...],
         only: str | None, keys: str | None, lead: float, tick_hz: float | None,
         spin_us: float | None, realtime: bool, mode: str | None, secure: bool,
-        tls_dir: str | None, lowlatency: bool) -> None:
+        tls_dir: str | None, lowlatency: bool, foxglove: str | None) -> None:
     """Run SCENARIO as separate processes over Zenoh; write DIR/run.mcap and summary.json."""
     from hil.report.timing import timing_line
     from hil.runtime.plan import parse_only
@@ -96,6 +120,7 @@ def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
         raise UserError(str(exc)) from None
     mode = _mode(mode, secure, tls_dir is not None)
     kinds = parse_only(only)
+    live = _live_address(foxglove, kinds)
     sc = load_for_run(scenario, tick_hz)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -103,7 +128,7 @@ def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
                     defense=not no_defense, listen=listen, connect=connect, keys=keys,
                     lead_s=lead, tick_hz=tick_hz, spin_us=spin_us, realtime=realtime,
                     lowlatency=lowlatency,
-                    mode=mode, secure=secure, tls=tls_dir)
+                    mode=mode, secure=secure, tls=tls_dir, foxglove=foxglove)
     con = console()
     con.print(f"[bold]{sc.name}[/]: run {rid}, {sc.n} agents, {cfg.duration:g} s at "
               f"{sc.cfg.tick_hz:g} Hz, nodes: {', '.join(kinds)}")
@@ -112,6 +137,9 @@ def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
     if guards:
         con.print(" and ".join(guards) + ": nodes are Zenoh clients of the router "
                   "(--mode client), so that every message crosses it", highlight=False)
+    if live:
+        con.print(f"live view: {live} (Foxglove: Open connection -> Foxglove WebSocket -> "
+                  f"{live}; layout: docs/foxglove/hil-layout.json)", highlight=False)
     outcome = Supervisor(cfg, con).run()
     if outcome.message:
         click.echo(f"hil run: {outcome.message}", err=True)

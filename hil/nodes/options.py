@@ -20,8 +20,8 @@ from hil.nodes.protocol import KINDS, node_name
 
 #: Kinds that hold an agent's key, and what each kind takes besides the common options.
 KEYED = ("gateway", "controller")
-ONLY_FOR = {"keys": KEYED, "out": ("recorder",), "spin_us": ("plant",),
-            "attack": ("attacker",), "defense": ("controller",)}
+ONLY_FOR = {"keys": KEYED, "out": ("recorder",), "foxglove": ("recorder",),
+            "spin_us": ("plant",), "attack": ("attacker",), "defense": ("controller",)}
 
 
 def _opt(flag: str, help: str, kind: Any = None, *, negate: bool = False,
@@ -50,6 +50,11 @@ class NodeArgs:
         "--keys", "Key directory (gateway, controller).", click.Path(file_okay=False)))
     out: str | None = field(default=None, metadata=_opt(
         "--out", "Recording file (recorder).", click.Path(dir_okay=False)))
+    #: HOST:PORT of the live view (hil.nodes.live): the recorder serves the run over the
+    #: Foxglove WebSocket protocol there.
+    foxglove: str | None = field(default=None, metadata=_opt(
+        "--foxglove", "Recorder: serve every message live over the Foxglove WebSocket "
+        "protocol on HOST:PORT.", str))
     attack: bool = field(default=True, metadata=_opt(
         "--no-attack", "Attacker: ignore the scenario's attacks.", negate=True))
     defense: bool = field(default=True, metadata=_opt(

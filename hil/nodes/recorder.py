@@ -35,6 +35,7 @@ import zenoh
 from hil.net import keyexpr as kx
 from hil.net.codec import CARRIES, HEADER, MAGIC, PACKED_KINDS, CodecError, split
 from hil.nodes.base import Node, NodeArgs, NodeError
+from hil.nodes.live import live_writer
 from hil.nodes.protocol import StartInfo
 from hil.recording.writer import RecordingWriter
 from hil.scenario.load import Scenario
@@ -138,6 +139,9 @@ class RecorderNode(Node):
             self.writer = RecordingWriter(args.out)
         except OSError as exc:
             raise NodeError(f"{args.out}: cannot write the recording ({exc.strerror})") from None
+        if args.foxglove:  # the live view: every message also served to Foxglove (live.py)
+            self.writer = live_writer(self.writer, args.foxglove, f"hil {self.run_id}")
+            print(f"{self.name}: live view on {args.foxglove}", flush=True)
         self.writer.metadata("scenario", {"name": sc.name, "path": sc.path, "toml": sc.text})
         self.writer.attachment("scenario.toml", "application/toml", sc.text.encode())
         self.prefix = f"{kx.ROOT}/{self.run_id}/"

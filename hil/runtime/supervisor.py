@@ -77,6 +77,8 @@ class RunConfig:
     secure: bool = False
     #: TLS directory (hil.net.tls): the router listens on tls/..., clients verify it.
     tls: str | None = None
+    #: HOST:PORT of the recorder's live view over the Foxglove WebSocket protocol.
+    foxglove: str | None = None
 
     @property
     def leader(self) -> bool:
@@ -200,7 +202,7 @@ class Supervisor:
             "", cfg.sc.path, cfg.run_id, connect=(endpoint,), keys=keys,
             out=str(self.recording) if self.recording else None, attack=cfg.attack,
             defense=cfg.defense, tick_hz=cfg.tick_hz, mode=cfg.mode, lowlatency=cfg.lowlatency,
-            spin_us=cfg.spin_us, realtime=cfg.realtime,
+            spin_us=cfg.spin_us, realtime=cfg.realtime, foxglove=cfg.foxglove,
             tls_ca=str(secrets.ca) if cfg.tls and secrets else None)
         users = secrets.user_file if cfg.secure and secrets else None
         for spec in plan(cfg.sc.n, cfg.kinds):

@@ -1,0 +1,147 @@
+"""The live view: the recorder's channels served over the Foxglove WebSocket protocol.
+
+``hil run --foxglove [HOST:PORT]`` has the recorder, which receives every message of the
+run already, serve them to the Foxglove app (or any client of the protocol,
+``foxglove.websocket.v1``) while the run goes on: one channel per recorded topic, with the
+schema and message encoding of the recording (hil.recording.writer.channel_schema, the one
+place they come from), each payload as it was received (never re-encoded), log time = the
+recorder's receive time. ``LiveWriter`` tees the recorder's writer, so the recorder gains
+the view by wrapping its writer and nothing else.
+
+Why this never holds up the recording: ``Channel.log`` hands the payload to the SDK's
+per-client outbox without waiting (foxglove-sdk: a bounded queue per client,
+``message_backlog_size``; when a slow client's queue is full the oldest message is dropped,
+``send_lossy``); the WebSocket I/O runs on the SDK's own threads. A channel that no client
+subscribes to costs one call that finds no sink (about 0.5 us).
+"""
+
+from __future__ import annotations
+
+import socket
+from typing import Any
+
+import foxglove
+
+from hil.net.codec import Kind
+from hil.nodes.base import NodeError
+from hil.recording.writer import RecordingWriter, channel_schema
+
+DEFAULT_ADDRESS = "127.0.0.1:8765"
+#: Messages buffered per client before the oldest are dropped: about 2 s of case A at a
+#: 100 Hz tick (37 messages a tick), so that a browser tab that hiccups loses nothing.
+BACKLOG = 8192
+
+
+def parse_address(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (``[::1]:PORT`` for IPv6) -> (host, port); ValueError says why not."""
+    host, sep, port = text.rpartition(":")
+    host = host.removeprefix("[").removesuffix("]")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"{text!r} is not HOST:PORT with a port in 1..65535 "
+                         f"(e.g. {DEFAULT_ADDRESS})")
+    return host, int(port)
+
+
+def url(host: str, port: int) -> str:
+    """What to type into Foxglove's "Open connection" -> "Foxglove WebSocket"."""
+    return f"ws://[{host}]:{port}" if ":" in host else f"ws://{host}:{port}"
+
+
+def check_bindable(host: str, port: int) -> None:
+    """Fail early, before a run starts, when the server could not listen there: a port in
+    use or an address this host does not have (OSError, with the reason)."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as exc:
+        raise OSError(f"{host}: {exc.strerror}") from None
+    family, kind, proto, _, addr = infos[0]
+    with socket.socket(family, kind, proto) as s:
+        # The SDK's server binds with SO_REUSEADDR too: a port in TIME_WAIT is free to it.
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind(addr)
+
+
+class LiveView:
+    """A Foxglove WebSocket server with one channel per recording channel id."""
+
+    def __init__(self, host: str, port: int, name: str = "hil") -> None:
+        self._ctx = foxglove.Context()  # its own context: nothing else logs to this server
+        try:
+            self._server = foxglove.start_server(name=name, host=host, port=port,
+                                                 context=self._ctx,
+                                                 message_backlog_size=BACKLOG)
+        except RuntimeError as exc:  # the SDK's FoxgloveError: bind failures, bad hosts
+            raise NodeError(f"--foxglove {host}:{port}: cannot serve the live view "
+                            f"({str(exc).removeprefix('FoxgloveError: ')})") from None
+        self.port = self._server.port
+        #: recording channel id -> the SDK channel's log (the unwrapped call: the wrapper
+        #: re-checks the encoding on every message, 0.5 against 0.1 us)
+        self._log: dict[int, Any] = {}
+
+    def channel(self, cid: int, topic: str, kind: Kind | None) -> None:
+        """Advertise ``topic`` as the recording declares it (kind None: health JSON)."""
+        name, schema_encoding, data, message_encoding = channel_schema(kind)
+        ch = foxglove.Channel(
+            topic, schema=foxglove.Schema(name=name, encoding=schema_encoding, data=data),
+            message_encoding=message_encoding, context=self._ctx,
+            metadata={"kind": kind.name if kind is not None else "health"})
+        self._log[cid] = ch.base.log
+
+    def has(self, cid: int) -> bool:
+        return cid in self._log
+
+    def log(self, cid: int, payload: bytes, log_time_ns: int) -> None:
+        log = self._log.get(cid)
+        if log is not None:
+            log(payload, log_time_ns, None)
+
+    def close(self) -> None:
+        self._server.stop()
+
+
+class LiveWriter:
+    """A RecordingWriter whose every message also goes to a LiveView, on the same channel
+    ids; everything else (metadata, attachments, flush, count) is the writer's own."""
+
+    def __init__(self, writer: RecordingWriter, view: LiveView) -> None:
+        self._writer = writer
+        self.view = view
+
+    def channel(self, topic: str, kind: Kind) -> int:
+        return self._advertised(self._writer.channel(topic, kind), topic, kind)
+
+    def json_channel(self, topic: str) -> int:
+        return self._advertised(self._writer.json_channel(topic), topic, None)
+
+    def _advertised(self, cid: int, topic: str, kind: Kind | None) -> int:
+        if not self.view.has(cid):
+            self.view.channel(cid, topic, kind)
+        return cid
+
+    def write(self, topic: str, kind: Kind, payload: bytes, log_time_ns: int,
+              publish_time_ns: int, sequence: int) -> None:
+        self.write_raw(self.channel(topic, kind), payload, log_time_ns, publish_time_ns,
+                       sequence)
+
+    def write_raw(self, channel_id: int, payload: bytes, log_time_ns: int,
+                  publish_time_ns: int, sequence: int) -> None:
+        self._writer.write_raw(channel_id, payload, log_time_ns, publish_time_ns, sequence)
+        self.view.log(channel_id, payload, log_time_ns)
+
+    def close(self) -> None:
+        try:
+            self._writer.close()
+        finally:
+            self.view.close()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._writer, name)
+
+
+def live_writer(writer: RecordingWriter, address: str, name: str = "hil") -> LiveWriter:
+    """The recorder's writer, teed to a live view served on ``address`` (HOST:PORT)."""
+    try:
+        host, port = parse_address(address)
+    except ValueError as exc:
+        raise NodeError(f"--foxglove: {exc}") from None
+    return LiveWriter(writer, LiveView(host, port, name))
