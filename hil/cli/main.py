@@ -34,6 +34,7 @@ VERBS = [
      "Benchmarks, each figure a ratio against a baseline measured in the same run."),
     ("keys", "keys", "Manage the per-agent HMAC keys that sign sensor measurements."),
     ("compose", "compose", "Write a docker compose file that runs SCENARIO in containers."),
+    ("layout", "layout", "Write a Foxglove layout for SCENARIO's run: one tab per agent."),
     ("node", "node", "Run one node process of a networked run until the run's end or SIGTERM."),
     ("inspect", "nodes",
      "List the run's nodes: alive (liveliness token), kind, agent, pid, scenario time."),
