@@ -42,6 +42,10 @@ VERBS = [
      "Print a key's messages decoded (KEY: agent/1/meas, agent/*/y, truth/2/x, ...)."),
     ("inspect", "hz",
      "Measure a key's message rate, period jitter and sequence gaps over a window."),
+    ("replay", "replay",
+     "Replay RECORDING onto a Zenoh bus: the recorded bytes at their recorded times."),
+    ("rerun", "rerun",
+     "Rerun RECORDING's controllers offline on its inputs; alarms and modes vs recorded."),
     ("scenarios", "scenarios",
      "List the shipped scenarios: any command takes a name in place of a path."),
 ]
