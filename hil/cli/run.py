@@ -138,8 +138,9 @@ def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
         con.print(" and ".join(guards) + ": nodes are Zenoh clients of the router "
                   "(--mode client), so that every message crosses it", highlight=False)
     if live:
-        con.print(f"live view: {live} (Foxglove: Open connection -> Foxglove WebSocket -> "
-                  f"{live}; layout: docs/foxglove/hil-layout.json)", highlight=False)
+        con.print(f"live view: {live} (in Foxglove: Open connection -> Foxglove WebSocket -> "
+                  f"{live}; a layout for it: hil layout {scenario} -o layout.json)",
+                  highlight=False)
     outcome = Supervisor(cfg, con).run()
     if outcome.message:
         click.echo(f"hil run: {outcome.message}", err=True)
