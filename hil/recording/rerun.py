@@ -15,15 +15,26 @@ and the message's own t_sim and seq, and, per tick, the send time of the control
 u of that tick (its clock right after the step). Two readings:
 
 * ``recorded`` (the default): an input is available at tick k when the recorder received
-  it no later than controller i sent its u of tick k (without that u: a tick nobody
-  stepped, the tick's due time t0 + (k + 1/2) / tick_hz). Measurements then reach the loop
+  it no later than controller i sent its u of tick k (without that u: the tick's due time
+  t0 + (k + 1/2) / tick_hz; before the controller's first u, nothing: it was waiting for a
+  first measurement, whatever had reached the recorder). Measurements then reach the loop
   as late as they reached the node, so a late measurement is late in the rerun too (its
-  model error, its withdrawn tests), and a neighbour's yhat of the same tick is used
-  where the node had it already. On the 2-core development machine this reproduced every
-  recorded u of the run exactly but for the ticks named below.
+  model error, its withdrawn tests), and a neighbour's yhat of the same tick is used where
+  the node had it already.
 * ``nominal``: every measurement at the tick it was taken (t_sim), every neighbour's yhat
   of tick k - 1 at tick k: the run as if no message had been late (what the simulator
-  assumes). It cannot reproduce a run with late measurements, which a loaded machine has.
+  assumes); it cannot reproduce the handling of a late measurement.
+
+Measured on three 2.5-3 s runs of case A at 100 Hz on the 2-core development machine
+(10-30 late measurements per controller): the rerun's first alarm equalled the recorded
+one for 11 of the 12 attacked agents and came one tick earlier for the twelfth, no alarm
+on agent 3, modes agreeing at 99.6-100% of the ticks (``nominal`` gave the same alarms
+on the two runs it was tried on). The recorded
+u was reproduced (within U_TOL) at 39-81% of the ticks: the first input taken a tick
+apart (within the first 2-34 ticks, where the controllers' links come up after the
+recorder's) leaves an observer difference that decays but is never 0 again. ``recorded``
+is the default because it follows the run longer before that first difference (ticks
+3-34 against 2-4 on the first run, 2-5 against 2 on the second).
 
 What neither can reproduce: an input that reached the recorder and the controller on
 different sides of the controller's tick (the receive paths differ by tens of
