@@ -19,27 +19,47 @@ from collections.abc import Callable
 
 import numpy as np
 
+from hil.bench import codec_v1
 from hil.bench.common import Row, Target, interleaved, loop_timer, no_gc
 from hil.net.auth import DOMAIN, Signer, Verifier
-from hil.net.codec import HEADER, MAGIC, STATUS_FIELDS, TAG_SIZE, VERSION, Kind, decode, encode
+from hil.net.codec import (
+    COMMON,
+    HEADER_SIZE,
+    MAGIC,
+    NAMED,
+    SEQ_LEN,
+    STATUS_FIELDS,
+    TAG_SIZE,
+    VERSION,
+    Kind,
+    decode,
+    encode,
+)
 
 SUITE = "crypto"
 KEY = bytes(range(32))
 RUN_ID = "bench"
 TOTAL_TARGET = Target("ours", "<", 10.0, "issue 7: codec + HMAC under 10 us per message")
+V1_TARGET = Target("ratio", "<=", 1.2, "issue 11: CDR at most 1.2x the hand-made v1 codec")
 PREFIX = DOMAIN + RUN_ID.encode() + b"|"
 
 
 def _std_pack(kind: int, agent: int, seq: int, t_ns: int, t_sim: float,
               values: list[float]) -> bytes:
-    n = len(values)
-    return HEADER.pack(MAGIC, VERSION, kind, agent, 0, seq, t_ns, t_sim, n) + struct.pack(
-        f"<{n}d", *values)
+    """The same CDR bytes by hand (STATUS: its named fields before the sequence)."""
+    lead = len(NAMED.get(Kind(kind), ()))
+    n = len(values) - lead
+    return (COMMON.pack(MAGIC, seq, t_ns, t_sim, agent, 0, kind, VERSION)
+            + struct.pack(f"<{lead}dI4x{n}d", *values[:lead], n, *values[lead:]))
 
 
 def _std_unpack(b: bytes) -> tuple[tuple, tuple[float, ...]]:
-    head = HEADER.unpack_from(b)
-    return head, struct.unpack_from(f"<{head[-1]}d", b, HEADER.size)
+    head = COMMON.unpack_from(b)
+    lead = len(NAMED.get(Kind(head[6]), ()))
+    at = COMMON.size + 8 * lead
+    (n,) = SEQ_LEN.unpack_from(b, at)
+    return head, struct.unpack_from(f"<{lead}d", b, COMMON.size) + struct.unpack_from(
+        f"<{n}d", b, at + SEQ_LEN.size)
 
 
 def _std_sign(seq: int, t_ns: int, values: list[float]) -> bytes:
@@ -130,7 +150,10 @@ def _codec_cases(kind: Kind, n_values: int) -> dict[str, Callable[[int], float]]
     def std() -> None:
         _std_unpack(_std_pack(k, 1, 7, 0, 0.5, vals) + tag)
 
-    return {"ours": loop_timer(ours), "std": loop_timer(std)}
+    def v1() -> None:
+        codec_v1.decode(codec_v1.encode(k, 1, 7, 0, 0.5, values, 0, tag))
+
+    return {"ours": loop_timer(ours), "std": loop_timer(std), "v1": loop_timer(v1)}
 
 
 def paced_sign_verify(count: int, period_s: float = 1e-3) -> tuple[float, float]:
@@ -166,7 +189,7 @@ def run(quick: bool) -> list[Row]:
     for p in (1,) if quick else (1, 8):
         r = interleaved(_sign_verify_cases(p), batch, rounds, budget)
         us = {k: v * 1e6 for k, v in r.items()}
-        what = f"MEAS p={p} ({HEADER.size + 8 * p + TAG_SIZE} B)"
+        what = f"MEAS p={p} ({HEADER_SIZE + 8 * p + TAG_SIZE} B)"
         rows += [
             Row(SUITE, f"sign: encode + tag, {what}", "µs/msg", us["ours_sign"],
                 us["std_sign"], base, "lower", None, "Signer.sign"),
@@ -185,4 +208,8 @@ def run(quick: bool) -> list[Row]:
         rows.append(Row(SUITE, f"codec encode + decode, {kind.name} ({n} values)", "µs/msg",
                         r["ours"] * 1e6, r["std"] * 1e6, "struct.pack + struct.unpack",
                         "lower", None, "hil.net.codec encode/decode"))
+        rows.append(Row(SUITE, f"codec encode + decode, {kind.name}: CDR against v1",
+                        "µs/msg", r["ours"] * 1e6, r["v1"] * 1e6,
+                        "the hand-made v1 codec (hil.bench.codec_v1)", "lower", V1_TARGET,
+                        "the standard encoding's cost over the one it replaced"))
     return rows

@@ -37,9 +37,12 @@ from hil.sim.run import simulate
               help="Run a scenario whose hil check fails (the failures are recorded in "
                    "summary.json).")
 @click.option("--jobs", type=int, default=None, help="Parallel seeds (default: one per core).")
+@click.option("--epoch-ns", type=click.IntRange(min=0, max=2**63 - 1), default=None,
+              help="Wall-clock time (ns since 1970) of the recording's t0 (default: now); "
+                   "set it to write the same bytes twice.")
 def sim(scenario: str, out_dir: str, seed: int | None, seeds: str | None,
         duration: float | None, no_attack: bool, no_defense: bool, tick_hz: float | None,
-        no_twin: bool, force: bool, jobs: int | None) -> None:
+        no_twin: bool, force: bool, jobs: int | None, epoch_ns: int | None) -> None:
     """Simulate SCENARIO on a virtual clock; write DIR/run.mcap and DIR/summary.json."""
     if duration is not None and duration <= 0:
         raise click.BadParameter(f"must be positive, got {duration}", param_hint="--duration")
@@ -57,7 +60,7 @@ def sim(scenario: str, out_dir: str, seed: int | None, seeds: str | None,
     with con.status(f"simulating {sc.name} ({sc.n} agents, "
                     f"{duration or sc.duration:g} s at {sc.cfg.tick_hz:g} Hz)"):
         result = simulate(sc, out / "run.mcap", duration, attacks=not no_attack,
-                          defense=not no_defense, twin=not no_twin)
+                          defense=not no_defense, twin=not no_twin, epoch_ns=epoch_ns)
     summary = result.summary
     if forced:
         summary["forced_past_checks"] = forced

@@ -1,10 +1,10 @@
 """HMAC-SHA256 signing and verification of sensor measurements (codec Kind.MEAS).
 
-    tag = HMAC-SHA256(key_i, b"hil-meas-v1|" + run_id + b"|" + message_without_tag)
+    tag = HMAC-SHA256(key_i, b"hil-meas-v2|" + run_id + b"|" + message_without_tag)
 
 ``message_without_tag`` is the codec's header and values, so the tag covers kind, agent,
 flags, seq, t_send, t_sim and every value. The domain prefix binds a tag to this message
-format (version 1) and to one run: a measurement recorded in one run does not verify in
+format (codec version 2) and to one run: a measurement recorded in one run does not verify in
 another even with the same key files. ``key_i`` is agent i's own key (hil.net.keys).
 
 Verification checks the tag, in constant time, before any field of the message is trusted;
@@ -36,7 +36,7 @@ from hil.net.keyexpr import check_agent, check_run_id
 from hil.net.keys import KEY_BYTES
 from hil.net.replay import ReplayGuard
 
-DOMAIN = b"hil-meas-v1|"
+DOMAIN = b"hil-meas-v2|"
 REASONS = ("ok", "malformed", "tag", "agent", "replay", "stale")
 _MIN_LEN = HEADER_SIZE + TAG_SIZE
 _MAX_LEN = HEADER_SIZE + 8 * MAX_VALUES + TAG_SIZE  # never spend an HMAC on more than this

@@ -33,7 +33,7 @@ from collections import deque
 import zenoh
 
 from hil.net import keyexpr as kx
-from hil.net.codec import CARRIES, HEADER, MAGIC, PACKED_KINDS, CodecError, split
+from hil.net.codec import CARRIES, PACKED_KINDS, CodecError, peek, split
 from hil.nodes.base import Node, NodeArgs, NodeError
 from hil.nodes.live import live_writer
 from hil.nodes.protocol import StartInfo
@@ -258,11 +258,7 @@ class RecorderNode(Node):
 
     def _write_one(self, cid: int, payload: bytes, rx: int) -> None:
         """One codec message: seq and publish time from its header (none: 0, rx)."""
-        seq, t_send = 0, rx
-        if len(payload) >= HEADER.size:
-            head = HEADER.unpack_from(payload)
-            if head[0] == MAGIC:
-                seq, t_send = head[5], head[6]
+        seq, t_send = peek(payload) or (0, rx)
         self._put(cid, payload, rx, t_send, seq)
 
     def _put(self, cid: int, payload: bytes, rx: int, t_send: int, seq: int) -> None:

@@ -21,7 +21,7 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
 from hil.errors import UserError
-from hil.net.codec import HEADER_SIZE, MAGIC, TAG_SIZE, VERSION, CodecError, Kind, decode
+from hil.net.codec import HEADER_SIZE, TAG_SIZE, CodecError, Kind, decode, decode_many
 
 Array = np.ndarray
 READ_ERRORS = (McapError, ValueError, EOFError, AssertionError, KeyError, IndexError,
@@ -166,15 +166,6 @@ def _read_stream(data: bytes, raw: dict[str, _Raw], meta: dict, att: dict) -> No
         pass  # the end of what the killed writer got onto disk
 
 
-def _dtype(n: int, tagged: bool) -> np.dtype:
-    fields = [("magic", "S2"), ("ver", "u1"), ("kind", "u1"), ("agent", "<u2"),
-              ("flags", "<u2"), ("seq", "<u8"), ("t_send", "<i8"), ("t_sim", "<f8"),
-              ("n", "<u2"), ("v", "<f8", (n,))]
-    if tagged:
-        fields.append(("tag", "S32"))
-    return np.dtype(fields)
-
-
 def _decode_topic(r: _Raw) -> tuple[Series | None, int]:
     """Decode one topic's payloads; returns the series and the count of undecodable ones."""
     sizes = {len(d) for d in r.data}
@@ -187,27 +178,17 @@ def _decode_topic(r: _Raw) -> tuple[Series | None, int]:
 
 def _decode_uniform(r: _Raw) -> tuple[Series, int] | None:
     """Vectorised decode when every payload has the same size and a consistent header."""
-    first = r.data[0]
     try:
-        m0 = decode(first)
+        m0 = decode(r.data[0])
     except CodecError:
         return None
-    tagged = m0.kind is Kind.MEAS
-    dt = _dtype(len(m0.values), tagged)
-    if dt.itemsize != len(first):
-        return None
-    arr = np.frombuffer(b"".join(r.data), dtype=dt)
-    ok = ((arr["magic"] == MAGIC) & (arr["ver"] == VERSION) & (arr["kind"] == int(m0.kind))
-          & (arr["n"] == len(m0.values)) & np.isfinite(arr["t_sim"])
-          & np.all(np.isfinite(arr["v"].reshape(len(arr), -1)), axis=1))
-    idx = np.flatnonzero(ok)
-    tags = [bytes(t) for t in arr["tag"][idx]] if tagged else []
-    s = Series(m0.kind, int(arr["agent"][idx[0]]) if idx.size else m0.agent,
+    rows = decode_many(b"".join(r.data), m0.kind, len(m0.values))
+    idx = np.flatnonzero(rows.ok)
+    s = Series(m0.kind, int(rows.agent[idx[0]]) if idx.size else m0.agent,
                np.asarray(r.log, dtype=np.int64)[idx], np.asarray(r.pub, dtype=np.int64)[idx],
-               arr["seq"][idx].astype(np.int64), arr["t_sim"][idx].astype(float),
-               arr["v"][idx].reshape(len(idx), -1).astype(float),
-               arr["flags"][idx].astype(np.int64), tags)
-    return s, int(len(arr) - idx.size)
+               rows.seq[idx], rows.t_sim[idx], rows.values[idx], rows.flags[idx],
+               [rows.tags[k] for k in idx] if rows.tags else [])
+    return s, int(len(rows.ok) - idx.size)
 
 
 def _decode_each(r: _Raw) -> tuple[Series | None, int]:

@@ -6,20 +6,14 @@ from typing import IO
 
 from mcap.writer import CompressionType, Writer
 
-from hil.net.codec import Kind
+from hil.net.codec import Kind, schema_name, schema_text
 
-MESSAGE_ENCODING = "hil-v1"
-SCHEMA_ENCODING = "hil-v1-text"
-
-
-def schema_text(kind: Kind) -> bytes:
-    """Human-readable description of a kind's payload, stored as the channel's schema."""
-    return (f"hil.net.codec message kind {kind.name} ({int(kind)}): little-endian header "
-            "<2sBBHHQqdH (magic, version, kind, agent, flags, seq, t_send_ns, t_sim, n) + "
-            "float64[n]" + (" + HMAC-SHA256 tag[32]" if kind is Kind.MEAS else "")).encode()
+#: Codec messages are CDR serialisations of ROS 2 message types (see hil.net.codec).
+MESSAGE_ENCODING = "cdr"
+SCHEMA_ENCODING = "ros2msg"
 
 
-HEALTH_SCHEMA = ("hil.health", "jsonschema", b'{"type": "object"}')
+HEALTH_SCHEMA_NAME = "hil_msgs/NodeHealth"
 
 
 def channel_schema(kind: Kind | None) -> tuple[str, str, bytes, str]:
@@ -27,8 +21,10 @@ def channel_schema(kind: Kind | None) -> tuple[str, str, bytes, str]:
     kind (None: a node's health documents, JSON): what the recording and the live view
     declare, so that a viewer decodes both the same way."""
     if kind is None:
-        return (*HEALTH_SCHEMA, "json")
-    return kind.name, SCHEMA_ENCODING, schema_text(kind), MESSAGE_ENCODING
+        from hil.net.health import json_schema  # pydantic: only for a recording with health
+
+        return HEALTH_SCHEMA_NAME, "jsonschema", json_schema(), "json"
+    return schema_name(kind), SCHEMA_ENCODING, schema_text(kind).encode(), MESSAGE_ENCODING
 
 
 class RecordingWriter:

@@ -155,7 +155,8 @@ def _latency_body(a: Analysis, figs: dict[str, str]) -> str:
     if a.latency["zero_by_construction"]:
         n = sum(r["count"] for r in a.latency["links"])
         parts.append(f'<p class="note">No latency figures: all {n:,} link messages have '
-                     "log_time = publish_time (a simulated run on a virtual clock: zero by "
+                     "log_time = publish_time (a simulated run on a virtual clock that starts at "
+                     "the run's t0: zero by "
                      "construction, not a measurement).</p>")
         return "".join([*parts, table_html(tables.end_to_end(a))])
     parts += [_tables(tables.latency_per_agent(a)), figs.get("latency_cdf", ""),

@@ -1,6 +1,8 @@
 """Turn a simulator trace into the channels and the MCAP file a networked run would write.
 
-Messages carry virtual time: t_send = log_time = k dt in ns (no network in the reference).
+Messages carry virtual time: t_send = log_time = epoch + k dt in ns (no network in the
+reference), where the epoch is a real wall-clock time (by default when ``hil sim`` ran,
+recorded as the run's ``t0_ns``) so that a viewer shows real dates rather than 1970.
 Measurements are flagged UNSIGNED with an all-zero tag: the simulator holds no keys.
 Payloads are the codec's bytes (hil.net.codec), built per channel with numpy.
 """
@@ -10,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from hil.net import keyexpr as kx
-from hil.net.codec import CARRIES, FLAG_UNSIGNED, MAGIC, STATUS_STATE, VERSION, Kind, status_rows
+from hil.net.codec import CARRIES, FLAG_UNSIGNED, STATUS_STATE, Kind, encode_many, status_rows
 from hil.recording.reader import Series
 from hil.recording.writer import RecordingWriter
 from hil.scenario.load import Scenario
@@ -48,11 +50,16 @@ def channels(tr: Trace, sc: Scenario) -> list[tuple[str, Kind, Array, Array]]:
     return out
 
 
-def to_series(tr: Trace, sc: Scenario) -> dict[str, Series]:
+def _ns(t: Array, epoch_ns: int) -> Array:
+    """Virtual clock readings of scenario times t: ns since the Unix epoch."""
+    return np.round(t * 1e9).astype(np.int64) + epoch_ns
+
+
+def to_series(tr: Trace, sc: Scenario, epoch_ns: int = 0) -> dict[str, Series]:
     """In-memory channels, identical to what reading the MCAP file back gives."""
     out = {}
     for topic, kind, ticks, vals in channels(tr, sc):
-        ns = np.round(tr.t[ticks] * 1e9).astype(np.int64)
+        ns = _ns(tr.t[ticks], epoch_ns)
         agent = int(topic.split("/")[1])
         flags = np.full(len(ticks), FLAG_UNSIGNED if kind is Kind.MEAS else 0, dtype=np.int64)
         out[topic] = Series(kind, agent, ns, ns, np.arange(len(ticks), dtype=np.int64),
@@ -60,42 +67,31 @@ def to_series(tr: Trace, sc: Scenario) -> dict[str, Series]:
     return out
 
 
-def payloads(topic: str, kind: Kind, ticks: Array, t: Array, vals: Array) -> list[bytes]:
+def payloads(topic: str, kind: Kind, ticks: Array, t: Array, vals: Array,
+             epoch_ns: int = 0) -> list[bytes]:
     """Codec payloads of one channel, built in one vectorised pass (same bytes as encode)."""
-    vals = np.asarray(vals, dtype="<f8").reshape(len(ticks), -1)
-    n = vals.shape[1]
-    fields = [("magic", "S2"), ("ver", "u1"), ("kind", "u1"), ("agent", "<u2"),
-              ("flags", "<u2"), ("seq", "<u8"), ("t_send", "<i8"), ("t_sim", "<f8"),
-              ("n", "<u2"), ("v", "<f8", (n,))]
-    if kind is Kind.MEAS:
-        fields.append(("tag", "S32"))
-    arr = np.zeros(len(ticks), dtype=np.dtype(fields))
-    arr["magic"], arr["ver"], arr["kind"] = MAGIC, VERSION, int(kind)
-    arr["agent"] = int(topic.split("/")[1])
-    arr["flags"] = FLAG_UNSIGNED if kind is Kind.MEAS else 0
-    arr["seq"] = np.arange(len(ticks))
-    arr["t_send"] = np.round(t[ticks] * 1e9).astype(np.int64)
-    arr["t_sim"] = t[ticks]
-    arr["n"] = n
-    arr["v"] = vals
-    buf, size = arr.tobytes(), arr.dtype.itemsize
-    return [buf[k * size:(k + 1) * size] for k in range(len(ticks))]
+    ns = _ns(t[ticks], epoch_ns)
+    return encode_many(kind, int(topic.split("/")[1]), np.arange(len(ticks)), ns, t[ticks],
+                       vals, FLAG_UNSIGNED if kind is Kind.MEAS else 0)
 
 
-def write_mcap(path: str, tr: Trace, sc: Scenario, run_meta: dict[str, str]) -> int:
-    """Write the run to MCAP in tick order (data-flow order within a tick)."""
+def write_mcap(path: str, tr: Trace, sc: Scenario, run_meta: dict[str, object],
+               epoch_ns: int = 0) -> int:
+    """Write the run to MCAP in tick order (data-flow order within a tick); scenario time
+    t is recorded at ``epoch_ns`` + t (the run's ``t0_ns``)."""
     chans = channels(tr, sc)
     with RecordingWriter(path) as w:
         w.metadata("scenario", {"name": sc.name, "path": sc.path, "toml": sc.text})
-        w.metadata("run", {k: str(v) for k, v in run_meta.items()})
+        w.metadata("run", {k: str(v) for k, v in {**run_meta, "t0_ns": epoch_ns}.items()})
         w.attachment("scenario.toml", "application/toml", sc.text.encode())
         ids = [w.channel(topic, kind) for topic, kind, _, _ in chans]
-        data = [payloads(topic, kind, ticks, tr.t, vals) for topic, kind, ticks, vals in chans]
+        data = [payloads(topic, kind, ticks, tr.t, vals, epoch_ns)
+                for topic, kind, ticks, vals in chans]
         tick = np.concatenate([c[2] for c in chans])
         chan = np.concatenate([np.full(len(c[2]), k) for k, c in enumerate(chans)])
         seq = np.concatenate([np.arange(len(c[2])) for c in chans])
         order = np.lexsort((chan, tick))
-        ns = np.round(tr.t * 1e9).astype(np.int64)
+        ns = _ns(tr.t, epoch_ns)
         for k in order.tolist():
             c, j = int(chan[k]), int(seq[k])
             t_ns = int(ns[tick[k]])

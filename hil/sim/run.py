@@ -21,8 +21,12 @@ class SimResult:
 
 
 def simulate(sc: Scenario, mcap_path: str | Path | None, duration: float | None = None,
-             attacks: bool = True, defense: bool = True, twin: bool = True) -> SimResult:
-    """Run the scenario; with ``twin`` also a no-defense copy to measure what defense buys."""
+             attacks: bool = True, defense: bool = True, twin: bool = True,
+             epoch_ns: int | None = None) -> SimResult:
+    """Run the scenario; with ``twin`` also a no-defense copy to measure what defense buys.
+    The recording's clock starts at ``epoch_ns`` (default: now, to the millisecond)."""
+    if epoch_ns is None:
+        epoch_ns = time.time_ns() // 1_000_000 * 1_000_000
     sc.designs  # noqa: B018 - design (and its cache) before the clock starts
     Simulation(sc).run(sc.dt, trace=True)  # load the compiled kernels before the clock starts
     t0 = time.perf_counter()
@@ -30,7 +34,7 @@ def simulate(sc: Scenario, mcap_path: str | Path | None, duration: float | None 
     sim_s = time.perf_counter() - t0
     assert trace is not None
     T = float(len(trace.t) * sc.dt)
-    ch = to_series(trace, sc)
+    ch = to_series(trace, sc, epoch_ns)
     used = sc.attacks if attacks else []
     nodef = None
     if twin and defense and used:
@@ -43,6 +47,6 @@ def simulate(sc: Scenario, mcap_path: str | Path | None, duration: float | None 
     if mcap_path is not None:
         messages = write_mcap(str(mcap_path), trace, sc, {
             "mode": "sim", "seed": sc.seed, "duration_s": T, "tick_hz": sc.cfg.tick_hz,
-            "attacks": attacks, "defense": defense, "scenario": sc.name})
+            "attacks": attacks, "defense": defense, "scenario": sc.name}, epoch_ns)
     summary = build_summary(sc, ch, "sim", T, used, defense, nodef)
     return SimResult(summary, messages, sim_s)

@@ -40,7 +40,17 @@ import zenoh
 
 from hil.net import keyexpr as kx
 from hil.net.auth import Signer, Verifier
-from hil.net.codec import HEADER, MAX_VALUES, TAG_SIZE, CodecError, Kind, decode, encode
+from hil.net.codec import (
+    HEADER,
+    MAGIC,
+    MAX_VALUES,
+    TAG_SIZE,
+    VERSION,
+    CodecError,
+    Kind,
+    decode,
+    encode,
+)
 from hil.net.keys import load_key
 from hil.net.session import make_config
 from hil.recording.reader import read_recording
@@ -78,9 +88,9 @@ def _valid(leaf: str, agent: int, p: int, payload: bytes) -> bool:
     return m.kind is LEAF_KIND[leaf] and m.agent == agent and m.values.size == p
 
 
-def _header(kind: int, agent: int, n: int, t_sim: float = 1.0, ver: int = 1,
-            magic: bytes = b"HL") -> bytes:
-    return HEADER.pack(magic, ver, kind, agent, 0, 10**9, time.time_ns(), t_sim, n)
+def _header(kind: int, agent: int, n: int, t_sim: float = 1.0, ver: int = VERSION,
+            magic: bytes = MAGIC) -> bytes:
+    return HEADER.pack(magic, 10**9, time.time_ns(), t_sim, agent, 0, kind, ver, n)
 
 
 def codec_garbage(rng: random.Random, kind: Kind, agent: int, n_agents: int, p: int,
@@ -107,9 +117,10 @@ def codec_garbage(rng: random.Random, kind: Kind, agent: int, n_agents: int, p: 
     yield _header(int(kind), agent, p, t_sim=rng.choice([math.nan, math.inf])) \
         + struct.pack(f"<{p}d", *vals) + tag
     yield _header(rng.choice([0, 9, 200, 255]), agent, p) + struct.pack(f"<{p}d", *vals)
-    yield _header(int(kind), agent, p, ver=rng.choice([0, 2, 255])) \
+    yield _header(int(kind), agent, p, ver=rng.choice([0, VERSION - 1, 255])) \
         + struct.pack(f"<{p}d", *vals) + tag
-    yield _header(int(kind), agent, p, magic=rng.choice([b"LH", b"\0\0", b"HM"])) \
+    yield _header(int(kind), agent, p,
+                  magic=rng.choice([b"\0\0\0\0", b"HL\x01\x02", b"\0\x01\0\x01"])) \
         + struct.pack(f"<{p}d", *vals) + tag
     yield _header(int(kind), agent, MAX_VALUES + 1) + bytes(8 * (MAX_VALUES + 1)) + tag
     yield _header(int(kind), agent, MAX_VALUES) + bytes(8 * MAX_VALUES) + tag  # 32 KiB

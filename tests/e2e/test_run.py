@@ -23,6 +23,7 @@ import pytest
 import zenoh
 
 from hil.core.attacks import AttackSchedule, AttackSpec
+from hil.net import health
 from hil.net import keyexpr as kx
 from hil.net.auth import Signer
 from hil.net.codec import HEADER_SIZE, STATUS_FIELDS, Kind, decode
@@ -33,6 +34,7 @@ from hil.report.analysis import analyse
 from hil.scenario.tick import load_for_run
 from hil.sim.engine import Simulation
 from tests.e2e.conftest import SCENARIO, TICK_HZ, LiveRun, alive, output_of, wait_for
+from tests.recording.test_independent_reader import assert_decodes_completely
 
 pytestmark = pytest.mark.net
 
@@ -84,7 +86,7 @@ class Client:
             b[HEADER_SIZE + 3] ^= 0x10
             bad.append(bytes(b))
         bad += list(old)  # replayed as captured
-        bad += [b"", b"HL\x01", secrets.token_bytes(80)]  # malformed
+        bad += [b"", b"\x00\x01\x00", secrets.token_bytes(80)]  # malformed
         bad += [self.real.sign(10**7 + k, now() - 10**10, 1.0, [0.0]) for k in range(3)]  # stale
         bad += self.captured[3][:1] * 3  # agent 3's authentic measurement on agent 2's key
         for b in bad:
@@ -227,6 +229,14 @@ def test_live_run_attack_forgery_and_recording(start_run: Callable[..., LiveRun]
         assert ctl["rejected"] == {}
     assert summary["nodes"][f"controller-{FORGED_AGENT}"]["rejected"] == COUNTS
     assert Kind.MEAS is rec.series[f"agent/{FORGED_AGENT}/meas"].kind
+
+    # a reader that is not ours decodes every message of the recording, fields by name,
+    # and every health document is one of the model's
+    counts = assert_decodes_completely(run.out / "run.mcap", rec)
+    print(f"independent reader: {sum(counts.values())} messages on {len(counts)} channels")
+    assert all(counts[f"agent/{i}/{leaf}"] > 0 for i in range(1, 6)
+               for leaf in ("y", "meas", "yhat", "u", "uc", "status"))
+    assert all(health.parse(j.data) is not None for js in rec.json.values() for j in js)
 
     # the report reads the same counts back from the recording alone
     row = next(r for r in analyse(run.out / "run.mcap").auth["agents"] if r["id"] == FORGED_AGENT)

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.net.auth import Signer, Verifier
-from hil.net.codec import CodecError, Kind, decode, encode
+from hil.net.codec import NAMED, CodecError, Kind, decode, encode
 
 KEY = bytes(range(32))
 
@@ -25,7 +25,7 @@ def test_random_bytes_decode_or_raise_codec_error(buf):
 
 
 @settings(max_examples=1000, deadline=None)
-@given(st.integers(0, 73), st.integers(0, 255))
+@given(st.integers(0, 83), st.integers(0, 255))  # a p=1 measurement is 44 + 8 + 32 bytes
 def test_every_single_byte_change_of_a_signed_measurement_is_rejected(pos, value):
     now = 10**18
     good = Signer(KEY, "run", 3).sign(5, now, 1.0, np.array([2.5]))
@@ -43,7 +43,8 @@ def test_every_single_byte_change_of_a_signed_measurement_is_rejected(pos, value
 @given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=1, max_size=8),
        st.sampled_from(list(Kind)))
 def test_non_finite_values_are_refused(vals, kind):
-    arr = np.array(vals, dtype=float)
+    lead = len(NAMED.get(kind, ()))
+    arr = np.resize(np.array(vals, dtype=float), lead + len(vals))  # STATUS: named ones too
     tag = bytes(32) if kind is Kind.MEAS else b""
     buf = encode(kind, 1, 1, 1, 0.0, arr, 0, tag)
     if np.all(np.isfinite(arr)):

@@ -23,8 +23,11 @@ def _sim_cli(out, *extra):
 
 
 def test_same_inputs_same_bytes(tmp_path):
-    _sim_cli(tmp_path / "a")
-    r = _sim_cli(tmp_path / "b")
+    """Same scenario, seed and epoch: the same file. The epoch defaults to the time of the
+    run (a viewer shows real dates), so reproducing a file byte for byte pins it."""
+    epoch = "1765591200000000000"
+    _sim_cli(tmp_path / "a", "--epoch-ns", epoch)
+    r = _sim_cli(tmp_path / "b", "--epoch-ns", epoch)
     digest = [hashlib.sha256((tmp_path / d / "run.mcap").read_bytes()).hexdigest() for d in "ab"]
     assert digest[0] == digest[1]
     s = json.loads((tmp_path / "a" / "summary.json").read_text())
@@ -56,12 +59,16 @@ def test_recording_holds_what_was_simulated(tmp_path):
     sc = load_scenario(scenario_path("paper_case_a"))
     tr = Simulation(sc).run(1.0)
     path = tmp_path / "run.mcap"
-    n = write_mcap(str(path), tr, sc, {"mode": "sim"})
+    epoch = 1_765_591_200_000_000_000  # 2025-12-13: a real date in a viewer, not 1970
+    n = write_mcap(str(path), tr, sc, {"mode": "sim"}, epoch)
     rec = read_recording(path)
     assert not rec.truncated and rec.messages == n and rec.undecodable == 0
     assert rec.attachments["scenario.toml"].decode() == sc.text
     assert rec.metadata["run"]["mode"] == "sim"
-    mem = to_series(tr, sc)
+    assert int(rec.metadata["run"]["t0_ns"]) == epoch
+    y = rec.series["agent/1/y"]
+    assert np.array_equal(y.log_time, epoch + np.round(y.t_sim * 1e9).astype(np.int64))
+    mem = to_series(tr, sc, epoch)
     assert set(mem) == set(rec.series)
     for topic, s in mem.items():
         r = rec.series[topic]
