@@ -11,17 +11,13 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from pathlib import Path
-from typing import TYPE_CHECKING
 
 import click
 from rich.table import Table
 
 from hil.cli.console import console
+from hil.cli.security import given_security, security_options
 from hil.errors import UserError
-
-if TYPE_CHECKING:
-    from hil.net.session import Security
 
 
 class AttackRefusedError(UserError):
@@ -35,34 +31,8 @@ def _target(f: Callable[..., None]) -> Callable[..., None]:
                      help="Endpoint of the run (default: from the live run's file).")(f)
     f = click.option("--timeout", type=float, default=5.0, show_default=True,
                      help="Seconds to wait for the attacker's answer.")(f)
-    f = click.option("--credentials", type=click.Path(dir_okay=False), default=None,
-                     expose_value=False, callback=_remember,
-                     help="user:password file of the run's cli user (a secure run on "
-                          "another host; default: the run's secrets on this host).")(f)
-    f = click.option("--tls-ca", type=click.Path(dir_okay=False), default=None,
-                     expose_value=False, callback=_remember,
-                     help="CA certificate of a TLS run's router (another host).")(f)
+    f = security_options(f)
     return click.option("--json", "as_json", is_flag=True, help="Print the raw JSON reply.")(f)
-
-
-def _remember(ctx: click.Context, param: click.Parameter, value: str | None) -> None:
-    """Keep --credentials / --tls-ca for _security, without a parameter in every command."""
-    ctx.meta[f"hil.attack.{param.name}"] = value
-
-
-def _given_security() -> Security | None:
-    """The client side from --credentials / --tls-ca, None when neither was given."""
-    from hil.net.acl import CredentialsError, client_security
-
-    meta = click.get_current_context().meta
-    cred, ca = meta.get("hil.attack.credentials"), meta.get("hil.attack.tls_ca")
-    try:
-        security = client_security(cred, ca)
-    except CredentialsError as exc:
-        raise UserError(str(exc)) from None
-    if ca is not None and not Path(ca).is_file():
-        raise UserError(f"--tls-ca {ca}: no such file")
-    return security
 
 
 def _send(cmd: dict, run_id: str | None, connect: tuple[str, ...], timeout: float,
@@ -70,7 +40,7 @@ def _send(cmd: dict, run_id: str | None, connect: tuple[str, ...], timeout: floa
     from hil.runtime.control import command, locate, run_security
 
     rid, endpoint = locate(run_id, connect)
-    rid, reply = command(rid, endpoint, cmd, timeout, _given_security() or run_security(rid))
+    rid, reply = command(rid, endpoint, cmd, timeout, given_security() or run_security(rid))
     if as_json:
         click.echo(json.dumps(reply, indent=2))
     if not reply.get("ok"):

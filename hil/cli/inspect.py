@@ -16,6 +16,7 @@ import click
 from rich.table import Table
 
 from hil.cli.console import console
+from hil.cli.security import given_security, security_options
 from hil.errors import UserError
 
 
@@ -23,6 +24,7 @@ def _target(f: Callable[..., None]) -> Callable[..., None]:
     f = click.option("--run", "run_id", default=None, help="Run id (default: the live run).")(f)
     f = click.option("--connect", multiple=True, metavar="EP",
                      help="Endpoint of the run (default: from the live run's file).")(f)
+    f = security_options(f)
     return click.option("--json", "as_json", is_flag=True, help="JSON instead of text.")(f)
 
 
@@ -32,7 +34,7 @@ def _session(run_id: str | None, connect: tuple[str, ...]) -> tuple[str, object]
     rid, endpoint = locate(run_id, connect)
     if rid is None:
         raise UserError(f"which run at {endpoint}? give --run ID")
-    return rid, open_client(endpoint, run_security(rid))
+    return rid, open_client(endpoint, given_security() or run_security(rid, "observer"))
 
 
 @click.command()

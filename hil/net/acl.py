@@ -109,10 +109,11 @@ def rights(n: int) -> dict[str, list[Right]]:
                          *_sends("declare_liveliness_subscriber", alive),
                          *_sends("liveliness_query", alive), Right("egress", "reply", alive)]
     out["cli"] = [*_sends("query", cmd), Right("egress", "reply", cmd)]
-    for watcher in READ_ONLY:
+    for watcher in READ_ONLY:  # hil nodes / echo / hz: the bus and who is alive on it
         out[watcher] = [*_sends("declare_subscriber", "**"),
                         *(Right("egress", "put", k) for k in ("agent/**", "node/**",
-                                                              "control/**"))]
+                                                              "control/**")),
+                        *_sends("liveliness_query", alive), Right("egress", "reply", alive)]
     for name in out:
         out[name] += [Right("egress", m, "**") for m in DECLARATIONS]
     return out

@@ -96,15 +96,16 @@ def command(run_id: str | None, endpoint: str, cmd: dict,
     return run_id, replies[0][1]
 
 
-def run_security(run_id: str | None) -> Security | None:
-    """A secure run's ``cli`` user (the only one its router lets query the attacker) and a
-    TLS run's CA, from the run's secrets directory on this host (None: a plain run)."""
+def run_security(run_id: str | None, user: str = "cli") -> Security | None:
+    """A secure run's ``user`` (``cli``: the only one its router lets query the attacker;
+    ``observer``: reads the bus, for hil nodes/echo/hz) and a TLS run's CA, from the run's
+    secrets directory on this host (None: a plain run)."""
     from hil.net.acl import CredentialsError, RunSecrets
     from hil.runtime.runfile import secrets_dir
 
     if run_id is None:
         return None
     try:
-        return RunSecrets(secrets_dir(run_id)).security("cli")
+        return RunSecrets(secrets_dir(run_id)).security(user)
     except CredentialsError as exc:
         raise UserError(str(exc)) from None
