@@ -27,7 +27,7 @@ from mcap.writer import CompressionType, Writer
 from hil.bench.common import Row, Target, interleaved, no_gc
 from hil.net import keyexpr as kx
 from hil.net.codec import FLAG_UNSIGNED, STATUS_FIELDS, TAG_SIZE, Kind, encode
-from hil.recording.writer import MESSAGE_ENCODING, SCHEMA_ENCODING, RecordingWriter, schema_text
+from hil.recording.writer import RecordingWriter, channel_schema
 
 SUITE = "record"
 AGENTS = 5
@@ -97,12 +97,12 @@ def _cases(msgs: list[Message], directory: str) -> dict[str, Callable[[int], flo
         with open(path, "wb") as f:
             w = Writer(f, chunk_size=1 << 20, compression=CompressionType.ZSTD)
             w.start(profile="hil", library="bench")
-            schemas = {k: w.register_schema(k.name, SCHEMA_ENCODING, schema_text(k))
-                       for k in Kind}
+            schemas = {k: w.register_schema(*channel_schema(k)[:3]) for k in Kind}
             chans: dict[str, int] = {}
             for topic, kind, *_ in msgs:
                 if topic not in chans:
-                    chans[topic] = w.register_channel(topic, MESSAGE_ENCODING, schemas[kind])
+                    chans[topic] = w.register_channel(topic, channel_schema(kind)[3],
+                                                      schemas[kind])
             for i, (topic, _, payload, ns, seq) in enumerate(msgs):
                 w.add_message(chans[topic], ns, payload, ns, seq)
                 if i % every == every - 1:

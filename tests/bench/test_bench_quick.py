@@ -26,10 +26,10 @@ EXPECTED = {
     "sim": ({"paper_case_a run(trace=False)", "paper_case_a run(trace=True)",
              "paper_case_c run(trace=False)", "paper_case_c run(trace=True)",
              "N=10 hetero", "N=100 hetero"}, ("consensus", "flatness")),
-    "crypto": ({"sign + verify, MEAS p=1 (74 B)",
+    "crypto": ({"sign + verify, MEAS p=1 (84 B)",
                 "sign + verify, MEAS p=1, one message per 1 ms"},
                ("sign: ", "verify: ", "codec encode + decode, MEAS", "codec encode + decode, "
-                "STATUS")),
+                "STATUS", "codec encode + decode, STATUS: CDR against v1")),
     "record": ({"RecordingWriter.write (by topic)",
                 "RecordingWriter.write_raw (by channel id)"}, ("recorder",)),
     "capacity": ({"500 Hz, per-agent objects, 1 process", "1000 Hz, per-agent objects, 1 process",

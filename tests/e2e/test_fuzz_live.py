@@ -44,6 +44,7 @@ from hil.net.codec import (
     HEADER,
     MAGIC,
     MAX_VALUES,
+    NAMED,
     TAG_SIZE,
     VERSION,
     CodecError,
@@ -105,7 +106,8 @@ def codec_garbage(rng: random.Random, kind: Kind, agent: int, n_agents: int, p: 
     yield rng.randbytes(rng.randrange(HEADER.size, 200))
     yield good[: rng.randrange(1, len(good))]  # truncated
     yield good + rng.randbytes(rng.randrange(1, 17))  # trailing bytes
-    yield encode(other, agent, 1, time.time_ns(), 1.0, np.array(vals)) + (
+    named = np.zeros(len(NAMED.get(other, ())))  # a STATUS has its named fields first
+    yield encode(other, agent, 1, time.time_ns(), 1.0, np.concatenate([named, vals])) + (
         tag if other is Kind.MEAS else b"")  # wrong kind
     yield encode(kind, rng.choice([0, agent % n_agents + 1, n_agents + 1, 65535]), 1,
                  time.time_ns(), 1.0, np.array(vals)) + tag  # wrong agent
