@@ -59,7 +59,7 @@ def replay(recording: str, speed: float, only: str | None, connect: tuple[str, .
         session.close()  # type: ignore[attr-defined]
     counts = messages_per_channel(puts)
     click.echo(f"published {total} messages ({len(puts)} puts) on {len(counts)} channels in "
-               f"{took:.2f} s: " + ", ".join(f"{t} {n}" for t, n in sorted(counts.items())))
+               f"{took:.3f} s: " + ", ".join(f"{t} {n}" for t, n in sorted(counts.items())))
 
 
 def _with_progress(puts: list, publish: object, speed: float, total: int) -> float:

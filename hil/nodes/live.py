@@ -24,7 +24,8 @@ from typing import Any
 
 import foxglove
 
-from hil.net.codec import Kind
+from hil.net import keyexpr as kx
+from hil.net.codec import CARRIES, Kind
 from hil.nodes.base import NodeError
 from hil.recording.writer import RecordingWriter, channel_schema
 
@@ -79,15 +80,30 @@ class LiveView:
         #: recording channel id -> the SDK channel's log (the unwrapped call: the wrapper
         #: re-checks the encoding on every message, 0.5 against 0.1 us)
         self._log: dict[int, Any] = {}
+        #: channels advertised before their first message, by topic
+        self._early: dict[str, Any] = {}
 
-    def channel(self, cid: int, topic: str, kind: Kind | None) -> None:
-        """Advertise ``topic`` as the recording declares it (kind None: health JSON)."""
+    def advertise(self, topics: list[tuple[str, Kind | None]]) -> None:
+        """Advertise the run's channels before any message: a viewer that connects at the
+        start subscribes to them before data flows (a channel first advertised with its
+        first message loses that message, and more while the subscription is on its way,
+        to every client already connected)."""
+        for topic, kind in topics:
+            if topic not in self._early:
+                self._early[topic] = self._make(topic, kind)
+
+    def _make(self, topic: str, kind: Kind | None) -> Any:
         name, schema_encoding, data, message_encoding = channel_schema(kind)
-        ch = foxglove.Channel(
+        return foxglove.Channel(
             topic, schema=foxglove.Schema(name=name, encoding=schema_encoding, data=data),
             message_encoding=message_encoding, context=self._ctx,
-            metadata={"kind": kind.name if kind is not None else "health"})
-        self._log[cid] = ch.base.log
+            metadata={"kind": kind.name if kind is not None else "health"}).base
+
+    def channel(self, cid: int, topic: str, kind: Kind | None) -> None:
+        """Serve recording channel ``cid`` on ``topic``, advertised as the recording
+        declares it (kind None: health JSON)."""
+        ch = self._early.get(topic)
+        self._log[cid] = (ch if ch is not None else self._make(topic, kind)).log
 
     def has(self, cid: int) -> bool:
         return cid in self._log
@@ -140,10 +156,24 @@ class LiveWriter:
         return getattr(self._writer, name)
 
 
-def live_writer(writer: RecordingWriter, address: str, name: str = "hil") -> LiveWriter:
-    """The recorder's writer, teed to a live view served on ``address`` (HOST:PORT)."""
+def run_channels(n: int) -> list[tuple[str, Kind | None]]:
+    """Every channel of a run of n agents with its kind (None: a node's health)."""
+    out: list[tuple[str, Kind | None]] = [
+        (kx.channel(topic, i, leaf), kind) for i in range(1, n + 1)
+        for (topic, leaf), kind in CARRIES.items()]
+    nodes = [f"{k}-{i}" for i in range(1, n + 1) for k in ("plant", "gateway", "controller")]
+    return out + [(kx.node_channel(name, "health"), None)
+                  for name in [*nodes, "attacker", "recorder"]]
+
+
+def live_writer(writer: RecordingWriter, address: str, n: int,
+                name: str = "hil") -> LiveWriter:
+    """The recorder's writer, teed to a live view served on ``address`` (HOST:PORT) that
+    advertises the channels of a run of n agents at once."""
     try:
         host, port = parse_address(address)
     except ValueError as exc:
         raise NodeError(f"--foxglove: {exc}") from None
-    return LiveWriter(writer, LiveView(host, port, name))
+    view = LiveView(host, port, name)
+    view.advertise(run_channels(n))
+    return LiveWriter(writer, view)

@@ -140,7 +140,7 @@ class RecorderNode(Node):
         except OSError as exc:
             raise NodeError(f"{args.out}: cannot write the recording ({exc.strerror})") from None
         if args.foxglove:  # the live view: every message also served to Foxglove (live.py)
-            self.writer = live_writer(self.writer, args.foxglove, f"hil {self.run_id}")
+            self.writer = live_writer(self.writer, args.foxglove, sc.n, f"hil {self.run_id}")
             print(f"{self.name}: live view on {args.foxglove}", flush=True)
         self.writer.metadata("scenario", {"name": sc.name, "path": sc.path, "toml": sc.text})
         self.writer.attachment("scenario.toml", "application/toml", sc.text.encode())

@@ -147,7 +147,7 @@ def test_replay_puts_the_recorded_bytes_in_order_with_their_timing(recorded, lis
     assert np.median(np.abs(err)) < half_tick and np.percentile(np.abs(err), 90) < half_tick
     span = (sched[-1] - sched[0]) / SPEED / 1e9
     took = float(r.stdout.split(" s:")[0].rsplit(" in ", 1)[1])
-    assert took >= span - 1e-3  # never compressed beyond SPEED
+    assert took >= span - 0.0005  # never compressed beyond SPEED (printed to the ms)
     print(f"replay: {len(got)} puts over {span:.2f} s; |error| median "
           f"{np.median(np.abs(err)) / 1e6:.2f} ms, p90 {np.percentile(np.abs(err), 90) / 1e6:.2f}"
           f" ms, max {np.abs(err).max() / 1e6:.2f} ms")

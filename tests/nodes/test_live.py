@@ -9,9 +9,9 @@ import socket
 import numpy as np
 import pytest
 
-from hil.net.codec import Kind, decode, encode
+from hil.net.codec import NAMED, Kind, decode, encode
 from hil.nodes.base import NodeError
-from hil.nodes.live import LiveView, LiveWriter, live_writer, parse_address, url
+from hil.nodes.live import LiveView, LiveWriter, live_writer, parse_address, run_channels, url
 from hil.recording.writer import RecordingWriter, channel_schema
 from tests.e2e.live_client import Session, watch
 
@@ -24,7 +24,7 @@ def test_addresses() -> None:
         with pytest.raises(ValueError, match="HOST:PORT"):
             parse_address(bad)
     with pytest.raises(NodeError, match="--foxglove"):
-        live_writer(RecordingWriter(io.BytesIO()), "nope")
+        live_writer(RecordingWriter(io.BytesIO()), "nope", 5)
 
 
 def test_a_port_in_use_is_one_line() -> None:
@@ -62,3 +62,33 @@ def test_the_tee_records_and_serves_the_same_bytes() -> None:
     assert s.messages["agent/1/y"] == [(123_456, payload)]
     assert decode(payload).values.tolist() == [2.5]
     assert tee.count == 1 and buf.getvalue()  # recorded as well
+
+
+def test_a_viewer_there_from_the_start_gets_every_first_message() -> None:
+    """The run's channels are advertised before any message, so a client connected at the
+    start is subscribed when the first message of each channel comes (one advertised with
+    its first message would lose it)."""
+    view = LiveView("127.0.0.1", 0)
+    channels = run_channels(2)
+    view.advertise(channels)
+    tee = LiveWriter(RecordingWriter(io.BytesIO()), view)
+    wanted = {t for t, k in channels if k is not None}
+
+    async def client() -> Session:
+        task = asyncio.create_task(watch(
+            f"ws://127.0.0.1:{view.port}", wanted.__contains__,
+            done=lambda s: all(s.messages.get(t) for t in wanted)))
+        await asyncio.sleep(0.5)  # connected and subscribed, as a viewer opened at start
+        for t, k in channels:
+            if k is not None:
+                vals = np.zeros(len(NAMED.get(k, ())) + 1)
+                tee.write_raw(tee.channel(t, k), encode(k, 1, 0, 1, 0.0, vals), 1, 1, 0)
+        return await asyncio.wait_for(task, 10)
+
+    try:
+        s = asyncio.run(client())
+    finally:
+        tee.close()
+    assert {t for t, _ in channels} <= set(s.channels)  # health channels too, before use
+    assert all(len(s.messages[t]) == 1 for t in wanted)  # each channel's very first one
+    assert len(wanted) == 2 * 8
