@@ -9,27 +9,16 @@ messages have the same size (the usual case), message by message otherwise; JSON
 
 from __future__ import annotations
 
-import io
-import struct
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.stream_reader import StreamReader
 
-from hil.errors import UserError
 from hil.net.codec import HEADER_SIZE, TAG_SIZE, CodecError, Kind, decode, decode_many
+from hil.recording.raw import RawChannel, RecordingError, read_raw
 
 Array = np.ndarray
-READ_ERRORS = (McapError, ValueError, EOFError, AssertionError, KeyError, IndexError,
-               OSError, RuntimeError, struct.error)
-
-
-class RecordingError(ValueError, UserError):
-    """A file that is not a readable recording at all (one line, names the file)."""
 
 
 @dataclass
@@ -77,44 +66,10 @@ class Recording:
         return sorted({s.agent for s in self.series.values() if s.agent > 0})
 
 
-class _Raw:
-    """Messages of one topic as read, before decoding."""
-
-    def __init__(self, encoding: str) -> None:
-        self.encoding = encoding
-        self.log: list[int] = []
-        self.pub: list[int] = []
-        self.seq: list[int] = []
-        self.data: list[bytes] = []
-
-    def add(self, log_time: int, publish_time: int, sequence: int, data: bytes) -> None:
-        self.log.append(log_time)
-        self.pub.append(publish_time)
-        self.seq.append(sequence)
-        self.data.append(bytes(data))
-
-
 def read_recording(path: str | Path, keep_raw: bool = False) -> Recording:
     """Read every complete message; a truncated file (killed run) is read as far as it goes."""
-    p = str(path)
-    try:
-        data = Path(p).read_bytes()
-    except OSError as exc:
-        raise RecordingError(f"{p}: cannot be read ({exc.strerror})") from None
-    if not data.startswith(b"\x89MCAP"):
-        raise RecordingError(f"{p}: not an MCAP file (no MCAP magic at its start)")
-    meta: dict[str, dict[str, str]] = {}
-    att: dict[str, bytes] = {}
-    raw: dict[str, _Raw] = {}
-    truncated = False
-    try:
-        _read_indexed(data, raw, meta, att)
-    except READ_ERRORS:
-        truncated = True
-        raw.clear()
-        meta.clear()
-        att.clear()
-        _read_stream(data, raw, meta, att)
+    stored = read_raw(path)
+    p, raw, meta, att = stored.path, stored.channels, stored.metadata, stored.attachments
     series: dict[str, Series] = {}
     js: dict[str, list[JsonMessage]] = {}
     bad = n = 0
@@ -128,45 +83,11 @@ def read_recording(path: str | Path, keep_raw: bool = False) -> Recording:
         if s is not None:
             series[topic] = s
             n += len(s)
-    return Recording(p, meta, att, series, truncated, n, bad,
+    return Recording(p, meta, att, series, stored.truncated, n, bad,
                      {t: r.data for t, r in raw.items()} if keep_raw else {}, js)
 
 
-def _read_indexed(data: bytes, raw: dict[str, _Raw], meta: dict, att: dict) -> None:
-    reader = make_reader(io.BytesIO(data))
-    if reader.get_summary() is None:
-        raise McapError("no summary section")
-    for _schema, channel, m in reader.iter_messages(log_time_order=False):
-        r = raw.get(channel.topic)
-        if r is None:
-            r = raw[channel.topic] = _Raw(channel.message_encoding)
-        r.add(m.log_time, m.publish_time, m.sequence, m.data)
-    for m in reader.iter_metadata():
-        meta[m.name] = dict(m.metadata)
-    for a in reader.iter_attachments():
-        att[a.name] = bytes(a.data)
-
-
-def _read_stream(data: bytes, raw: dict[str, _Raw], meta: dict, att: dict) -> None:
-    from mcap.records import Attachment, Channel, Message, Metadata
-
-    channels: dict[int, _Raw] = {}
-    try:
-        for rec in StreamReader(io.BytesIO(data)).records:
-            if isinstance(rec, Channel):
-                channels[rec.id] = raw.setdefault(rec.topic, _Raw(rec.message_encoding))
-            elif isinstance(rec, Message) and rec.channel_id in channels:
-                channels[rec.channel_id].add(rec.log_time, rec.publish_time, rec.sequence,
-                                             rec.data)
-            elif isinstance(rec, Metadata):
-                meta[rec.name] = dict(rec.metadata)
-            elif isinstance(rec, Attachment):
-                att[rec.name] = bytes(rec.data)
-    except READ_ERRORS:
-        pass  # the end of what the killed writer got onto disk
-
-
-def _decode_topic(r: _Raw) -> tuple[Series | None, int]:
+def _decode_topic(r: RawChannel) -> tuple[Series | None, int]:
     """Decode one topic's payloads; returns the series and the count of undecodable ones."""
     sizes = {len(d) for d in r.data}
     if len(sizes) == 1 and r.data and len(r.data[0]) >= HEADER_SIZE:
@@ -176,7 +97,7 @@ def _decode_topic(r: _Raw) -> tuple[Series | None, int]:
     return _decode_each(r)
 
 
-def _decode_uniform(r: _Raw) -> tuple[Series, int] | None:
+def _decode_uniform(r: RawChannel) -> tuple[Series, int] | None:
     """Vectorised decode when every payload has the same size and a consistent header."""
     try:
         m0 = decode(r.data[0])
@@ -191,7 +112,7 @@ def _decode_uniform(r: _Raw) -> tuple[Series, int] | None:
     return s, int(len(rows.ok) - idx.size)
 
 
-def _decode_each(r: _Raw) -> tuple[Series | None, int]:
+def _decode_each(r: RawChannel) -> tuple[Series | None, int]:
     """Decode message by message. A topic's stream has one (kind, agent, size): decodable
     messages of another (a foreign client's, kept by the recorder as evidence) are counted
     as undecodable instead of being mixed into the columns."""

@@ -34,8 +34,7 @@ from dataclasses import dataclass
 from hil.errors import UserError
 from hil.net import keyexpr as kx
 from hil.net.codec import CARRIES, PACKED_KINDS, pack
-from hil.recording.raw import RawRecording
-from hil.recording.reader import _Raw
+from hil.recording.raw import RawChannel, RawRecording
 
 
 @dataclass(frozen=True)
@@ -77,7 +76,7 @@ def _packed(topic: str) -> bool:
     return CARRIES.get((parts.topic, parts.leaf)) in PACKED_KINDS
 
 
-def _channel_puts(topic: str, r: _Raw) -> Iterator[Put]:
+def _channel_puts(topic: str, r: RawChannel) -> Iterator[Put]:
     """One channel's puts in recorded order; a packed channel's runs of messages with one
     receive time put as the one pack they came in."""
     if not _packed(topic):

@@ -6,13 +6,12 @@ import pytest
 
 from hil.errors import UserError
 from hil.net.codec import Kind, encode, split
-from hil.recording.raw import RawRecording
-from hil.recording.reader import _Raw
+from hil.recording.raw import RawChannel, RawRecording
 from hil.recording.replay import Put, messages_per_channel, plan, replay, select
 
 
-def _channel(kind: Kind, agent: int, times: list[int]) -> _Raw:
-    r = _Raw("hil")
+def _channel(kind: Kind, agent: int, times: list[int]) -> RawChannel:
+    r = RawChannel("hil")
     for k, t in enumerate(times):
         r.add(t, t, k, encode(kind, agent, k, t, k * 0.01, [float(k)] * 17
                               if kind is Kind.STATUS else [float(k)]))
