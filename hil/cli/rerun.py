@@ -1,6 +1,6 @@
 """``hil rerun RUN.mcap -o DIR``: the recorded measurements and neighbour estimates fed to
 fresh controllers offline, their alarms and modes against the recorded ones
-(hil.recording.rerun)."""
+(hil.sim.rerun)."""
 
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ from hil.errors import UserError
 
 def _scenario(rec: object, path: str | None, tick_hz: float | None, seed: int | None):
     """The recorded scenario, or another file at the run's tick (its detector on this run)."""
-    from hil.recording.rerun import scenario_recording
     from hil.report.analysis import scenario_of
     from hil.scenario.tick import load_for_run
+    from hil.sim.rerun import scenario_recording
 
     if path is not None:
         return load_for_run(path, tick_hz, seed)
@@ -57,8 +57,8 @@ def rerun(recording: str, out: str, scenario: str | None, reading: str,
           keys: str | None) -> None:
     """Rerun RECORDING's controllers offline on its inputs; alarms and modes vs recorded."""
     from hil.recording.raw import read_raw
-    from hil.recording.rerun import rerun as run_rerun
-    from hil.recording.rerun import run_facts, write_csv
+    from hil.sim.rerun import rerun as run_rerun
+    from hil.sim.rerun import run_facts, write_csv
 
     rec = read_raw(recording)
     _t0, _duration, tick_hz, _defense, seed = run_facts(rec)

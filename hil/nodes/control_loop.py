@@ -1,6 +1,6 @@
 """Controller i's per-tick step, fed decoded inputs: what a controller node runs at each
 tick (hil.nodes.controller) and what ``hil rerun`` drives from a recording
-(hil.recording.rerun), so that both run one piece of code.
+(hil.sim.rerun), so that both run one piece of code.
 
 No I/O and no clock: the caller verifies a measurement (or trusts a recorded one) and hands
 it over with ``measurement``, hands a neighbour's yhat over with ``neighbour``, and calls
