@@ -126,7 +126,7 @@ def _last_t_sim(ch: dict[str, Series]) -> float:
 
 
 def recording_facts(rec: Recording, health: int, bad_health: int, span_s: float,
-                    expected_s: float | None) -> dict:
+                    expected_s: float | None, off_schema: int = 0) -> dict:
     """What was recovered from the file: messages, whether it was cut, how much of the run."""
     return {
         "path": rec.path,
@@ -135,6 +135,7 @@ def recording_facts(rec: Recording, health: int, bad_health: int, span_s: float,
         "messages": rec.messages + health,
         "codec_messages": rec.messages,
         "health_messages": health,
+        "health_off_schema": off_schema,
         "undecodable": max(0, rec.undecodable - health - bad_health) + bad_health,
         "topics": len(rec.series),
         "recovered_span_s": span_s,
@@ -208,7 +209,8 @@ def analyse(path: str | Path) -> Analysis:
         jitter={**jitter_report(health, bad_health, rec.series, agents, t0, origin, tick_s),
                 "real_time": verdict},
         health=health,
-        recording=recording_facts(rec, len(health), bad_health, span, expected),
+        recording=recording_facts(rec, len(health), bad_health, span, expected,
+                                  sum(not h.of_schema for h in health)),
         auth=authentication(rec.series, agents),
         designs=designs, decaying=decaying, notes=notes)
 

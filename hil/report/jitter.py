@@ -26,6 +26,7 @@ from datetime import datetime
 
 import numpy as np
 
+from hil.net import health
 from hil.net import keyexpr as kx
 from hil.recording.reader import Recording, Series
 from hil.report.latency import distribution
@@ -68,6 +69,9 @@ class HealthRecord:
     node: str
     log_time: int
     fields: dict[str, float | str | None]
+    #: whether the document is one of the model's (hil.net.health); the report reads
+    #: others field by field where it can, and counts them
+    of_schema: bool = True
 
 
 def flatten(doc: object, prefix: str = "") -> dict[str, object]:
@@ -111,15 +115,22 @@ def _read_field(flat: dict[str, object], f: HealthField) -> float | str | None:
 
 
 def parse_health(node: str, log_time: int, payload: bytes) -> HealthRecord | None:
-    """A health message's fields, or None when the payload is not a JSON object."""
-    try:
-        doc = json.loads(payload)
-    except (ValueError, UnicodeDecodeError):
-        return None
-    if not isinstance(doc, dict):
-        return None
+    """A health message's fields, or None when the payload is not a JSON object. A
+    document of the model (hil.net.health, what the nodes write) is read through it; any
+    other JSON object (an older node's, another tool's) is read by the stems tried."""
+    model = health.parse(payload)
+    if model is not None:
+        doc: object = model.model_dump()
+    else:
+        try:
+            doc = json.loads(payload)
+        except (ValueError, UnicodeDecodeError):
+            return None
+        if not isinstance(doc, dict):
+            return None
     flat = flatten(doc)
-    return HealthRecord(node, log_time, {f.name: _read_field(flat, f) for f in HEALTH_FIELDS})
+    return HealthRecord(node, log_time, {f.name: _read_field(flat, f) for f in HEALTH_FIELDS},
+                        model is not None)
 
 
 def read_health(rec: Recording) -> tuple[list[HealthRecord], int]:

@@ -8,6 +8,7 @@ import json
 import pytest
 
 from hil.net import health
+from hil.report.jitter import parse_health
 from tests.builders import make_node
 
 
@@ -28,6 +29,8 @@ def test_every_kind_of_node_writes_a_document_of_the_model(kind: str, sc, tmp_pa
         declared = set(type(model).model_fields)
         assert set(doc) <= declared, f"fields not in the model: {set(doc) - declared}"
         assert health.parse(json.dumps(doc).encode()) == model
+        read = parse_health(node.name, 0, json.dumps(doc).encode())  # as the report reads it
+        assert read is not None and read.of_schema and read.fields["kind"] == kind
     finally:
         node.finish()
 

@@ -45,6 +45,7 @@ def test_recording_facts(synthetic: Synthetic) -> None:
     r = synthetic.analysis.recording
     assert r["messages"] == synthetic.expected.messages
     assert r["health_messages"] == 20 and r["undecodable"] == 1
+    assert r["health_off_schema"] == 20  # synth.py's documents are another tool's, not ours
     assert not r["truncated"] and r["recovered_fraction"] == pytest.approx(1.0)
 
 
