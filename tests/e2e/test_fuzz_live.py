@@ -27,29 +27,21 @@ from __future__ import annotations
 import json
 import math
 import random
-import struct
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 import zenoh
 
+from hil.bench.fuzz import LEAF_KIND, codec_garbage, valid_for
 from hil.net import keyexpr as kx
 from hil.net.auth import Signer, Verifier
 from hil.net.codec import (
-    HEADER,
-    MAGIC,
-    MAX_VALUES,
-    NAMED,
-    TAG_SIZE,
-    VERSION,
-    CodecError,
     Kind,
-    decode,
     encode,
 )
 from hil.net.keys import load_key
@@ -67,73 +59,16 @@ FUZZ_UNTIL_S = DURATION - 1.5  # the plants' last ticks still drain their inboxe
 PER_KEY = 24  # generated payloads per agent key
 N_START = 20
 N_CMD = 20
-HUGE = 1 << 20
 BURST = 25
 #: Plants' deadline misses / ticks. The machine is shared with other engineers' runs (load
 #: averages of 20-40 on 2 cores were seen, with 25% misses and no fuzzer at all): the bound
 #: catches a plant stalled by hostile input (it would miss nearly every tick after it),
 #: not the machine's jitter.
 MISS_BOUND = 0.5
-LEAF_KIND = {"y": Kind.Y, "meas": Kind.MEAS, "u": Kind.U, "uc": Kind.UC, "yhat": Kind.YHAT}
 SEED = 20260615
 
 
 # ----- generators: every payload is invalid for the node that receives it ---------------
-
-def _valid(leaf: str, agent: int, p: int, payload: bytes) -> bool:
-    """Whether the receiver of ``agent/<agent>/<leaf>`` would take this unsigned payload."""
-    try:
-        m = decode(payload)
-    except CodecError:
-        return False
-    return m.kind is LEAF_KIND[leaf] and m.agent == agent and m.values.size == p
-
-
-def _header(kind: int, agent: int, n: int, t_sim: float = 1.0, ver: int = VERSION,
-            magic: bytes = MAGIC) -> bytes:
-    return HEADER.pack(magic, 10**9, time.time_ns(), t_sim, agent, 0, kind, ver, n)
-
-
-def codec_garbage(rng: random.Random, kind: Kind, agent: int, n_agents: int, p: int,
-                  huge: bool) -> Iterator[bytes]:
-    """Bad messages for a receiver expecting ``kind`` from ``agent`` with p values."""
-    tag = bytes(rng.getrandbits(8) for _ in range(TAG_SIZE)) if kind is Kind.MEAS else b""
-    vals = [rng.uniform(-10, 10) for _ in range(p)]
-    good = encode(kind, agent, 10**9, time.time_ns(), 1.0, np.array(vals)) + tag
-    other = rng.choice([k for k in Kind if k is not kind])
-    yield b""
-    yield rng.randbytes(rng.randrange(1, HEADER.size))
-    yield rng.randbytes(rng.randrange(HEADER.size, 200))
-    yield good[: rng.randrange(1, len(good))]  # truncated
-    yield good + rng.randbytes(rng.randrange(1, 17))  # trailing bytes
-    named = np.zeros(len(NAMED.get(other, ())))  # a STATUS has its named fields first
-    yield encode(other, agent, 1, time.time_ns(), 1.0, np.concatenate([named, vals])) + (
-        tag if other is Kind.MEAS else b"")  # wrong kind
-    yield encode(kind, rng.choice([0, agent % n_agents + 1, n_agents + 1, 65535]), 1,
-                 time.time_ns(), 1.0, np.array(vals)) + tag  # wrong agent
-    yield encode(kind, agent, 1, time.time_ns(), 1.0, np.zeros(rng.choice([0, p + 1, 64]))) \
-        + tag  # wrong size
-    yield _header(int(kind), agent, p + 3) + struct.pack(f"<{p}d", *vals) + tag  # wrong n
-    yield encode(kind, agent, 1, time.time_ns(), 1.0,
-                 np.array([rng.choice([math.nan, math.inf, -math.inf])] * p)) + tag
-    yield _header(int(kind), agent, p, t_sim=rng.choice([math.nan, math.inf])) \
-        + struct.pack(f"<{p}d", *vals) + tag
-    yield _header(rng.choice([0, 9, 200, 255]), agent, p) + struct.pack(f"<{p}d", *vals)
-    yield _header(int(kind), agent, p, ver=rng.choice([0, VERSION - 1, 255])) \
-        + struct.pack(f"<{p}d", *vals) + tag
-    yield _header(int(kind), agent, p,
-                  magic=rng.choice([b"\0\0\0\0", b"HL\x01\x02", b"\0\x01\0\x01"])) \
-        + struct.pack(f"<{p}d", *vals) + tag
-    yield _header(int(kind), agent, MAX_VALUES + 1) + bytes(8 * (MAX_VALUES + 1)) + tag
-    yield _header(int(kind), agent, MAX_VALUES) + bytes(8 * MAX_VALUES) + tag  # 32 KiB
-    if huge:
-        yield rng.randbytes(HUGE)
-    while True:  # then random single-byte corruptions of a valid message
-        b = bytearray(good)
-        for _ in range(rng.randrange(1, 4)):
-            b[rng.randrange(len(b))] = rng.getrandbits(8)
-        yield bytes(b)
-
 
 def signed_garbage(rng: random.Random, real: Signer, other_key: Signer, agent: int,
                    n_agents: int, p: int) -> list[tuple[bytes, str]]:
@@ -185,7 +120,7 @@ def plan_payloads(sc, run_id: str, keys: Path) -> tuple[list[tuple[str, bytes]],
                     reason = verifier.check(b)[1]
                     assert reason != "ok"
                     reasons[a][reason] += 1
-                elif _valid(leaf, a, sc.p, b):
+                elif valid_for(leaf, a, sc.p, b):
                     continue  # valid by chance: not bad input
                 out.append((kx.agent_key(run_id, a, leaf), b))
                 got += 1
