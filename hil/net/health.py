@@ -88,6 +88,8 @@ class ControllerHealth(NodeHealth):
     model_errors: int
     unsettled: int
     late_meas: int = Field(description="measurements that arrived after their tick")
+    links: dict[str, dict[str, Any]] | None = Field(
+        None, description="per impaired link (sensor/i, neighbour/j->i): hil.nodes.link")
     mode: int | None = Field(None, description="0 normal, 1 defense")
     alarm: bool | None = None
     armed: bool | None = None
@@ -101,6 +103,10 @@ class AttackerHealth(NodeHealth):
     restored_commands: int
     forged: dict[str, int] = Field(description="forged measurements put, per agent")
     forge_jobs: list[dict[str, Any]]
+    links: dict[str, dict[str, Any]] | None = Field(
+        None, description="per impaired actuator link (actuator/i): hil.nodes.link")
+    jams: list[dict[str, Any]] | None = Field(
+        None, description="the sensor-link jam windows (hil.net.jam)")
 
 
 class RecorderHealth(NodeHealth):

@@ -5,10 +5,11 @@ t, the injection u^a_i(t) of the attack book (the scenario's attacks unless --no
 plus commanded ones), publishes u^c_i = u_i + u^a_i on ``agent/i/uc`` and the true u^a_i on
 ``truth/i/ua`` (every ``record.truth_every`` messages, a pack every ``record.pack_s``;
 only the recorder reads it). It
-also applies the scenario's ``network`` conditions of this hop, seeded by the scenario's
-seed: each message is lost with probability ``loss`` (its sequence number is used anyway,
-so the recorder sees the loss as a gap) or delayed by ``latency_ms + U(0, jitter_ms)``
-(a delay line thread sends it when due; jitter may reorder, the plant keeps the newest).
+also applies the actuator link's impairments (``[network.links.actuator]``, or the older
+``[network]`` latency_ms / jitter_ms / loss: hil.nodes.link, one seeded link per agent):
+a lost u^c still spends its sequence number, so the recorder sees the loss as a gap; a
+delayed one is sent by the link's delay-line thread when due (jitter may reorder, the plant
+keeps the newest).
 The sequence number of u^c_i (and of u^a_i) is that of the u_i it carries (the controller's
 tick index), so that an attacker restarted mid-run continues above its predecessor's and
 the plant, which keeps only the newest u^c, accepts it at once.
@@ -26,11 +27,9 @@ command handler and the delay line.
 from __future__ import annotations
 
 import copy
-import heapq
 import json
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -43,44 +42,11 @@ from hil.nodes import state
 from hil.nodes.base import Node, NodeArgs
 from hil.nodes.commands import AttackBook
 from hil.nodes.forgery import ForgeError, Forger
+from hil.nodes.link import ImpairedLink, spec_for
 from hil.nodes.protocol import StartInfo
 from hil.scenario.load import Scenario
 
 Array = np.ndarray
-
-
-class DelayLine:
-    """Calls ``send(*item)`` for each pushed item at its due wall-clock time (one thread)."""
-
-    def __init__(self, send: Callable[..., None]) -> None:
-        self._send = send
-        self._heap: list[tuple[int, int, tuple]] = []
-        self._cv = threading.Condition()
-        self._n = 0
-        self._done = False
-        self._thread = threading.Thread(target=self._loop, name="delay-line", daemon=True)
-        self._thread.start()
-
-    def push(self, due_ns: int, item: tuple) -> None:
-        with self._cv:
-            self._n += 1
-            heapq.heappush(self._heap, (due_ns, self._n, item))
-            self._cv.notify()
-
-    def _loop(self) -> None:
-        with self._cv:
-            while not self._done:
-                wait = (self._heap[0][0] - time.time_ns()) / 1e9 if self._heap else 0.1
-                if wait > 0:
-                    self._cv.wait(min(wait, 0.1))
-                    continue
-                self._send(*heapq.heappop(self._heap)[2])
-
-    def close(self) -> None:
-        with self._cv:
-            self._done = True
-            self._cv.notify()
-        self._thread.join(1.0)
 
 
 class AttackerNode(Node):
@@ -90,14 +56,8 @@ class AttackerNode(Node):
     def __init__(self, args: NodeArgs, sc: Scenario) -> None:
         super().__init__(args, sc)
         self.book = AttackBook(sc, list(sc.attacks) if args.attack else [])
-        net = sc.cfg.network
-        self.loss = net.loss
-        self.latency_ns = round(net.latency_ms * 1e6)
-        self.jitter_ns = round(net.jitter_ms * 1e6)
-        self.rng = np.random.default_rng([sc.seed, 3])
         self.lock = threading.Lock()
         self.truth_every = sc.cfg.record.truth_every
-        self.lost = 0
         self.commands = 0
         self.t0_ns = 0
         self.end_ns = 0
@@ -105,7 +65,8 @@ class AttackerNode(Node):
         self.restored = 0
         needs_y = any(e.spec.when != "time" for e in self.book.entries)
         self.y_last: Array | None = np.zeros((sc.n, sc.p)) if needs_y else None
-        self.delay: DelayLine | None = None
+        #: per agent, the actuator link's impairments (None: forwarded in the callback)
+        self.links: list[ImpairedLink | None] = [None] * sc.n
         self.forger = Forger(self.run_id, sc.n, lambda a, b: self.pub_meas[a - 1].put(b))
 
     def declare(self) -> None:
@@ -129,8 +90,11 @@ class AttackerNode(Node):
         assert self.session is not None
         self._decls.append(self.session.declare_queryable(
             kx.attacker_cmd(self.run_id), Callback(self._on_cmd, indirect=False)))
-        if self.latency_ns or self.jitter_ns:
-            self.delay = DelayLine(self._send_uc)
+        for a in range(1, n + 1):
+            spec = spec_for(self.sc, "actuator", a)
+            if not spec.identity:
+                self.links[a - 1] = ImpairedLink(f"actuator/{a}", spec, self.sc.seed,
+                                                 lambda item, _rx: self._send_uc(*item))
 
     def warm_up(self) -> None:
         copy.deepcopy(self.book).inject(0.0, np.zeros((self.sc.n, self.sc.p)))
@@ -209,16 +173,13 @@ class AttackerNode(Node):
             ua = self.book.inject(t, self.y_last)[a - 1]
             seq = msg.seq
             self._truth(a, seq, rx, t, ua)
-            if self.loss and self.rng.random() < self.loss:
-                self.lost += 1  # seq is spent: the loss shows as a gap in the recording
-                return
             uc = msg.values + ua
-            if self.delay is None:
+            link = self.links[a - 1]
+            if link is None:
                 self._send_uc(a, seq, t, uc)
                 return
-            due = rx + self.latency_ns + (round(self.rng.uniform(0, self.jitter_ns))
-                                          if self.jitter_ns else 0)
-        self.delay.push(due, (a, seq, t, uc))
+        # a lost u^c spends its seq: the loss shows as a gap in the recording
+        link.arrive((a, seq, t, uc), rx, len(sample.payload))
 
     def _truth(self, a: int, k: int, rx: int, t: float, ua: Array) -> None:
         if k % self.truth_every == 0:
@@ -261,14 +222,17 @@ class AttackerNode(Node):
             self.journal.unlink(missing_ok=True)  # the run is over: nobody will take it up
             self.journal = None
         self.forger.close()
-        if self.delay is not None:
-            self.delay.close()
+        for link in self.links:
+            if link is not None:
+                link.close()
 
     def health(self) -> dict[str, object]:
         t = (time.time_ns() - self.t0_ns) / 1e9 if self.t0_ns else 0.0
         with self.lock:
             attacks = [self.book.describe(e, t) for e in self.book.entries]
-        return {"lost": self.lost, "commands": self.commands, "attacks": attacks,
+        links = {k.name: k.health() for k in self.links if k is not None}
+        lost = sum(sum(k.model.dropped.values()) for k in self.links if k is not None)
+        return {"lost": lost, "commands": self.commands, "attacks": attacks, "links": links,
                 "restored_commands": self.restored,
                 **self.forger.health()}
 

@@ -35,14 +35,19 @@ from __future__ import annotations
 import copy
 import time
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
+import zenoh
 
 from hil.core.controller import ControlStep, consensus_input
 from hil.net.auth import Verifier
-from hil.net.codec import STATUS_STATE, CodecError, Kind, decode_expected, encode, status_rows
+from hil.net.codec import STATUS_STATE, CodecError, Kind, decode_expected, encode, peek, status_rows
+from hil.net.jam import JamError, parse_state
 from hil.nodes.base import Node, NodeArgs
 from hil.nodes.control_loop import ControlLoop
+from hil.nodes.link import ImpairedLink, spec_for
+from hil.nodes.protocol import StartInfo
 from hil.scenario.load import Scenario
 
 Array = np.ndarray
@@ -78,18 +83,56 @@ class ControllerNode(Node):
         self.meas_in: deque[tuple[bytes, int]] = deque()
         self.yhat_in: deque[tuple[int, bytes, int]] = deque()
         self.status_every = sc.cfg.record.status_every
+        #: the receiving ends of the impaired links (hil.nodes.link), by link name
+        self.links: dict[str, ImpairedLink] = {}
 
     def declare(self) -> None:
         self.pub_u = self.publisher(self.key("u"))
         self.pub_yhat = self.publisher(self.key("yhat"))
         self.pub_status = self.packed(self.key("status"), self.sc.cfg.tick_hz / self.status_every)
         meas_in, yhat_in = self.meas_in, self.yhat_in
-        self.subscribe(self.key("meas"),
-                       lambda s: meas_in.append((s.payload.to_bytes(), time.time_ns())))
+        # the sensor link always has its receiving end: a jam (hil attack jam) may come
+        sensor = self._link(f"sensor/{self.agent}", "sensor",
+                            lambda p, rx: meas_in.append((p, rx)), always=True)
+        assert sensor is not None
+        self.subscribe(self.key("meas"), lambda s: sensor.arrive(
+            b := s.payload.to_bytes(), time.time_ns(), len(b)))
+        self.subscribe(self.key("jam"), self._on_jam)
         for j in self.loop.neighbours:
+            link = self._link(f"neighbour/{j + 1}->{self.agent}", "neighbour",
+                              lambda p, rx, j=j: yhat_in.append((j, p, rx)))
+            if link is not None:
+                self.subscribe(self.key("yhat", j + 1), lambda s, link=link: link.arrive(
+                    b := s.payload.to_bytes(), time.time_ns(), len(b)))
+                continue
             self.subscribe(self.key("yhat", j + 1),
                            lambda s, j=j: yhat_in.append((j, s.payload.to_bytes(),
                                                           time.time_ns())))
+
+    def _link(self, name: str, kind: str, deliver: Callable[[bytes, int], None],
+              always: bool = False) -> ImpairedLink | None:
+        """The receiving end of link ``name`` (None when its spec changes nothing and it
+        need not exist: the callback then enqueues as it always did)."""
+        spec = spec_for(self.sc, kind, self.agent)
+        if spec.identity and not always:
+            return None
+        link = self.links[name] = ImpairedLink(
+            name, spec, self.sc.seed, deliver,
+            sent_ns=lambda p: (peek(p) or (0, 0))[1])  # type: ignore[arg-type, misc]
+        return link
+
+    def _on_jam(self, sample: zenoh.Sample) -> None:
+        """The jammer's windows for this agent's sensor link (hil.net.jam)."""
+        try:
+            windows = parse_state(sample.payload.to_bytes(), self.agent)
+        except JamError:
+            self.stats.reject("jam")
+            return
+        self.links[f"sensor/{self.agent}"].jam(windows)
+
+    def started(self, start: StartInfo) -> None:
+        for link in self.links.values():
+            link.t0_ns = start.t0_ns
 
     def warm_up(self) -> None:
         loop = self.loop
@@ -140,6 +183,8 @@ class ControllerNode(Node):
         """Verify (and count) what arrived after the last tick, so that the final health
         accounts for every measurement the gateway sent (none reaches the observer)."""
         time.sleep(DRAIN_S)
+        for link in self.links.values():
+            link.close()
         self._receive_meas()
         self._take_yhat()
 
@@ -154,7 +199,8 @@ class ControllerNode(Node):
                                   "alarms": loop.alarms, "rearms": loop.rearms,
                                   "model_errors": loop.model_errors,
                                   "unsettled": loop.unsettled,
-                                  "late_meas": loop.late_meas}
+                                  "late_meas": loop.late_meas,
+                                  "links": {n: k.health() for n, k in self.links.items()}}
         if last is not None:
             doc.update(mode=int(last.mode[0]), alarm=bool(last.alarm[0]),
                        armed=bool(last.terms.armed[0]))

@@ -121,8 +121,90 @@ class InitCfg(Strict):
         return self
 
 
+Probability = Annotated[float, Field(ge=0, lt=1)]
+
+
+class UniformJitter(Strict):
+    dist: Literal["uniform"]
+    low_ms: NonNeg = 0.0
+    high_ms: NonNeg
+
+    @model_validator(mode="after")
+    def _order(self) -> UniformJitter:
+        if self.high_ms < self.low_ms:
+            raise ValueError(f"high_ms ({self.high_ms}) must be at least low_ms ({self.low_ms})")
+        return self
+
+
+class NormalJitter(Strict):
+    dist: Literal["normal"]
+    std_ms: Pos
+
+
+class ExponentialJitter(Strict):
+    dist: Literal["exponential"]
+    mean_ms: Pos
+
+
+class ParetoJitter(Strict):
+    """Lomax (Pareto II): scale_ms * (U^(-1/shape) - 1); shape > 1 for a finite mean."""
+
+    dist: Literal["pareto"]
+    scale_ms: Pos
+    shape: Annotated[float, Field(gt=1)]
+
+
+Jitter = Annotated[UniformJitter | NormalJitter | ExponentialJitter | ParetoJitter,
+                   Field(discriminator="dist")]
+
+
+class BurstCfg(Strict):
+    """Gilbert-Elliott burst loss: good -> bad with probability p per message, bad -> good
+    with r, a message lost with probability loss_bad in the bad state (stationary loss
+    p / (p + r) * loss_bad)."""
+
+    p: Annotated[float, Field(gt=0, le=1)]
+    r: Annotated[float, Field(gt=0, le=1)]
+    loss_bad: Annotated[float, Field(gt=0, le=1)] = 1.0
+
+
+class LinkCfg(Strict):
+    """Impairments of one link class, applied at its receiving end (hil.net.impair has the
+    model). ``bandwidth`` bytes/s of payload, ``queue_bytes`` the bottleneck's queue (none:
+    unbounded); ``agents`` the receiving agents it applies to (none: every agent)."""
+
+    latency_ms: NonNeg = 0.0
+    jitter: Jitter | None = None
+    loss: Probability = 0.0
+    burst: BurstCfg | None = None
+    duplicate: Probability = 0.0
+    reorder: Probability = 0.0
+    reorder_ms: NonNeg = 10.0
+    bandwidth: Pos | None = None
+    queue_bytes: Annotated[int, Field(gt=0)] | None = None
+    agents: list[Annotated[int, Field(ge=1)]] | None = None
+
+    @model_validator(mode="after")
+    def _queue(self) -> LinkCfg:
+        if self.queue_bytes is not None and self.bandwidth is None:
+            raise ValueError("queue_bytes needs a bandwidth")
+        return self
+
+
+class LinksCfg(Strict):
+    """``[network.links.sensor]`` (gateway -> controller, meas), ``[network.links.neighbour]``
+    (controller j -> controller i, yhat), ``[network.links.actuator]`` (u -> uc, at the
+    attacker's hop)."""
+
+    sensor: LinkCfg | None = None
+    neighbour: LinkCfg | None = None
+    actuator: LinkCfg | None = None
+
+
 class NetworkCfg(Strict):
-    """Conditions of the actuator hop (applied by the attacker node) and node safety.
+    """Link conditions and node safety. ``links``: per-link impairments (LinksCfg);
+    ``latency_ms``, ``jitter_ms`` (uniform on [0, jitter_ms]) and ``loss`` are the older
+    spelling of the actuator link's (``actuator_link``).
 
     ``restart``: node kinds that ``hil run`` restarts when one of their processes dies or
     freezes mid-run (default none: a death fails the run). Not the recorder: an MCAP file
@@ -150,6 +232,23 @@ class NetworkCfg(Strict):
     max_restarts: Annotated[int, Field(ge=0, le=100)] = 3
     lease_s: Annotated[float, Field(ge=0.2, le=3600)] = 10.0
     settle_s: Annotated[float, Field(ge=0, le=5)] = 0.25
+    links: LinksCfg = LinksCfg()
+
+    @model_validator(mode="after")
+    def _one_actuator(self) -> NetworkCfg:
+        if self.links.actuator is not None and (self.latency_ms or self.jitter_ms or self.loss):
+            raise ValueError("latency_ms, jitter_ms and loss of [network] are the actuator "
+                             "link's: give them there or in [network.links.actuator], not both")
+        return self
+
+    def actuator_link(self) -> LinkCfg | None:
+        """The actuator link: ``[network.links.actuator]``, or the older ``[network]``
+        latency_ms / jitter_ms / loss (jitter uniform on [0, jitter_ms], as before)."""
+        if self.links.actuator is not None or not (self.latency_ms or self.jitter_ms
+                                                   or self.loss):
+            return self.links.actuator
+        jitter = UniformJitter(dist="uniform", high_ms=self.jitter_ms) if self.jitter_ms else None
+        return LinkCfg(latency_ms=self.latency_ms, jitter=jitter, loss=self.loss)
 
 
 class RecordCfg(Strict):
