@@ -1,4 +1,5 @@
-"""``hil bench [sim|bus|crypto|record|capacity|all] [--json FILE] [--markdown FILE] [--quick]``.
+"""``hil bench [sim|bus|crypto|record|capacity|all] [--json FILE] [--markdown FILE] [--quick]``,
+and ``hil bench soak [--minutes N] [-o DIR]`` (a long run under faults; never part of all).
 
 Prints one table per suite as it completes (a full run takes minutes, so results show up as
 they come) and, with --json, writes every row with the machine it ran on. The exit status
@@ -17,6 +18,7 @@ import click
 from rich.table import Table
 
 from hil.cli.console import console
+from hil.errors import UserError
 
 
 def _table(suite: str, rows: list, seconds: float, load: float) -> Table:
@@ -39,18 +41,28 @@ def _table(suite: str, rows: list, seconds: float, load: float) -> Table:
 
 @click.command()
 @click.argument("suite", default="all",
-                type=click.Choice(["all", "sim", "crypto", "record", "bus", "capacity"]))
+                type=click.Choice(["all", "sim", "crypto", "record", "bus", "capacity", "soak"]))
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None,
               help="Also write every row, with the machine and the date, to FILE.")
 @click.option("--markdown", "md_path", type=click.Path(dir_okay=False), default=None,
               help="Also write the tables as a Markdown section (for README.md) to FILE.")
 @click.option("--quick", is_flag=True,
               help="Small sizes and short loops (well under a minute): a smoke test.")
-def bench(suite: str, json_path: str | None, md_path: str | None, quick: bool) -> None:
+@click.option("--minutes", type=click.FloatRange(min=0.5), default=1.0, show_default=True,
+              help="soak: how long the run lasts.")
+@click.option("--tick-hz", type=click.FloatRange(min=10, max=2000), default=100.0,
+              show_default=True, help="soak: the run's tick.")
+@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False), default="out/soak",
+              show_default=True, help="soak: where the run and soak.json go.")
+def bench(suite: str, json_path: str | None, md_path: str | None, quick: bool,
+          minutes: float, tick_hz: float, out_dir: str) -> None:
     """Benchmarks, each figure a ratio against a baseline measured in the same run."""
     from hil.bench.common import SUITES, load_average, machine, run_suite, to_markdown
 
     con = console()
+    if suite == "soak":
+        _soak(minutes, tick_hz, Path(out_dir))
+        return
     info = machine()
     con.print(f"hil bench {suite}{' --quick' if quick else ''} on {info['nproc']} x "
               f"{info['cpu']}, Python {info['python']}, {info['date']}")
@@ -74,3 +86,33 @@ def bench(suite: str, json_path: str | None, md_path: str | None, quick: bool) -
         Path(md_path).write_text(to_markdown(out), encoding="utf-8")
     for path in (p for p in (json_path, md_path) if p):
         con.print(f"wrote {path}")
+
+
+def _soak(minutes: float, tick_hz: float, out: Path) -> None:
+    from hil.bench.soak import SoakPlan, report, rss_rows, run_soak
+    from hil.scenario.shipped import find
+
+    con = console()
+    scenario = find("paper_case_a")
+    if scenario is None:
+        raise UserError("the shipped scenario paper_case_a is missing from this install")
+    t0 = time.perf_counter()
+    ev, summary, rec = run_soak(SoakPlan(minutes, tick_hz), out, scenario, say=con.print)
+    doc = report(ev, summary, rec, out)
+    con.print(_table("soak: memory", rss_rows(ev), time.perf_counter() - t0, 0.0))
+    t = Table(title="soak: links (sent by the nodes' health, recorded in the file)",
+              header_style="bold", title_justify="left")
+    cols = ("key", "sent", "recorded", "accepted", "missing", "lost")
+    for col in cols:
+        t.add_column(col, justify="left" if col == "key" else "right")
+    for r in doc["links"]:
+        t.add_row(*(str(r.get(c, "-") if r.get(c) is not None else "-") for c in cols))
+    con.print(t)
+    a = doc["attacks"]
+    con.print(f"attacks: {a['commanded']} commanded ({a['accepted']} accepted), "
+              f"{a['windows']} windows, {a['detected']} detected, {a['missed']} missed")
+    con.print(f"kills: {len(doc['kills'])}; restarts: {doc['restarts']}; fuzzed payloads: "
+              f"{doc['fuzzed']}; recording truncated: {doc['recording_truncated']}")
+    con.print("real time per minute (worst node, share of its deadlines missed): " + ", ".join(
+        f"{m['minute']}: {m['worst']} {100 * m['miss_ratio']:.2f}%" for m in doc["minutes"]))
+    con.print(f"wrote {out / 'soak.json'}")

@@ -12,15 +12,15 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from hil.net.codec import NAMED, SEQUENCE, VERSION, Kind
+from hil.net.codec import NAMED, SEQUENCE, CodecError, Kind, decode
 from hil.recording.reader import Recording, read_recording
 
 
 def decode_independently(path: Path) -> tuple[dict[str, list], dict[str, list[dict]],
                                               Counter]:
     """Every message of the file by the mcap library and its ROS 2 decoder: codec
-    channels as decoded ROS 2 objects, JSON channels as documents, and per topic the
-    number of payloads the decoder refused (a forger's garbage, kept as evidence)."""
+    channels as (decoded ROS 2 object, payload), JSON channels as documents, and per topic
+    the number of payloads the decoder refused (a forger's garbage, kept as evidence)."""
     ros: dict[str, list] = {}
     docs: dict[str, list[dict]] = {}
     refused: Counter = Counter()
@@ -39,17 +39,19 @@ def decode_independently(path: Path) -> tuple[dict[str, list], dict[str, list[di
             except Exception:  # whatever the foreign decoder raises on a forger's bytes
                 refused[channel.topic] += 1
                 continue
-            ros.setdefault(channel.topic, []).append(obj)
+            ros.setdefault(channel.topic, []).append((obj, bytes(message.data)))
     return ros, docs, refused
 
 
-def _ours(obj, s) -> bool:
-    """Whether a decoded message is one our reader keeps on that channel (its kind, agent
-    and size, finite values): the rest it counts as undecodable, so must we."""
-    vals = [getattr(obj, f) for f in NAMED.get(s.kind, ())] + list(getattr(obj, SEQUENCE[s.kind]))
-    return (obj.kind == s.kind and obj.agent == s.agent and obj.version == VERSION
-            and len(vals) == s.values.shape[1] and bool(np.isfinite(vals).all())
-            and np.isfinite(obj.t_sim))
+def _ours(payload: bytes, s) -> bool:
+    """Whether our reader keeps this payload on that channel (it decodes, with the
+    channel's kind, agent and size): a fuzzer's or forger's garbage that the foreign
+    decoder reads anyway (trailing bytes, other encapsulation options) it does not."""
+    try:
+        m = decode(payload)
+    except CodecError:
+        return False
+    return (m.kind, m.agent, m.values.size) == (s.kind, s.agent, s.values.shape[1])
 
 
 def assert_decodes_completely(path: Path, rec: Recording) -> Counter:
@@ -60,13 +62,14 @@ def assert_decodes_completely(path: Path, rec: Recording) -> Counter:
     for topic, objs in ros.items():
         s = rec.series[topic]
         if refused[topic] or len(objs) != len(s):  # a forger's channel: drop what we drop
-            objs = [o for o in objs if _ours(o, s)]
+            objs = [(o, b) for o, b in objs if _ours(b, s)]
+        objs = [o for o, _ in objs]
         assert len(objs) == len(s), topic
         named = NAMED.get(s.kind, ())
         values = np.array([[getattr(o, f) for f in named] + list(getattr(o, SEQUENCE[s.kind]))
                            for o in objs])
         np.testing.assert_array_equal(values, s.values, err_msg=topic)
-        assert [o.seq for o in objs] == s.seq.tolist()
+        assert [o.seq for o in objs] == s.seq.astype(np.uint64).tolist()  # ours: int64
         assert [o.t_sim for o in objs] == s.t_sim.tolist()
         assert {o.agent for o in objs} == {s.agent} and {o.kind for o in objs} == {s.kind}
         if s.kind is Kind.MEAS:
