@@ -1,5 +1,6 @@
-"""``hil attack start|stop|list|forge``: inject, end and list attacks in a live run, and
-forge sensor measurements (hil.nodes.forgery) to show that the controllers refuse them.
+"""``hil attack start|stop|list|forge|jam``: inject, end and list attacks in a live run,
+forge sensor measurements (hil.nodes.forgery) to show that the controllers refuse them, and
+jam a sensor link (hil.net.jam: drop, delay or replay its measurements for a window).
 
 The command is a Zenoh query on ``hil/<run>/attacker/cmd`` whose JSON payload and reply
 are documented in hil.nodes.commands (and README "Inject an attack"). With one live run on
@@ -140,6 +141,32 @@ def forge(agent: int, mode: str, duration: float, rate: float, run_id: str | Non
         f = reply["forge"]
         console().print(f"started {reply['id']}: {f['mode']} on agent {f['agent']}'s "
                         f"measurements, {f['rate']:g}/s for {f['duration']:g} s "
+                        f"(now t = {reply['t']:.3f} s)")
+
+
+@attack.command("jam")
+@click.option("--agent", type=int, required=True, help="1-based agent whose sensor link to jam.")
+@click.option("--mode", type=click.Choice(["drop", "delay", "replay"]), default="drop",
+              show_default=True,
+              help="drop: every measurement lost; delay: held --delay-ms more; replay: the "
+                   "fresh ones lost and old ones replayed (the controller refuses them).")
+@click.option("--delay-ms", type=float, default=None, help="Added delay of mode delay, ms.")
+@click.option("--duration", type=float, default=1.0, show_default=True, help="Seconds (<= 60).")
+@_target
+def jam(agent: int, mode: str, delay_ms: float | None, duration: float, run_id: str | None,
+        connect: tuple[str, ...], timeout: float, as_json: bool) -> None:
+    """Jam one agent's sensor link (gateway -> controller) for a window, from now."""
+    if (mode == "delay") != (delay_ms is not None):
+        raise click.UsageError("--delay-ms goes with --mode delay, and it needs one")
+    cmd: dict[str, object] = {"op": "jam", "agent": agent, "mode": mode, "duration": duration}
+    if delay_ms is not None:
+        cmd["delay_ms"] = delay_ms
+    reply = _send(cmd, run_id, connect, timeout, as_json)
+    if not as_json:
+        w = reply["jam"]
+        extra = f" +{w['delay_ms']:g} ms" if w["mode"] == "delay" else ""
+        console().print(f"started {reply['id']}: {w['mode']}{extra} on agent {w['agent']}'s "
+                        f"sensor link, {w['start_s']:.3f} s .. {w['stop_s']:.3f} s "
                         f"(now t = {reply['t']:.3f} s)")
 
 

@@ -9,8 +9,10 @@ role, and nothing else, on any key:
 
 * plant i puts ``agent/i/y`` and ``truth/i/x``, reads ``agent/i/uc``;
 * gateway i puts ``agent/i/meas``, reads ``agent/i/y``;
-* controller i puts ``agent/i/{u,yhat,status}``, reads ``agent/i/meas`` and every yhat;
-* the attacker hop puts ``agent/*/uc`` and ``truth/*/ua``, reads meas, u and y, serves
+* controller i puts ``agent/i/{u,yhat,status}``, reads ``agent/i/{meas,jam}`` and every
+  yhat;
+* the attacker hop puts ``agent/*/uc``, ``truth/*/ua`` and ``agent/*/jam`` (the jammer's
+  state, hil.net.jam), reads meas, u and y, serves
   the queryable ``attacker/cmd``;
 * the recorder reads everything, and is the only one that receives ``truth/**``;
 * the supervisor puts ``control/start`` and watches health and liveliness;
@@ -94,9 +96,10 @@ def rights(n: int) -> dict[str, list[Right]]:
         out[f"plant-{i}"] = [*_sends("put", a("y"), kx.truth_channel(i, "x")), *_reads(a("uc"))]
         out[f"gateway-{i}"] = [*_sends("put", a("meas")), *_reads(a("y"))]
         out[f"controller-{i}"] = [*_sends("put", a("u"), a("yhat"), a("status")),
-                                  *_reads(a("meas"), kx.every("agent", "yhat"))]
+                                  *_reads(a("meas"), a("jam"), kx.every("agent", "yhat"))]
     cmd = kx.singleton("attacker")
-    out["attacker"] = [*_sends("put", kx.every("agent", "uc"), kx.every("truth", "ua")),
+    out["attacker"] = [*_sends("put", kx.every("agent", "uc"), kx.every("truth", "ua"),
+                               kx.every("agent", "jam")),  # the sensor-link jammer's state
                        *_reads(*(kx.every("agent", leaf) for leaf in ("meas", "u", "y"))),
                        *_sends("declare_queryable", cmd), *_sends("reply", cmd),
                        Right("egress", "query", cmd)]

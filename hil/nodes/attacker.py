@@ -18,6 +18,10 @@ Commands arrive on the queryable ``attacker/cmd`` (see hil.nodes.commands); each
 exactly one JSON reply and a bad command an error reply, never a crash. ``{"op": "forge"}``
 starts a bounded sensor-forging job instead (hil.nodes.forgery): bad measurements on
 ``agent/i/meas`` that the controller must refuse, to demonstrate the authentication.
+``{"op": "jam"}`` (and the scenario's ``kind = "jam"`` attacks) jams an agent's sensor link
+for a window (hil.net.jam): the attacker publishes the agent's windows on ``agent/i/jam``,
+which the controller's link layer obeys, and for mode replay puts old measurements on the
+medium with the forger's replay, from what it had captured before the window.
 
 Forwarding runs in the Zenoh callback (a few microseconds; a thread hand-over would add
 latency to every actuator message); a lock serialises the callbacks of the five u keys, the
@@ -38,6 +42,8 @@ from zenoh.handlers import Callback
 
 from hil.net import keyexpr as kx
 from hil.net.codec import CodecError, Kind, Message, decode_expected, encode
+from hil.net.jam import JamError, JamWindow, window_of
+from hil.net.jam import state as jam_state
 from hil.nodes import state
 from hil.nodes.base import Node, NodeArgs
 from hil.nodes.commands import AttackBook
@@ -47,6 +53,12 @@ from hil.nodes.protocol import StartInfo
 from hil.scenario.load import Scenario
 
 Array = np.ndarray
+#: Old measurements a replay jam puts per second (the forger's default rate).
+REPLAY_RATE = 20.0
+#: The jam state is put again this often while a window is open or to come: a put made as
+#: the run starts can precede the attacker's knowledge of a controller's subscription (a
+#: scenario jam was lost that way), and a restarted controller learns it within this.
+JAM_REPEAT_S = 0.5
 
 
 class AttackerNode(Node):
@@ -67,6 +79,8 @@ class AttackerNode(Node):
         self.y_last: Array | None = np.zeros((sc.n, sc.p)) if needs_y else None
         #: per agent, the actuator link's impairments (None: forwarded in the callback)
         self.links: list[ImpairedLink | None] = [None] * sc.n
+        #: sensor-link jam windows: the scenario's, then commanded ones (hil.net.jam)
+        self.jams: list[JamWindow] = list(sc.jams) if args.attack else []
         self.forger = Forger(self.run_id, sc.n, lambda a, b: self.pub_meas[a - 1].put(b))
 
     def declare(self) -> None:
@@ -76,6 +90,7 @@ class AttackerNode(Node):
         # command; remote_only so that the attacker never captures its own forgeries
         self.pub_meas = [self.publisher(self.key("meas", i), remote_only=True)
                          for i in range(1, n + 1)]
+        self.pub_jam = [self.publisher(self.key("jam", i)) for i in range(1, n + 1)]
         # declared here, not when the first forge job asks: a declaration made while a
         # callback (the command's) waits for the GIL deadlocked the attacker (seen)
         capture = self.forger.capture
@@ -93,8 +108,9 @@ class AttackerNode(Node):
         for a in range(1, n + 1):
             spec = spec_for(self.sc, "actuator", a)
             if not spec.identity:
-                self.links[a - 1] = ImpairedLink(f"actuator/{a}", spec, self.sc.seed,
-                                                 lambda item, _rx: self._send_uc(*item))
+                self.links[a - 1] = ImpairedLink(
+                    f"actuator/{a}", spec, self.sc.seed, lambda item, _rx: self._send_uc(*item),
+                    rt_priority=self.zenoh_rt_priority if self.args.realtime else None)
 
     def warm_up(self) -> None:
         copy.deepcopy(self.book).inject(0.0, np.zeros((self.sc.n, self.sc.p)))
@@ -105,6 +121,20 @@ class AttackerNode(Node):
         self.journal = state.attack_journal(self.run_id, start.t0_ns)
         self._replay_journal()
         self.forger.start()
+        for w in self.jams:
+            if w.mode == "replay":
+                self._replay_for(w)
+        threading.Thread(target=self._jam_beacon, name="jam-beacon", daemon=True).start()
+
+    def _jam_beacon(self) -> None:
+        """Put every jammed agent's state now and every JAM_REPEAT_S while a window of it
+        is open or to come (idle otherwise: a check of the list per period)."""
+        while True:
+            t = (time.time_ns() - self.t0_ns) / 1e9
+            for a in sorted({w.agent for w in self.jams if w.stop_s > t}):
+                self.pub_jam[a - 1].put(jam_state(a, self.jams))
+            if self.stop.wait(JAM_REPEAT_S):
+                return
 
     def _replay_journal(self) -> None:
         """A restarted attacker takes up the attacks commanded before its crash: each
@@ -198,6 +228,7 @@ class AttackerNode(Node):
             self.commands += 1
             op = _op(payload)
             reply = (self._forge(payload, t) if op == "forge"
+                     else self._jam(payload, t) if op == "jam"
                      else self.book.handle(payload, max(t, 0.0)))
             if not reply.get("ok"):
                 self.stats.reject("command")  # refused, with its reason in the reply
@@ -205,6 +236,7 @@ class AttackerNode(Node):
                 self._log_command(payload, max(t, 0.0))
         if op == "list" and reply.get("ok"):
             reply["forgeries"] = self.forger.health()["forge_jobs"]
+            reply["jams"] = [w.describe(t) for w in self.jams]
         reply["started"] = t >= 0.0
         query.reply(kx.attacker_cmd(self.run_id), json.dumps(reply).encode())
 
@@ -216,6 +248,32 @@ class AttackerNode(Node):
             return {"ok": True, **self.forger.command(json.loads(payload)), "t": t}
         except ForgeError as exc:
             return {"ok": False, "error": str(exc), "t": max(t, 0.0)}
+
+    def _jam(self, payload: bytes, t: float) -> dict:
+        """A jam command: a window on one agent's sensor link from now (or ``at``),
+        published to its controller's link layer; refused before t0."""
+        try:
+            if t < 0.0:
+                raise JamError("the run has not started: jam once it is live")
+            cmd = json.loads(payload)
+            if not isinstance(cmd, dict):
+                raise JamError("a jam command is a JSON object")
+            w = window_of(cmd, self.sc.n, t, f"j{len(self.jams) + 1}")
+        except (JamError, ValueError, RecursionError) as exc:
+            return {"ok": False, "error": str(exc), "t": max(t, 0.0)}
+        self.jams.append(w)
+        self.pub_jam[w.agent - 1].put(jam_state(w.agent, self.jams))
+        if w.mode == "replay":
+            self._replay_for(w)
+        return {"ok": True, "id": w.id, "jam": w.describe(t), "t": t}
+
+    def _replay_for(self, w: JamWindow) -> None:
+        """The old measurements of a replay jam: the forger's replay over the window, of
+        what it captured before the window opened (so the jam lets them through)."""
+        self.forger.command({"op": "forge", "agent": w.agent, "mode": "replay",
+                             "duration": min(w.stop_s - w.start_s, 60.0),
+                             "rate": REPLAY_RATE},
+                            start_ns=self.t0_ns + round(w.start_s * 1e9), snapshot=True)
 
     def finish(self) -> None:
         if self.journal is not None and time.time_ns() >= self.end_ns:
@@ -233,6 +291,7 @@ class AttackerNode(Node):
         links = {k.name: k.health() for k in self.links if k is not None}
         lost = sum(sum(k.model.dropped.values()) for k in self.links if k is not None)
         return {"lost": lost, "commands": self.commands, "attacks": attacks, "links": links,
+                "jams": [w.describe(t) for w in self.jams],
                 "restored_commands": self.restored,
                 **self.forger.health()}
 

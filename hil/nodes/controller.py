@@ -118,7 +118,9 @@ class ControllerNode(Node):
             return None
         link = self.links[name] = ImpairedLink(
             name, spec, self.sc.seed, deliver,
-            sent_ns=lambda p: (peek(p) or (0, 0))[1])  # type: ignore[arg-type, misc]
+            sent_ns=lambda p: (peek(p) or (0, 0))[1],  # type: ignore[arg-type, misc]
+            # above the tick: a release is a deque append, and a late one is a late input
+            rt_priority=self.rt_priority + 1 if self.args.realtime else None)
         return link
 
     def _on_jam(self, sample: zenoh.Sample) -> None:

@@ -18,6 +18,8 @@ import threading
 import time
 from collections.abc import Callable
 
+from hil.sched import realtime
+
 #: The longest the thread sleeps without a due item (it re-checks the stop flag).
 IDLE_S = 0.1
 _STOP = object()
@@ -25,14 +27,20 @@ _STOP = object()
 
 class DelayLine:
     """Calls ``send(item, lateness_ns)`` for each pushed item at its due time (one thread,
-    in due order; items due at the same ns in push order)."""
+    in due order; items due at the same ns in push order). ``rt_priority``: the thread
+    asks for SCHED_FIFO at it (as the node's pacing thread does; unprivileged, it stays
+    normal): among a run's real-time threads a normal one released 150-280 ms late at p99
+    on the 2-core machine, a delay line's whole error."""
 
     def __init__(self, send: Callable[[object, int], None], name: str = "delay-line",
-                 clock: Callable[[], int] = time.time_ns) -> None:
+                 clock: Callable[[], int] = time.time_ns,
+                 rt_priority: int | None = None) -> None:
         self._send = send
+        self._rt = rt_priority
         self._clock = clock
         self._inbox: queue.SimpleQueue[object] = queue.SimpleQueue()
         self.max_queued = 0
+        self.realtime = False
         self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
         self._thread.start()
 
@@ -56,6 +64,8 @@ class DelayLine:
             return n
 
     def _loop(self) -> None:
+        if self._rt is not None:
+            self.realtime = realtime(self._rt) is None
         heap: list[tuple[int, int, object]] = []
         n: int | None = 0
         while n is not None:

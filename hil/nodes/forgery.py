@@ -62,9 +62,15 @@ class ForgeJob:
     stop_ns: int
     sent: int = 0
     skipped: int = 0
+    #: replay from the messages captured when the job began (the jammer's replay: all of
+    #: them sent before its window), instead of the newest captures; None until then
+    material: tuple[bytes, ...] | None = None
+    snapshot: bool = False
 
     def due(self, now_ns: int) -> int:
         """How many messages the job owes at ``now_ns`` (paced at ``rate`` from start)."""
+        if now_ns < self.start_ns:
+            return 0  # a job scheduled ahead (a jam window of the scenario)
         t = (min(now_ns, self.stop_ns) - self.start_ns) / 1e9
         return max(0, math.floor(t * self.rate) + 1 - self.sent - self.skipped)
 
@@ -117,8 +123,10 @@ class Forger:
         if 1 <= msg.agent <= self.n and msg.seq < FORGED_SEQ0:
             self.captured[msg.agent - 1].append(payload)
 
-    def command(self, cmd: dict) -> dict[str, object]:
-        """Start a job from a forge command; ForgeError if it is refused."""
+    def command(self, cmd: dict, start_ns: int | None = None,
+                snapshot: bool = False) -> dict[str, object]:
+        """Start a job from a forge command (at ``start_ns``, default now; ``snapshot``:
+        replay what was captured at its start); ForgeError if it is refused."""
         unknown = sorted(set(cmd) - FORGE_FIELDS)
         if unknown:
             raise ForgeError(f"unknown field {unknown[0]!r} in forge")
@@ -133,9 +141,10 @@ class Forger:
         rate = _bounded(cmd, "rate", 20.0, MAX_RATE)
         duration = _bounded(cmd, "duration", 1.0, MAX_DURATION_S)
         now = self._clock()
+        start = now if start_ns is None else max(now, start_ns)
         with self._lock:
-            job = ForgeJob(f"f{len(self.jobs) + 1}", agent, mode, rate, now,
-                           now + round(duration * 1e9))
+            job = ForgeJob(f"f{len(self.jobs) + 1}", agent, mode, rate, start,
+                           start + round(duration * 1e9), snapshot=snapshot)
             self.jobs.append(job)
         self._wake.set()
         return {"id": job.id, "forge": job.describe(now)}
@@ -150,6 +159,11 @@ class Forger:
         if job.mode == "tamper":
             return flip_value_bit(own[-1]) if own else None
         if job.mode == "replay":
+            if job.snapshot:
+                if job.material is None:
+                    job.material = tuple(own)
+                src = job.material
+                return src[job.sent % len(src)] if src else None
             return own[0] if own else None
         other = self.captured[job.agent % self.n]  # misroute: the next agent's
         return other[-1] if other else None

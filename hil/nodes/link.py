@@ -64,7 +64,8 @@ class ImpairedLink:
 
     def __init__(self, name: str, spec: LinkSpec, seed: int,
                  deliver: Callable[[object, int], None],
-                 sent_ns: Callable[[object], int] | None = None) -> None:
+                 sent_ns: Callable[[object], int] | None = None,
+                 rt_priority: int | None = None) -> None:
         self.name = name
         self.spec = spec
         self.model = LinkModel(spec, link_rng(seed, name))
@@ -77,7 +78,7 @@ class ImpairedLink:
         self.handover = Histogram()
         self.callback = Histogram()
         self.bypassed = 0
-        self.line = DelayLine(self._on_due, name=f"link-{name}")
+        self.line = DelayLine(self._on_due, name=f"link-{name}", rt_priority=rt_priority)
 
     def jam(self, windows: tuple[JamWindow, ...]) -> None:
         """The jammer's current windows for this link (one assignment: thread-safe)."""
@@ -127,6 +128,7 @@ class ImpairedLink:
         return {"spec": self.spec.describe(), **self.model.counters(),
                 "bypassed": self.bypassed,
                 "jammed": {"dropped": self.gate.dropped, "delayed": self.gate.delayed},
-                "max_queued": self.line.max_queued, "delay": self.delay.summary(),
+                "max_queued": self.line.max_queued, "realtime": self.line.realtime,
+                "delay": self.delay.summary(),
                 "lateness": self.lateness.summary(), "handover": self.handover.summary(),
                 "callback": self.callback.summary()}

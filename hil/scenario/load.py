@@ -23,6 +23,7 @@ from hil.core.design import (
 from hil.core.graph import Graph
 from hil.core.model import AgentModel
 from hil.core.storage import Storage
+from hil.net.jam import JamWindow
 from hil.scenario import shipped
 from hil.scenario.cache import cached_gains, cached_storage
 from hil.scenario.errors import ScenarioError
@@ -43,6 +44,8 @@ class Scenario:
     seed: int
     x0: list[Array]
     attacks: list[AttackSpec]
+    #: the sensor-link jams of the attacks list (kind = "jam"; hil.net.jam), not AttackSpecs
+    jams: list[JamWindow] = field(default_factory=list)
     #: agent (0-based) -> why it has no storage function (filled by ``designs``)
     storage_errors: dict[int, str] = field(default_factory=dict, repr=False)
 
@@ -169,6 +172,11 @@ def _attack(a: AttackCfg, rng: np.random.Generator, seed: int) -> AttackSpec:
         level=a.level, duration=a.duration_s if a.duration_s is not None else float("inf"))
 
 
+def _jam(a: AttackCfg, ident: str) -> JamWindow:
+    stop = a.stop_s if a.stop_s is not None else a.start_s + (a.duration_s or 0.0)
+    return JamWindow(ident, a.agent, a.mode or "drop", a.start_s, stop, a.delay_ms or 0.0)
+
+
 def build(cfg: ScenarioCfg, path: str, text: str, seed: int | None = None) -> Scenario:
     """Semantic checks (shapes, graph, agents) and the seeded draws."""
     models = []
@@ -206,10 +214,13 @@ def build(cfg: ScenarioCfg, path: str, text: str, seed: int | None = None) -> Sc
         else:
             x0.append(rng_x.uniform(cfg.init.x_low, cfg.init.x_high, size=m.m))
     rng_a = np.random.default_rng([seed, 2])
-    attacks = []
+    attacks, jams = [], []
     for k, a in enumerate(cfg.attacks):
         if a.agent > n:
             raise ScenarioError(path, f"attacks[{k + 1}].agent", f"is {a.agent}, only {n} agents")
+        if a.kind == "jam":
+            jams.append(_jam(a, f"s{k + 1}"))
+            continue
         attacks.append(_attack(a, rng_a, seed))
     for i in range(n):
         o = cfg.agents[i].observer or cfg.observer
@@ -218,7 +229,7 @@ def build(cfg: ScenarioCfg, path: str, text: str, seed: int | None = None) -> Sc
             raise ScenarioError(path, f"agents[{i + 1}].observer.poles" if cfg.agents[i].observer
                                 else "observer.poles",
                                 f"method {o.method!r} needs {need} poles, got {len(o.poles)}")
-    return Scenario(path, text, cfg, models, graph, seed, x0, attacks)
+    return Scenario(path, text, cfg, models, graph, seed, x0, attacks, jams)
 
 
 def load_scenario(path: str | Path, seed: int | None = None) -> Scenario:

@@ -266,7 +266,7 @@ Scalar = float | Range
 
 class AttackCfg(Strict):
     agent: Annotated[int, Field(ge=1)]
-    kind: Literal["sine", "step", "ramp", "random", "decaying"] = "sine"
+    kind: Literal["sine", "step", "ramp", "random", "decaying", "jam"] = "sine"
     amplitude: Scalar = 10.0
     omega: Scalar = 6.283185307179586
     phase: Scalar = 0.0
@@ -279,6 +279,22 @@ class AttackCfg(Strict):
     when: Literal["time", "output_above", "output_below"] = "time"
     level: float = 0.0
     duration_s: Pos | None = None
+    #: kind = "jam": the sensor-link jammer (hil.net.jam) over [start_s, stop_s)
+    mode: Literal["drop", "delay", "replay"] | None = None
+    delay_ms: Pos | None = None
+
+    @model_validator(mode="after")
+    def _jam(self) -> AttackCfg:
+        if self.kind != "jam":
+            if self.mode is not None or self.delay_ms is not None:
+                raise ValueError("mode and delay_ms go with kind = \"jam\" only")
+            return self
+        if self.when != "time" or (self.stop_s is None) == (self.duration_s is None):
+            raise ValueError("a jam is a time window: give start_s and one of stop_s or "
+                             "duration_s")
+        if (self.mode == "delay") != (self.delay_ms is not None):
+            raise ValueError("delay_ms goes with mode = \"delay\", and it needs one")
+        return self
 
     @model_validator(mode="after")
     def _window(self) -> AttackCfg:

@@ -1,0 +1,81 @@
+"""One live run with an impaired sensor link and a jam window (hil.nodes.link, hil.net.jam).
+
+Case A without its actuator attacks, at the e2e tick, with 20 ms of sensor-link latency on
+every agent and a scenario jam dropping agent 2's measurements over [JAM_START, JAM_STOP).
+From the nodes' final health and the recording it checks that the measured median added
+delay is the configured one, that the callbacks never waited for the delay line, that the
+controller accepted no measurement while jammed and accepted them again after it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.net.codec import STATUS_FIELDS
+from hil.recording.reader import read_recording
+from tests.e2e.conftest import SCENARIO, TICK_HZ, output_of
+
+pytestmark = pytest.mark.net
+
+DURATION = 5.0
+LATENCY_MS = 20.0
+JAMMED = 2
+JAM_START, JAM_STOP = 2.5, 3.5
+#: The relative error the brief allows on the median (5%); the histogram's own resolution
+#: is 0.2% (hil.nodes.stats), inside it.
+REL = 0.05
+
+
+def _scenario(tmp: Path) -> str:
+    text = Path(SCENARIO).read_text()
+    text = text[: text.index("[[attacks]]")]  # case A's sine attacks: not this test's
+    text += (f"\n[network.links.sensor]\nlatency_ms = {LATENCY_MS}\n\n"
+             f"[[attacks]]\nagent = {JAMMED}\nkind = \"jam\"\nmode = \"drop\"\n"
+             f"start_s = {JAM_START}\nstop_s = {JAM_STOP}\n")
+    path = tmp / "links.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def test_sensor_latency_and_jam(start_run) -> None:
+    run = start_run("links", DURATION, "--no-defense", scenario=_scenario(start_run.tmp))
+    assert run.wait(timeout=150) == 0, output_of(start_run.tmp, "links")
+    summary = json.loads((run.out / "summary.json").read_text())
+    health = summary["nodes"]  # each node's final health, by name
+    period_us = 1e6 / TICK_HZ
+
+    for i in range(1, 6):
+        link = health[f"controller-{i}"]["links"][f"sensor/{i}"]
+        p50 = link["delay"]["p50_us"]
+        # measured = configured + the delay line's lateness; the link stamps its own
+        # release, so no tick quantises it
+        assert abs(p50 - LATENCY_MS * 1e3) <= REL * LATENCY_MS * 1e3, (i, link["delay"])
+        # the callback only enqueues (a SimpleQueue put, no lock shared with the line's
+        # thread: tests/nodes/test_link.py); its median is that put, its tail the GIL and
+        # the kernel's preemption by the run's real-time threads, not the line
+        assert link["callback"]["p50_us"] < period_us / 100, (i, link["callback"])
+        assert link["dropped"] == {"loss": 0, "burst": 0, "queue": 0}
+
+    ctl = health[f"controller-{JAMMED}"]
+    jam = ctl["links"][f"sensor/{JAMMED}"]
+    assert jam["jammed"]["dropped"] > 0
+    rec = read_recording(run.out / "run.mcap")
+    st = rec.series[f"agent/{JAMMED}/status"]
+    accepted = st.values[:, STATUS_FIELDS.index("accepted")]
+    t = st.t_sim
+    # a measurement released just before the window is verified at the next tick, at the
+    # latest after the controller's worst tick lateness and the line's worst lateness
+    margin = (1 / TICK_HZ + ctl["lateness"]["max_us"] / 1e6 + jam["lateness"]["max_us"] / 1e6)
+    inside = (t >= JAM_START + margin) & (t < JAM_STOP)
+    assert inside.sum() > 0.5 * (JAM_STOP - JAM_START) * TICK_HZ, "too few status in the jam"
+    assert np.ptp(accepted[inside]) == 0, "a measurement was accepted while jammed"
+    before = accepted[t < JAM_START]
+    after = accepted[(t >= JAM_STOP) & (t < JAM_STOP + 0.5)]
+    assert before.size and after.size and after.max() > accepted[inside][0]
+    other = rec.series[f"agent/{JAMMED % 5 + 1}/status"].values[:, STATUS_FIELDS.index(
+        "accepted")]
+    assert other.max() > 0  # the others were never jammed
