@@ -43,23 +43,30 @@ def _session(run_id: str | None, connect: tuple[str, ...]) -> tuple[str, object]
               help="Seconds to listen for health documents (nodes send one a second).")
 def nodes(run_id: str | None, connect: tuple[str, ...], as_json: bool, wait_s: float) -> None:
     """List the run's nodes: alive (liveliness token), kind, agent, pid, scenario time."""
-    from hil.runtime.inspect import list_nodes
+    from hil.net.healthauth import HealthKeyError
+    from hil.runtime.inspect import health_verifier, list_nodes
+    from hil.runtime.runfile import secrets_dir
 
     rid, session = _session(run_id, connect)
     try:
-        found = list_nodes(session, rid, wait_s)
+        verifier = health_verifier(rid, secrets_dir(rid))
+        found = list_nodes(session, rid, wait_s, verifier)
+    except HealthKeyError as exc:
+        raise UserError(str(exc)) from None
     finally:
         session.close()  # type: ignore[attr-defined]
     if as_json:
         click.echo(json.dumps([n.row() for n in found], indent=2))
         return
-    t = Table(title=f"nodes of run {rid}", header_style="bold")
-    for col in ("node", "alive", "kind", "agent", "pid", "t s", "cpu s"):
+    signed = "health verified" if verifier else "health NOT verified: no health key here"
+    t = Table(title=f"nodes of run {rid} ({signed})", header_style="bold")
+    for col in ("node", "alive", "kind", "agent", "pid", "t s", "cpu s", "forged"):
         t.add_column(col, justify="left" if col in ("node", "kind") else "right")
     for n in found:
         t.add_row(n.name, "yes" if n.alive else "NO", n.kind or "-", str(n.agent or "-"),
                   str(n.pid or "-"), "-" if n.t is None else f"{n.t:.1f}",
-                  "-" if n.cpu_s is None else f"{n.cpu_s:.2f}")
+                  "-" if n.cpu_s is None else f"{n.cpu_s:.2f}",
+                  "-" if n.forged is None else str(n.forged))
     console().print(t)
     if not found:
         console().print(f"no node of run {rid} answered")

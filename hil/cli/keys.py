@@ -39,3 +39,19 @@ def gen(n: int, directory: Path, force: bool) -> None:
         _fail(str(e))
     for p in paths:
         click.echo(f"wrote {p} (mode 0600)")
+
+
+@keys.command("health")
+@click.option("--dir", "directory", type=click.Path(file_okay=False, path_type=Path),
+              default=keyfiles.DEFAULT_DIR, show_default=True, help="Key directory.")
+def health(directory: Path) -> None:
+    """Write a fresh health.key (replacing it): the run health key that a compose run or a
+    run split across hosts shares (HIL_HEALTH_KEY_FILE names it; hil.net.healthauth)."""
+    from hil.net.healthauth import make_key
+
+    try:
+        directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+        path = make_key(directory)
+    except OSError as e:
+        _fail(f"{e.filename or directory}: cannot write the health key: {e.strerror}")
+    click.echo(f"wrote {path} (mode 0600)")

@@ -42,13 +42,33 @@ _MIN_LEN = HEADER_SIZE + TAG_SIZE
 _MAX_LEN = HEADER_SIZE + 8 * MAX_VALUES + TAG_SIZE  # never spend an HMAC on more than this
 
 
-def _keyed_prefix(key: bytes, run_id: str) -> hmac.HMAC:
-    """An HMAC context that has absorbed the domain prefix; copy it for each message."""
+def keyed_prefix(key: bytes, run_id: str, domain: bytes = DOMAIN) -> hmac.HMAC:
+    """An HMAC context that has absorbed ``domain + run_id + b"|"``; copy it for each
+    message (``tag_of``, ``tag_matches``). Shared by every signed message kind
+    (measurements here, health documents in hil.net.healthauth): one domain each."""
     if len(key) < KEY_BYTES:
         raise ValueError(f"HMAC key of {len(key)} bytes is shorter than {KEY_BYTES}")
     ctx = hmac.HMAC(key, hashes.SHA256())
-    ctx.update(DOMAIN + check_run_id(run_id).encode() + b"|")
+    ctx.update(domain + check_run_id(run_id).encode() + b"|")
     return ctx
+
+
+def tag_of(prefix: hmac.HMAC, body: bytes) -> bytes:
+    """The 32-byte tag of ``body`` under a keyed prefix (left as it was)."""
+    ctx = prefix.copy()
+    ctx.update(body)
+    return ctx.finalize()
+
+
+def tag_matches(prefix: hmac.HMAC, body: bytes, tag: bytes) -> bool:
+    """Whether ``tag`` is the tag of ``body``, compared in constant time."""
+    ctx = prefix.copy()
+    ctx.update(body)
+    try:
+        ctx.verify(tag)
+    except InvalidSignature:
+        return False
+    return True
 
 
 class Signer:
@@ -57,15 +77,13 @@ class Signer:
     __slots__ = ("_prefix", "agent", "run_id")
 
     def __init__(self, key: bytes, run_id: str, agent: int) -> None:
-        self._prefix = _keyed_prefix(key, run_id)
+        self._prefix = keyed_prefix(key, run_id)
         self.run_id = run_id
         self.agent = check_agent(agent)
 
     def tag(self, body: bytes) -> bytes:
         """The 32-byte tag of an encoded message body (header and values)."""
-        ctx = self._prefix.copy()
-        ctx.update(body)
-        return ctx.finalize()
+        return tag_of(self._prefix, body)
 
     def sign(self, seq: int, t_send_ns: int, t_sim: float,
              ybar: np.ndarray | Sequence[float], flags: int = 0) -> bytes:
@@ -89,7 +107,7 @@ class Verifier:
 
     def __init__(self, key: bytes, run_id: str, agent: int, freshness_s: float,
                  clock: Callable[[], int] = time.time_ns, n_values: int | None = None) -> None:
-        self._prefix = _keyed_prefix(key, run_id)
+        self._prefix = keyed_prefix(key, run_id)
         self.run_id = run_id
         self.agent = check_agent(agent)
         #: The receiver's output size: a tagged message of another size is malformed, and
@@ -123,13 +141,7 @@ class Verifier:
         return (msg, reason) if reason == "ok" else (None, reason)
 
     def _tag_ok(self, b: bytes) -> bool:
-        ctx = self._prefix.copy()
-        ctx.update(b[:-TAG_SIZE])
-        try:
-            ctx.verify(b[-TAG_SIZE:])  # constant-time comparison
-        except InvalidSignature:
-            return False
-        return True
+        return tag_matches(self._prefix, b[:-TAG_SIZE], b[-TAG_SIZE:])
 
     def _why_unauthentic(self, b: bytes) -> str:
         """Name the likeliest cause of a tag failure, for counters and logs only.

@@ -58,10 +58,16 @@ def generate(directory: str | os.PathLike[str] = DEFAULT_DIR, n: int = 1,
     try:
         d.mkdir(mode=0o700, parents=True, exist_ok=True)
         for p in paths:
-            _write_private(p, secrets.token_bytes(KEY_BYTES).hex() + "\n")
+            write_key_file(p)
     except OSError as e:
         raise KeyFileError(f"{e.filename or d}: cannot write key file: {e.strerror}") from None
     return paths
+
+
+def write_key_file(path: str | os.PathLike[str]) -> Path:
+    """A fresh random key (KEY_BYTES, as one line of hex) in a new 0600 file at ``path``."""
+    _write_private(Path(path), secrets.token_bytes(KEY_BYTES).hex() + "\n")
+    return Path(path)
 
 
 def _write_private(path: Path, text: str) -> None:
@@ -81,8 +87,15 @@ def permission_warning(path: str | os.PathLike[str]) -> str | None:
 
 def load_key(directory: str | os.PathLike[str], agent: int) -> bytes:
     """Read agent ``agent``'s key; KeyFileError if unusable, a warning if too readable."""
-    path = key_path(directory, agent)
-    text = _read_small(path)
+    return read_key_file(key_path(directory, agent))
+
+
+def read_key_file(path: str | os.PathLike[str],
+                  missing: str = "create keys with: hil keys gen --agents N") -> bytes:
+    """The key in one key file (``missing``: what to do when there is none); KeyFileError
+    if unusable, a KeyFilePermissionWarning if too readable."""
+    path = Path(path)
+    text = _read_small(path, missing)
     try:
         key = bytes.fromhex(text.strip())
     except ValueError:
@@ -95,14 +108,13 @@ def load_key(directory: str | os.PathLike[str], agent: int) -> bytes:
     return key
 
 
-def _read_small(path: Path) -> str:
+def _read_small(path: Path, missing: str) -> str:
     """The file's text, or a KeyFileError that says what went wrong with which file."""
     try:
         with open(path, "rb") as f:
             raw = f.read(_MAX_FILE_BYTES + 1)
     except FileNotFoundError:
-        raise KeyFileError(f"{path}: key file missing (create keys with: hil keys gen "
-                           "--agents N)") from None
+        raise KeyFileError(f"{path}: key file missing ({missing})") from None
     except OSError as e:
         raise KeyFileError(f"{path}: cannot read key file: {e.strerror}") from None
     if len(raw) > _MAX_FILE_BYTES:

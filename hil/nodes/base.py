@@ -46,6 +46,7 @@ from zenoh.handlers import Callback
 from hil.errors import UserError
 from hil.net import keyexpr as kx
 from hil.net.acl import CredentialsError, client_security
+from hil.net.healthauth import HealthKeyError, HealthSigner, key_from_env
 from hil.net.keys import KeyFileError, KeyFilePermissionWarning, load_key
 from hil.net.session import Security, make_config
 from hil.nodes.options import NodeArgs
@@ -139,6 +140,9 @@ class Node:
         self._cpu0 = 0.0  # process CPU time at the start message (health: CPU of the run)
         #: the first tick this process paced (0, or later for one that began after t0)
         self.first_tick: int | None = None
+        self.health_key = self._health_key()
+        self._health_signer = (HealthSigner(self.health_key, self.run_id)
+                               if self.health_key else None)
 
     # ----- helpers for subclasses -------------------------------------------------------
 
@@ -200,6 +204,20 @@ class Node:
                 raise NodeError(str(exc)) from None
         for w in caught[:1]:
             print(f"{self.name}: warning: {w.message}", file=sys.stderr, flush=True)
+        return key
+
+    def _health_key(self) -> bytes | None:
+        """The run's health key (hil.net.healthauth) from ``HIL_HEALTH_KEY_FILE``; without
+        one the node's health goes out unsigned, said once in its log."""
+        try:
+            key, loose = key_from_env()
+        except HealthKeyError as exc:
+            raise NodeError(str(exc)) from None
+        if key is None:
+            print(f"{self.name}: health documents unsigned (no health key: "
+                  "HIL_HEALTH_KEY_FILE is not set)", flush=True)
+        elif loose:
+            print(f"{self.name}: warning: {loose}", file=sys.stderr, flush=True)
         return key
 
     def scenario_time(self, now_ns: int | None = None) -> float:
@@ -293,9 +311,15 @@ class Node:
         self._check_start(self.start)
         return self.start
 
+    def _put_health(self, pub: zenoh.Publisher, final: bool = False) -> None:
+        """One health document, its tag as the put's attachment when the node has the key."""
+        payload = json.dumps(self.health_doc(final)).encode()
+        signer = self._health_signer
+        pub.put(payload, attachment=signer.tag(payload) if signer else None)
+
     def _health_loop(self, pub: zenoh.Publisher) -> None:
         while not self.stop.wait(HEALTH_PERIOD_S):
-            pub.put(json.dumps(self.health_doc()).encode())
+            self._put_health(pub)
 
     def _run_paced(self, start: StartInfo) -> None:
         sc = self.sc
@@ -400,7 +424,7 @@ class Node:
                     p.flush()
             finally:
                 if health_pub is not None:
-                    health_pub.put(json.dumps(self.health_doc(final=True)).encode())
+                    self._put_health(health_pub, final=True)
                 self._decls.clear()
                 self.session.close()
 

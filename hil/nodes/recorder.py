@@ -16,10 +16,16 @@ a second, so a killed recorder loses at most the last second.
 
 Health documents (JSON, not codec messages) go to JSON channels ``node/<name>/health``
 (message encoding ``json``, so Foxglove shows them); the last one of each node is also
-stored as metadata ``health`` (node -> JSON) when the file is closed. The start message is
-metadata ``run`` (with ``t0_ns``). Other keys (control/start) are not channels.
-The scenario goes in as metadata ``scenario`` and attachment ``scenario.toml``, as in
-hil.sim.record.write_mcap.
+stored as metadata ``health`` (node -> JSON) when the file is closed. With the run's health
+key (hil.net.healthauth) only authentic documents go there; one whose tag is missing or
+wrong goes, as it came, to ``node/<name>/health_unauthenticated``: every reader of
+``node/<name>/health`` (report, clock estimate, viewers) then sees only authentic ones
+without knowing of signatures, the forgeries stay evidence with their receive times, and
+their count per node is that channel's length. Metadata ``health_auth`` says whether the
+recorder verified (``verified``: "true"/"false") and the counts (``unauthenticated``,
+JSON). The start message is metadata ``run`` (with ``t0_ns``). Other keys (control/start)
+are not channels. The scenario goes in as metadata ``scenario`` and attachment
+``scenario.toml``, as in hil.sim.record.write_mcap.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ import zenoh
 
 from hil.net import keyexpr as kx
 from hil.net.codec import CARRIES, PACKED_KINDS, CodecError, peek, split
+from hil.net.healthauth import UNAUTHENTICATED_LEAF, HealthVerifier
 from hil.nodes.base import Node, NodeArgs, NodeError
 from hil.nodes.live import live_writer
 from hil.nodes.protocol import StartInfo
@@ -147,6 +154,8 @@ class RecorderNode(Node):
         self.prefix = f"{kx.ROOT}/{self.run_id}/"
         self.queue: deque[tuple[str, bytes, int]] = deque()
         self.health_docs: dict[str, str] = {}
+        self.health_verifier = (HealthVerifier(self.health_key, self.run_id)
+                                if self.health_key else None)
         self._channels: dict[str, tuple[int, bool, bool]] = {}
         self.ignored = 0
         self.max_queue = 0
@@ -182,7 +191,9 @@ class RecorderNode(Node):
             ts = sample.timestamp
             rx = (ts.get_time_as_ntp64().as_nanos()
                   if ts is not None and str(ts.get_id()) == zid else time.time_ns())
-            self._write(str(sample.key_expr), sample.payload.to_bytes(), rx)
+            att = sample.attachment
+            self._write(str(sample.key_expr), sample.payload.to_bytes(), rx,
+                        None if att is None else att.to_bytes())
             n += 1
         return n
 
@@ -215,7 +226,8 @@ class RecorderNode(Node):
             return -1, False, False
         return self.writer.channel(topic, kind), False, kind in PACKED_KINDS
 
-    def _write(self, key: str, payload: bytes, rx: int) -> None:
+    def _write(self, key: str, payload: bytes, rx: int, attachment: bytes | None = None
+               ) -> None:
         if key is RUN_META:
             self._run_metadata(json.loads(payload))
             return
@@ -241,14 +253,20 @@ class RecorderNode(Node):
                 self._write_one(cid, m, rx)
             return
         if is_json:
-            self._write_json(key, cid, payload, rx)
+            self._write_json(key, cid, payload, rx, attachment)
             return
         self._write_one(cid, payload, rx)
 
-    def _write_json(self, key: str, cid: int, payload: bytes, rx: int) -> None:
+    def _write_json(self, key: str, cid: int, payload: bytes, rx: int,
+                    attachment: bytes | None) -> None:
         seq, t_send = 0, rx
         text = payload.decode("utf-8", "replace")
-        self.health_docs[key.split("/")[-2]] = text
+        node = key.split("/")[-2]
+        v = self.health_verifier
+        if v is None or v.check(payload, attachment, node) == "ok":
+            self.health_docs[node] = text
+        else:  # kept as evidence, apart (see the module docstring)
+            cid = self.writer.json_channel(f"node/{node}/{UNAUTHENTICATED_LEAF}")
         try:
             doc = json.loads(text)
             seq, t_send = int(doc.get("seq", 0)), int(doc.get("t_send_ns", rx))
@@ -290,7 +308,14 @@ class RecorderNode(Node):
         if stall is not None:
             self._say_stall(stall, " to the run's end")
         self.writer.metadata("health", dict(self.health_docs))
+        self.writer.metadata("health_auth", self._health_auth())
         self.writer.close()
+
+    def _health_auth(self) -> dict[str, str]:
+        """Metadata ``health_auth``: whether documents were verified, forged ones per node."""
+        v = self.health_verifier
+        return {"verified": "true" if v else "false",
+                "unauthenticated": json.dumps(v.forged() if v else {})}
 
     def busy(self) -> bool:
         return time.time_ns() - self.last_rx < QUIET_NS

@@ -20,7 +20,13 @@ from hil.recording.reader import Recording, RecordingError, Series, read_recordi
 from hil.report.auth import authentication
 from hil.report.clock import estimate as clock_estimate
 from hil.report.clock import last_health
-from hil.report.jitter import HealthRecord, jitter_report, parse_t0_ns, read_health
+from hil.report.jitter import (
+    HealthRecord,
+    health_auth,
+    jitter_report,
+    parse_t0_ns,
+    read_health,
+)
 from hil.report.latency import latency_report
 from hil.report.summary import decaying_agents, detector_facts, summarise
 from hil.report.timing import timing, timing_line
@@ -194,6 +200,9 @@ def analyse(path: str | Path) -> Analysis:
         notes.append(layout)
     if rec.truncated:
         notes.append(_truncation_note(rec.messages + len(health), span, expected))
+    auth = health_auth(rec)
+    if auth["unauthenticated"]:
+        notes.append(_forged_note(auth["unauthenticated"]))  # type: ignore[arg-type]
     latency = latency_report(rec.series, agents, tick_s)
     last = last_health(rec)
     verdict = real_time(last, latency["links"], tick_s)
@@ -209,8 +218,9 @@ def analyse(path: str | Path) -> Analysis:
         jitter={**jitter_report(health, bad_health, rec.series, agents, t0, origin, tick_s),
                 "real_time": verdict},
         health=health,
-        recording=recording_facts(rec, len(health), bad_health, span, expected,
-                                  sum(not h.of_schema for h in health)),
+        recording={**recording_facts(rec, len(health), bad_health, span, expected,
+                                     sum(not h.of_schema for h in health)),
+                   "health_auth": auth},
         auth=authentication(rec.series, agents),
         designs=designs, decaying=decaying, notes=notes)
 
@@ -226,6 +236,12 @@ def _status_layout_note(ch: dict[str, Series]) -> str | None:
                         f"{want} ({len(STATUS_FIELDS)} STATUS_FIELDS + p): status figures may "
                         "be shifted (recorded by another codec version).")
     return None
+
+
+def _forged_note(forged: dict[str, int]) -> str:
+    return (f"{sum(forged.values())} health documents failed authentication and are left "
+            "out (recorded apart, node/<name>/health_unauthenticated): "
+            + ", ".join(f"{node} {n}" for node, n in forged.items()) + ".")
 
 
 def _truncation_note(messages: int, span: float, expected: float | None) -> str:

@@ -26,7 +26,7 @@ from datetime import datetime
 
 import numpy as np
 
-from hil.net import health
+from hil.net import health, healthauth
 from hil.net import keyexpr as kx
 from hil.recording.reader import Recording, Series
 from hil.report.latency import distribution
@@ -34,6 +34,8 @@ from hil.report.latency import distribution
 Array = np.ndarray
 
 HEALTH_TOPIC = re.compile(r"^node/(?P<name>[^/]+)/health$")
+UNAUTHENTICATED_TOPIC = re.compile(
+    rf"^node/(?P<name>[^/]+)/{healthauth.UNAUTHENTICATED_LEAF}$")
 
 
 @dataclass(frozen=True)
@@ -134,7 +136,8 @@ def parse_health(node: str, log_time: int, payload: bytes) -> HealthRecord | Non
 
 
 def read_health(rec: Recording) -> tuple[list[HealthRecord], int]:
-    """Every health message of a recording and the number of unparsable ones."""
+    """Every health message of a recording and the number of unparsable ones (only the
+    authentic ones of a signed run: the recorder sets the others apart, health_auth)."""
     out = []
     for topic, msgs in rec.json.items():
         m = HEALTH_TOPIC.match(topic)
@@ -143,6 +146,17 @@ def read_health(rec: Recording) -> tuple[list[HealthRecord], int]:
         out += [parse_health(m["name"], j.log_time, j.data) for j in msgs]
     good = sorted((r for r in out if r is not None), key=lambda r: r.log_time)
     return good, len(out) - len(good)
+
+
+def health_auth(rec: Recording) -> dict[str, object]:
+    """The recorder's verdict on the run's health documents (hil.net.healthauth):
+    ``verified`` (None: a recording from before signed health) and, per node, how many it
+    set apart as unauthenticated (read_health never reads those)."""
+    meta = rec.metadata.get("health_auth")
+    forged = {m["name"]: len(msgs) for topic, msgs in sorted(rec.json.items())
+              if (m := UNAUTHENTICATED_TOPIC.match(topic))}
+    return {"verified": None if meta is None else meta.get("verified") == "true",
+            "unauthenticated": forged}
 
 
 def counter_total(values: list[float]) -> float | None:

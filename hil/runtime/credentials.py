@@ -3,11 +3,15 @@
 
 Key files: ``--keys DIR``, else ``keys/`` if it holds every agent's key, else (when this host
 runs both gateways and controllers, the only key holders) fresh per-run keys in a private
-temporary directory. Whatever this makes for the run is removed by ``close``.
+temporary directory. The health key (hil.net.healthauth): the file ``HIL_HEALTH_KEY_FILE``
+names, else, for a run this host runs whole, a fresh one in the run's secrets directory;
+a run split across hosts without a shared file has unsigned health. Whatever this makes
+for the run is removed by ``close``.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
 import socket
 import tempfile
@@ -17,9 +21,10 @@ from pathlib import Path
 from rich.console import Console
 
 from hil.errors import UserError
+from hil.net import healthauth, tls
 from hil.net import keys as keyfiles
-from hil.net import tls
 from hil.net.acl import RunSecrets
+from hil.nodes.protocol import KINDS
 from hil.runtime import runfile
 
 KEY_USERS = frozenset({"gateway", "controller"})
@@ -32,6 +37,7 @@ class RunCredentials:
         self.run_id, self.n, self.kinds, self.console = run_id, n, kinds, console
         self.secrets: RunSecrets | None = None
         self._tmp_keys: str | None = None
+        self._health_dir: Path | None = None
 
     def key_dir(self, given: str | None) -> str | None:
         """The key directory the local nodes use; None when none of them holds a key."""
@@ -89,8 +95,37 @@ class RunCredentials:
             raise UserError(str(exc)) from None
         return listen, opts
 
+    def health_key(self, joins: bool) -> tuple[Path | None, bytes | None]:
+        """The run's health key file and key: ``HIL_HEALTH_KEY_FILE``'s, else a fresh one
+        when this host runs the whole run (not ``joins`` an existing router), else none
+        (said once: the other hosts' nodes could not verify against a key made here)."""
+        given = os.environ.get(healthauth.KEY_ENV)
+        if given:
+            try:
+                key, loose = healthauth.load_key(given)
+            except healthauth.HealthKeyError as exc:
+                raise UserError(str(exc)) from None
+            if loose:
+                self.console.print(f"[yellow]warning:[/] {loose}", highlight=False)
+            return Path(given), key
+        if joins or set(self.kinds) != set(KINDS):
+            self.console.print("[yellow]warning:[/] health documents unsigned: a run split "
+                               f"across hosts shares a health key file through "
+                               f"{healthauth.KEY_ENV} (README, Security)", highlight=False)
+            return None, None
+        d = runfile.secrets_dir(self.run_id)
+        try:
+            d.parent.mkdir(mode=0o700, parents=True, exist_ok=True)  # as runfile.write
+            d.mkdir(mode=0o700, exist_ok=True)
+            path = healthauth.make_key(d)
+        except OSError as exc:
+            raise UserError(f"cannot write the run's health key in {d}: {exc}") from None
+        self._health_dir = d
+        return path, healthauth.load_key(path)[0]
+
     def close(self) -> None:
         """Remove what this run made: its secrets directory and its temporary keys."""
-        for made in (self.secrets.dir if self.secrets else None, self._tmp_keys):
+        for made in (self.secrets.dir if self.secrets else None, self._tmp_keys,
+                     self._health_dir):
             if made is not None:
                 shutil.rmtree(Path(made), ignore_errors=True)

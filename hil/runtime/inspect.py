@@ -5,7 +5,9 @@ What ``hil nodes``, ``hil echo`` and ``hil hz`` print (in the manner of ``ros2 n
 client could: liveliness tokens (``node/<name>/alive``), health documents
 (``node/<name>/health``, JSON, once a second after the start) and codec messages
 (hil.net.codec; packs are split into their messages). A measurement's tag is verified
-when the agent's key is at hand; nothing is ever published.
+when the agent's key is at hand, a health document's when the run's health key is
+(hil.net.healthauth; one that fails is counted as forged and not shown); nothing is ever
+published.
 """
 
 from __future__ import annotations
@@ -15,12 +17,14 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from hil.net import keyexpr as kx
 from hil.net.auth import Verifier
 from hil.net.codec import STATUS_FIELDS, CodecError, Kind, decode, slip_lag, split
+from hil.net.healthauth import KEY_FILE, HealthVerifier, attachment_bytes, key_from_env, load_key
 
 #: A printout judges no message stale: a window longer than any run.
 NO_FRESHNESS_S = 1e12
@@ -44,29 +48,45 @@ class NodeInfo:
     pid: int | None = None
     t: float | None = None
     cpu_s: float | None = None
+    #: health documents on its key that failed authentication (not shown); None: the
+    #: run's health was not verified (no health key at hand)
+    forged: int | None = None
 
     def row(self) -> dict[str, object]:
         return {"node": self.name, "alive": self.alive, "kind": self.kind,
-                "agent": self.agent, "pid": self.pid, "t": self.t, "cpu_s": self.cpu_s}
+                "agent": self.agent, "pid": self.pid, "t": self.t, "cpu_s": self.cpu_s,
+                "forged_health": self.forged}
 
 
-def merge_nodes(alive: list[str], health: dict[str, dict]) -> list[NodeInfo]:
-    """Nodes by name: every live token and every node that sent health."""
-    out = []
-    for name in sorted({*alive, *health}):
+def merge_nodes(alive: list[str], health: dict[str, dict],
+                forged: dict[str, int] | None = None) -> list[NodeInfo]:
+    """Nodes by name: every live token and every node that sent health (or forged one)."""
+    out: list[NodeInfo] = []
+    for name in sorted({*alive, *health, *(forged or {})}):
         doc = health.get(name, {})
         out.append(NodeInfo(name, name in alive, doc.get("kind") or name.split("-")[0],
-                            doc.get("agent"), doc.get("pid"), doc.get("t"), doc.get("cpu_s")))
+                            doc.get("agent"), doc.get("pid"), doc.get("t"), doc.get("cpu_s"),
+                            None if forged is None else forged.get(name, 0)))
     return out
 
 
-def list_nodes(session: object, run_id: str, wait_s: float = 1.2) -> list[NodeInfo]:
-    """Query the run's liveliness tokens and listen to its health for ``wait_s``."""
+def list_nodes(session: object, run_id: str, wait_s: float = 1.2,
+               verifier: HealthVerifier | None = None) -> list[NodeInfo]:
+    """Query the run's liveliness tokens and listen to its health for ``wait_s``; with
+    the run's health key (``verifier``) only authentic documents are believed."""
     health: dict[str, dict] = {}
 
     def on_health(sample: object) -> None:
+        payload = sample.payload.to_bytes()  # type: ignore[attr-defined]
+        if verifier is not None:
+            try:
+                node = kx.parse(str(sample.key_expr)).node or ""  # type: ignore[attr-defined]
+            except ValueError:
+                return
+            if verifier.check(payload, attachment_bytes(sample), node) != "ok":
+                return
         try:
-            doc = json.loads(sample.payload.to_bytes())  # type: ignore[attr-defined]
+            doc = json.loads(payload)
         except ValueError:
             return
         if isinstance(doc, dict) and isinstance(doc.get("node"), str):
@@ -82,7 +102,17 @@ def list_nodes(session: object, run_id: str, wait_s: float = 1.2) -> list[NodeIn
         time.sleep(max(0.0, wait_s))
     finally:
         sub.undeclare()
-    return merge_nodes([a for a in alive if a], dict(health))
+    return merge_nodes([a for a in alive if a], dict(health),
+                       None if verifier is None else verifier.forged())
+
+
+def health_verifier(run_id: str, secrets_dir: Path) -> HealthVerifier | None:
+    """The run's health verifier from its key: in the run's secrets on this host (the
+    supervisor made it), else the file ``HIL_HEALTH_KEY_FILE`` names (a shared key); None:
+    neither, documents stay unverified."""
+    own = secrets_dir / KEY_FILE
+    key = load_key(own)[0] if own.exists() else key_from_env()[0]
+    return None if key is None else HealthVerifier(key, run_id)
 
 
 def describe(key: str, payload: bytes, verify: Callable[[int, bytes], str] | None = None

@@ -3,8 +3,11 @@
 health documents (``node/<name>/health``).
 
 Documents and tokens under the run that no node of it can have sent are counted as foreign,
-never believed. Outside ``--secure`` anyone on the bus can still put a well-formed document
-for a node: only the ACL stops that.
+never believed. With the run's health key (hil.net.healthauth) a document is believed only
+when its attachment is its tag: anyone else on the bus (outside ``--secure`` anyone can put
+on a node's key) has his documents counted as forged per node and ignored, before any of
+their content is read, so a forged ``final``, tick count or pid changes nothing here.
+Liveness itself comes from the liveliness tokens and the processes, never from health.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from collections import Counter
 import zenoh
 
 from hil.net import keyexpr as kx
+from hil.net.healthauth import HealthVerifier, attachment_bytes
 
 
 def health_doc(key: str, payload: bytes) -> dict | None:
@@ -35,7 +39,9 @@ class LivenessWatch:
     """The run's nodes as the bus shows them; fed by ``on_alive`` and ``on_health``
     (Zenoh callbacks, or a test), read by the supervisor's loops."""
 
-    def __init__(self) -> None:
+    def __init__(self, verifier: HealthVerifier | None = None) -> None:
+        #: the run's health verifier; None: every well-formed document is believed
+        self.verifier = verifier
         self.live: set[str] = set()
         #: node -> wall time (s) its token lapsed, while it stays lapsed
         self.lost: dict[str, float] = {}
@@ -60,14 +66,33 @@ class LivenessWatch:
             self.lost[name] = time.time()
 
     def on_health(self, s: zenoh.Sample) -> None:
-        self.take_health(str(s.key_expr), s.payload.to_bytes())
+        self.take_health(str(s.key_expr), s.payload.to_bytes(), attachment_bytes(s))
 
-    def take_health(self, key: str, payload: bytes) -> None:
+    def forged(self) -> dict[str, int]:
+        """node -> health documents that failed authentication (none without a key)."""
+        return self.verifier.forged() if self.verifier else {}
+
+    def take_health(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
+        if self.verifier is not None and not self._authentic(key, payload, attachment):
+            return
         doc = health_doc(key, payload)
         if doc is None:
             self.foreign["health"] += 1
         elif doc.get("pid") not in self._dead_pids:
             self.health[doc["node"]] = doc
+
+    def _authentic(self, key: str, payload: bytes, attachment: bytes | None) -> bool:
+        """Whether a document's tag verifies (counted under the key's node); a key that
+        names no node is foreign."""
+        assert self.verifier is not None
+        try:
+            node = kx.parse(key).node
+        except ValueError:
+            node = None
+        if node is None:
+            self.foreign["health"] += 1
+            return False
+        return self.verifier.check(payload, attachment, node) == "ok"
 
     def forget(self, name: str, pid: int | None) -> None:
         """A node's process ``pid`` is gone (restarted): keep its last health as previous,

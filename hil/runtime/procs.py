@@ -48,6 +48,8 @@ class Child:
     previous_pids: list[int] = field(default_factory=list)
     #: Wall-clock time (s) of the current process's start.
     started_at: float = 0.0
+    #: Variables added to the child's environment (the run's health key file).
+    env: dict[str, str] = field(default_factory=dict)
 
     def start(self, append: bool = False) -> None:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -55,7 +57,7 @@ class Child:
         with open(self.log_path, "ab" if append else "wb") as log:
             self.proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=log,
                                          stderr=subprocess.STDOUT, start_new_session=True,
-                                         env={**os.environ, **CHILD_ENV})
+                                         env={**os.environ, **CHILD_ENV, **self.env})
 
     @property
     def pid(self) -> int | None:

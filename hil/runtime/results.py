@@ -24,7 +24,8 @@ import math
 from rich.table import Table
 
 from hil.core.attacks import AttackSpec
-from hil.recording.reader import read_recording
+from hil.recording.reader import Recording, read_recording
+from hil.report.jitter import health_auth
 from hil.report.latency import LINKS, link_stats
 from hil.report.summary import build_summary
 from hil.report.terminal import compact_table
@@ -115,7 +116,17 @@ def summarise(cfg: RunConfig, outcome: RunOutcome) -> dict:
         interrupted=outcome.interrupted, recording_truncated=rec.truncated,
         messages=rec.messages, links=links, nodes=node_totals(health),
         timing=timing(health, links, sc.cfg.tick_hz),
-        restarts=dict(outcome.restarts), startup_s=outcome.startup_s)
+        restarts=dict(outcome.restarts), startup_s=outcome.startup_s,
+        health_auth=run_health_auth(outcome, rec))
+
+
+def run_health_auth(outcome: RunOutcome, rec: Recording) -> dict[str, object]:
+    """summary.json's ``health_auth``: whether the run's health was signed, the documents
+    the supervisor ignored as forged and those the recorder set apart, per node."""
+    recorded = health_auth(rec)
+    return {"signed": outcome.health_signed, "forged": dict(outcome.forged_health),
+            "recorder_verified": recorded["verified"],
+            "recorded_unauthenticated": recorded["unauthenticated"]}
 
 
 def _f(v: object, fmt: str = "{:.0f}") -> str:

@@ -3,8 +3,9 @@
 ``Supervisor.run`` is the sequence of a run, over parts with one job each:
 
 1. warm the kernel cache once if it is cold (hil.nodes.warm);
-2. secrets: the key files, and a ``--secure``/``--tls`` run's router credentials
-   (hil.runtime.credentials);
+2. secrets: the key files, the run's health key (its nodes sign their health with it,
+   the watch ignores documents that do not verify), and a ``--secure``/``--tls`` run's
+   router credentials (hil.runtime.credentials);
 3. endpoint: ``--connect EP`` joins an existing router; otherwise the run's own router
    listens on ``--listen EP`` or on a free loopback port (hil.runtime.router);
 4. the liveness watch: node liveliness tokens and health documents (hil.runtime.liveness);
@@ -35,6 +36,7 @@ from rich.console import Console
 
 from hil import IMPORTED_NS
 from hil.errors import UserError
+from hil.net.healthauth import KEY_ENV, HealthVerifier
 from hil.net.session import free_port, make_config, tcp_endpoint
 from hil.nodes.options import NodeArgs
 from hil.nodes.protocol import StartInfo, scenario_digest
@@ -102,6 +104,10 @@ class RunOutcome:
     previous_health: dict[str, list[dict]] = field(default_factory=dict)
     #: from ``hil run``'s launch to the run's t0 (s): imports, designs, sessions, liveliness
     startup_s: float | None = None
+    #: whether the run's health was signed (the supervisor held a health key)
+    health_signed: bool = False
+    #: node -> health documents that failed authentication (ignored)
+    forged_health: dict[str, int] = field(default_factory=dict)
 
 
 class Supervisor:
@@ -123,6 +129,8 @@ class Supervisor:
         self._decls: list[object] = []
         self.log_dir = cfg.out_dir / "logs"
         self.recording = cfg.out_dir / "run.mcap" if cfg.leader else None
+        #: what the nodes' environment adds (the health key file)
+        self._child_env: dict[str, str] = {}
 
     def run(self) -> RunOutcome:
         """Run to the end; the outcome says how it ended (failures are not raised)."""
@@ -135,6 +143,7 @@ class Supervisor:
             if set(cfg.kinds) & set(WARM_KINDS):
                 self._warm()
             keys = self.creds.key_dir(cfg.keys)
+            self._health_key()
             endpoint = self._endpoint()
             self._open_watch(endpoint)
             self._runfile = runfile.write(cfg.run_id, endpoint, cfg.sc.path)
@@ -158,7 +167,7 @@ class Supervisor:
         return RunOutcome(code, endpoint, self.start, dict(self.watch.health), self.recording,
                           message, interrupted, pids, self._restarts(),
                           {k: list(v) for k, v in self.watch.previous_health.items()},
-                          startup_s)
+                          startup_s, self.watch.verifier is not None, self.watch.forged())
 
     # ----- the steps --------------------------------------------------------------------
 
@@ -170,6 +179,13 @@ class Supervisor:
         if warmed:
             self.console.print(f"compiled the nodes' kernels in {time.monotonic() - t:.1f} s "
                                "(cached for the next runs)", highlight=False)
+
+    def _health_key(self) -> None:
+        """The run's health key: the watch verifies with it, the nodes get its file."""
+        path, key = self.creds.health_key(joins=bool(self.cfg.connect))
+        if path is not None and key is not None:
+            self.watch.verifier = HealthVerifier(key, self.cfg.run_id)
+            self._child_env = {KEY_ENV: str(path)}
 
     def _endpoint(self) -> str:
         cfg = self.cfg
@@ -208,7 +224,8 @@ class Supervisor:
         for spec in plan(cfg.sc.n, cfg.kinds):
             argv = [sys.executable, "-m", "hil.cli.node",
                     *common.for_node(spec.kind, spec.agent, users).argv()]
-            child = Child(spec.name, argv, self.log_dir / f"{spec.name}.log")
+            child = Child(spec.name, argv, self.log_dir / f"{spec.name}.log",
+                          env=self._child_env)
             child.start()
             self.children.append(child)
 
@@ -276,6 +293,12 @@ class Supervisor:
                 drain_recorder(rec, self._check_stop)
 
     def _say_foreign(self) -> None:
+        forged = self.watch.forged()
+        if forged:
+            self.console.print(f"[yellow]warning:[/] ignored {sum(forged.values())} forged "
+                               "health document(s) (failed authentication): " + ", ".join(
+                                   f"{node} {n}" for node, n in forged.items()),
+                               highlight=False)
         if self.watch.foreign:
             self.console.print("[yellow]warning:[/] ignored " + ", ".join(
                 f"{n} {what} message(s) that no node of the run sent"

@@ -162,10 +162,15 @@ def test_one_service_per_node_plus_the_router() -> None:
 def test_each_key_is_mounted_only_where_it_is_used() -> None:
     doc = compose_dict(5, _opts())
     assert doc["secrets"]["agent-3.key"] == {"file": "../keys/agent-3.key"}
+    assert doc["secrets"]["health.key"] == {"file": "../keys/health.key"}
     for name, svc in doc["services"].items():
         kind, _, agent = name.partition("-")
-        want = [f"agent-{agent}.key"] if kind in ("gateway", "controller") else None
+        want = [f"agent-{agent}.key"] if kind in ("gateway", "controller") else []
+        # the run's health key in every node and the recorder (they sign or verify health)
+        want = None if name == "router" else [*want, "health.key"]
         assert svc.get("secrets") == want, name
+        if want:
+            assert svc["environment"]["HIL_HEALTH_KEY_FILE"] == "/run/secrets/health.key"
 
 
 def test_node_commands_are_accepted_by_hil_node() -> None:

@@ -68,7 +68,7 @@ def test_nodes_prints_a_table(monkeypatch) -> None:
             pass
 
     monkeypatch.setattr(cli, "_session", lambda run_id, connect: ("r1", _S()))
-    monkeypatch.setattr(rt, "list_nodes", lambda s, rid, wait: [
+    monkeypatch.setattr(rt, "list_nodes", lambda s, rid, wait, verifier: [
         NodeInfo("plant-1", True, "plant", 1, 42, 3.25, 0.5), NodeInfo("gateway-1", False)])
     res = CliRunner().invoke(cli.nodes, [])
     assert res.exit_code == 0, res.output
