@@ -77,6 +77,17 @@ def test_only_gateways_reach_the_controllers(start_run: Callable[..., LiveRun]) 
     assert {p.stat().st_mode & 0o777 for p in store.dir.iterdir()} == {0o600}
     endpoint = run.endpoint()
     assert endpoint is not None
+    # hil nodes and hil echo: the observer's rights, on this host and from "another host"
+    r = run.cli("nodes", "--json", "--wait", "1.5")
+    assert r.returncode == 0, r.stderr
+    live = {n["node"] for n in json.loads(r.stdout) if n["alive"]}
+    assert {"recorder", "attacker", "controller-1", "gateway-5"} <= live, live
+    obs = run.out.parent / "observer.cred"
+    obs.write_text(store.user_file("observer").read_text())
+    r = run.cli("echo", "agent/1/y", "-n", "3", "--json", "--credentials", str(obs),
+                "--connect", endpoint, "--timeout", "20")
+    assert r.returncode == 0, r.stderr
+    assert [json.loads(line)["agent"] for line in r.stdout.splitlines()] == [1, 1, 1]
     attacker = store.security("attacker")
     assert attacker is not None and attacker.user == "attacker"
 
@@ -95,17 +106,6 @@ def test_only_gateways_reach_the_controllers(start_run: Callable[..., LiveRun]) 
     assert r.returncode != 0 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, \
         r.stderr
     assert _refused(endpoint, Security(user="gateway-1", password="guessed"))
-    # hil nodes and hil echo: the observer's rights, on this host and from "another host"
-    r = run.cli("nodes", "--json", "--wait", "1.5")
-    assert r.returncode == 0, r.stderr
-    live = {n["node"] for n in json.loads(r.stdout) if n["alive"]}
-    assert {"recorder", "attacker", "controller-1", "gateway-5"} <= live, live
-    obs = run.out.parent / "observer.cred"
-    obs.write_text(store.user_file("observer").read_text())
-    r = run.cli("echo", "agent/1/y", "-n", "3", "--json", "--credentials", str(obs),
-                "--connect", endpoint, "--timeout", "20")
-    assert r.returncode == 0, r.stderr
-    assert [json.loads(line)["agent"] for line in r.stdout.splitlines()] == [1, 1, 1]
 
     run.snapshot_pids()
     assert run.wait(120) == 0, output_of(run.out.parent, run.run_id)
