@@ -76,6 +76,9 @@ def print_summary(con: Console, a: Analysis, cmp: dict | None) -> None:
                   f"log_time = publish_time); end to end at most {num(e2e)} ticks")
     else:
         con.print(rich_table(tables.latency(a)))
+        impaired = tables.impairments(a)
+        if impaired is not None:
+            con.print(rich_table(impaired))
         con.print(rich_table(tables.end_to_end(a)))
         offset = tables.clock_offset(a)
         if offset is not None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 from hil import __version__
+from hil.report import impairments
 from hil.report.analysis import Analysis
 from hil.report.figures import Rendered
 from hil.report.jitter import HEALTH_FIELDS
@@ -37,6 +38,7 @@ def document(a: Analysis, figures: list[Rendered], comparison: dict | None = Non
         "summary": a.summary,
         "authentication": a.auth,
         "latency": a.latency,
+        "impairments": impairments.report(a),
         "jitter": {**a.jitter, "health_fields": [
             {"name": f.name, "json_stems": list(f.stems), "kind": f.kind}
             for f in HEALTH_FIELDS]},

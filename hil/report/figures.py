@@ -31,6 +31,7 @@ from hil.report.canvas import (
     small_multiples,
     title_pt,
 )
+from hil.report.impairments import jam_windows
 from hil.report.marks import (
     ALARM_COLOR,
     ATTACK,
@@ -44,6 +45,9 @@ from hil.report.marks import (
 )
 from hil.report.metrics import F, spread_series
 from hil.report.timing_figures import fig_jitter, fig_latency, fig_latency_cdf, fig_latency_time
+
+#: The sensor-link jam's hatching in the mode timeline.
+JAM_COLOR = "#6a3d9a"
 
 Array = np.ndarray
 
@@ -321,6 +325,12 @@ def fig_modes(a: Analysis) -> Figure | None:
         for w in r["missed_windows"]:
             panel.text(w[1], i, " missed", va="center", ha="left", fontsize=7,
                        color=ATTACK["color"], bbox={"fc": "white", "ec": "none", "pad": 0.5})
+    jams = jam_windows(a)
+    for w in jams:  # the sensor-link jammer (hil.net.jam): a hatched band over the row
+        _bars(panel, [(w["start_s"], min(w["stop_s"], end))], w["agent"], 0.8, end,
+              facecolor="none", edgecolor=JAM_COLOR, hatch="////", lw=0.8)
+        panel.text(w["start_s"], w["agent"] - 0.42, f"jam {w['mode']}", fontsize=6,
+                   color=JAM_COLOR, va="bottom")
     panel.set_yticks([r["id"] for r in rows], [str(r["id"]) for r in rows])
     panel.set_ylim(len(rows) + 0.6, 0.4)
     panel.set_xlim(0, end)
@@ -333,7 +343,9 @@ def fig_modes(a: Analysis) -> Figure | None:
         Patch(color=DEFENSE_COLOR, label="defense mode"),
         Line2D([], [], marker="v", color="k", ls="", ms=4, label="true detection"),
         Line2D([], [], marker="x", color="#d62728", ls="", ms=5, label="false alarm"),
-    ], ncols=5, loc="outside upper center", handlelength=1.4)
+        *([Patch(facecolor="none", edgecolor=JAM_COLOR, hatch="////",
+                 label="sensor link jammed")] if jams else []),
+    ], ncols=6 if jams else 5, loc="outside upper center", handlelength=1.4)
     return fig
 
 

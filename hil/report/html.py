@@ -159,7 +159,8 @@ def _latency_body(a: Analysis, figs: dict[str, str]) -> str:
                      "the run's t0: zero by "
                      "construction, not a measurement).</p>")
         return "".join([*parts, table_html(tables.end_to_end(a))])
-    parts += [_tables(tables.latency_per_agent(a)), figs.get("latency_cdf", ""),
+    parts += [_tables(tables.impairments(a), tables.latency_per_agent(a)),
+              figs.get("latency_cdf", ""),
               figs.get("latency_time", ""),
               _tables(tables.end_to_end(a), tables.stages(a)), figs.get("latency", ""),
               _tables(tables.clock_offset(a))]

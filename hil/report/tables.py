@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from hil.report.analysis import Analysis
 from hil.report.document import compact, num
+from hil.report.impairments import report as impairments_report
 from hil.report.latency import QUANTILES
 
 #: Columns of prose or names, left-aligned wherever a table is drawn.
@@ -134,6 +135,29 @@ def latency(a: Analysis) -> TableData:
     return TableData("Latency and loss per link (all agents)",
                      ["link", "key", "received", "lost", "loss", "duplicates", "reordered",
                       "p50 [ms]", "p90 [ms]", "p99 [ms]", "max [ms]"], rows, note)
+
+
+def impairments(a: Analysis) -> TableData | None:
+    """Configured against measured, per impaired link class (hil.report.impairments)."""
+    rows = impairments_report(a)["links"]
+    if not rows:
+        return None
+    out = [[r["link"], str(r["links"]), r["jitter"], num(r["configured_median_ms"], "{:.3f}"),
+            num(r["measured_median_ms"], "{:.3f}"), num(r["configured_loss"], "{:.2%}"),
+            num(r["measured_loss"], "{:.2%}"), f"{r['duplicated']}/{r['reordered']}",
+            f"{r['jam_dropped']}/{r['jam_delayed']}", num(r["lateness_p99_ms"], "{:.2f}"),
+            f"{num(r['callback_p50_us'], '{:.0f}')} / {num(r['callback_max_us'], '{:.0f}')}",
+            f"{num(r['recorder_p50_ms'], '{:.2f}')} -> {num(r['receiver_p50_ms'], '{:.2f}')}"]
+           for r in rows]
+    return TableData(
+        "Link impairments: configured against measured", [
+            "link", "links", "jitter", "median ms", "median ms", "loss", "loss",
+            "dup/reord", "jam drop/delay", "line late p99 ms", "callback p50/max us",
+            "bus -> after p50 ms"], out,
+        note="measured at each link's receiving end (release minus arrival; drops over "
+             "arrivals), median over the links of each one's p50; the recorder sees messages "
+             "as sent (bus), the receiver after the impairment (hil.report.impairments).",
+        groups=[("", 3), ("configured / measured", 4), ("", 5)])
 
 
 def latency_per_agent(a: Analysis) -> TableData | None:
