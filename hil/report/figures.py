@@ -329,8 +329,8 @@ def fig_modes(a: Analysis) -> Figure | None:
     for w in jams:  # the sensor-link jammer (hil.net.jam): a hatched band over the row
         _bars(panel, [(w["start_s"], min(w["stop_s"], end))], w["agent"], 0.8, end,
               facecolor="none", edgecolor=JAM_COLOR, hatch="////", lw=0.8)
-        panel.text(w["start_s"], w["agent"] - 0.42, f"jam {w['mode']}", fontsize=6,
-                   color=JAM_COLOR, va="bottom")
+        panel.text(w["start_s"], w["agent"], f" jam {w['mode']}", fontsize=6, va="center",
+                   color=JAM_COLOR, bbox={"fc": "white", "ec": "none", "pad": 0.5})
     panel.set_yticks([r["id"] for r in rows], [str(r["id"]) for r in rows])
     panel.set_ylim(len(rows) + 0.6, 0.4)
     panel.set_xlim(0, end)
@@ -345,7 +345,7 @@ def fig_modes(a: Analysis) -> Figure | None:
         Line2D([], [], marker="x", color="#d62728", ls="", ms=5, label="false alarm"),
         *([Patch(facecolor="none", edgecolor=JAM_COLOR, hatch="////",
                  label="sensor link jammed")] if jams else []),
-    ], ncols=6 if jams else 5, loc="outside upper center", handlelength=1.4)
+    ], ncols=3 if jams else 5, loc="outside upper center", handlelength=1.4)
     return fig
 
 
