@@ -203,7 +203,9 @@ def test_hostile_payloads_on_every_key_are_counted_and_harmless(
     check_valid_traffic(sc, summary["nodes"])
     check_recorded(run.out / "run.mcap", run.run_id, plan)
     assert summary["nodes"]["plant-1"]["ticks"] == round(DURATION * TICK_HZ)  # its own
-    assert (f"ignored {len(FOREIGN_HEALTH)} health message(s)"
+    # the foreign documents on plant-1's key carry no tag of the run's health key
+    assert (f"ignored {len(FOREIGN_HEALTH)} forged health document(s) (failed "
+            f"authentication): plant-1 {len(FOREIGN_HEALTH)}"
             in output_of(start_run.tmp, run.run_id))
 
 
