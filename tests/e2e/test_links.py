@@ -33,7 +33,12 @@ REL = 0.05
 def _scenario(tmp: Path) -> str:
     text = Path(SCENARIO).read_text()
     text = text[: text.index("[[attacks]]")]  # case A's sine attacks: not this test's
+    # an actuator attack on the jammed agent keeps its gateway sending through the jam
+    # window: without one, case A converges and its event-triggered sensor may send
+    # nothing in that second (seen in CI: 0 of agent 2's 115 events fell in it)
     text += (f"\n[network.links.sensor]\nlatency_ms = {LATENCY_MS}\n\n"
+             f"[[attacks]]\nagent = {JAMMED}\nkind = \"sine\"\namplitude = 15.0\n"
+             f"omega = 8.7\nstart_s = 2.0\nstop_s = {DURATION}\n\n"
              f"[[attacks]]\nagent = {JAMMED}\nkind = \"jam\"\nmode = \"drop\"\n"
              f"start_s = {JAM_START}\nstop_s = {JAM_STOP}\n")
     path = tmp / "links.toml"
@@ -62,8 +67,12 @@ def test_sensor_latency_and_jam(start_run) -> None:
 
     ctl = health[f"controller-{JAMMED}"]
     jam = ctl["links"][f"sensor/{JAMMED}"]
-    assert jam["jammed"]["dropped"] > 0
     rec = read_recording(run.out / "run.mcap")
+    # every measurement the gateway sent well inside the window (the recorder sees the
+    # medium before the jam) was dropped at the controller's end
+    sent = rec.series[f"agent/{JAMMED}/meas"].t_sim
+    assert jam["jammed"]["dropped"] >= np.sum((sent > JAM_START + 0.05)
+                                              & (sent < JAM_STOP - 0.05)) > 0
     st = rec.series[f"agent/{JAMMED}/status"]
     accepted = st.values[:, STATUS_FIELDS.index("accepted")]
     t = st.t_sim
