@@ -155,15 +155,16 @@ class _StubSession:
 
 class _Sample:
     """What the recorder reads of a zenoh.Sample: ``key_expr``, ``timestamp`` (none here:
-    the recorder then stamps with its own clock) and ``payload.to_bytes()`` (the sample is
-    its own payload object)."""
+    the recorder then stamps with its own clock), ``attachment`` (none: no health tag) and
+    ``payload.to_bytes()`` (the sample is its own payload object)."""
 
-    __slots__ = ("_bytes", "key_expr", "payload", "timestamp")
+    __slots__ = ("_bytes", "attachment", "key_expr", "payload", "timestamp")
 
     def __init__(self, key: str, payload: bytes) -> None:
         self.key_expr = key
         self.payload = self
         self.timestamp = None
+        self.attachment = None
         self._bytes = payload
 
     def to_bytes(self) -> bytes:

@@ -75,6 +75,9 @@ def test_quick_suite(suite: str, tmp_path: Path) -> None:
     assert text.count("\n| ") == len(doc["rows"]) + 1  # header + one line per row
     if suite == "sim":
         check_sim_baselines(doc["rows"])
+    if suite == "record":  # the recorder node's writer thread wrote every message
+        node = next(r for r in doc["rows"] if r["case"].startswith("recorder node"))
+        assert "; 0 not written" in node["note"], node["note"]
 
 
 def check_sim_baselines(rows: list[dict]) -> None:
