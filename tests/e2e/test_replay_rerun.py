@@ -8,6 +8,7 @@ controllers and must raise the alarms the run raised.
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import subprocess
@@ -98,12 +99,24 @@ class Listener:
             self.rx.append((now, topic))
 
     def replay(self, rec: Recorded, *args: str) -> subprocess.CompletedProcess:
-        with open_session(make_config("client", connect=[self.endpoint])) as s:
-            sub = s.declare_subscriber(kx.run_pattern(RUN_ID), self.on_sample)
-            r = hil("replay", str(rec.path), "--connect", self.endpoint, *args, env=rec.env,
-                    timeout=60)
-            time.sleep(0.3)  # the last puts' transit
-            sub.undeclare()
+        # The listener runs in pytest's own process, whose heap after a few hundred tests
+        # makes one full collection long enough to hold the receive callback (it needs the
+        # GIL), back up the router and block the replayer's puts (BLOCK congestion
+        # control): a p90 of 138 ms in one CI run. The replay's timing is under test, not
+        # this process's collector, so it stays off while the listener listens.
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        try:
+            with open_session(make_config("client", connect=[self.endpoint])) as s:
+                sub = s.declare_subscriber(kx.run_pattern(RUN_ID), self.on_sample)
+                r = hil("replay", str(rec.path), "--connect", self.endpoint, *args,
+                        env=rec.env, timeout=60)
+                time.sleep(0.3)  # the last puts' transit
+                sub.undeclare()
+        finally:
+            gc.enable()
+            gc.unfreeze()
         return r
 
     def close(self) -> None:
