@@ -26,7 +26,9 @@ def decode_independently(path: Path) -> tuple[dict[str, list], dict[str, list[di
     refused: Counter = Counter()
     factory, decoders = DecoderFactory(), {}
     with path.open("rb") as f:
-        for schema, channel, message in make_reader(f).iter_messages():
+        # in the order stored, as our reader reads it: receive stamps of different Zenoh
+        # threads may be out of order by a little, and log-time order would swap them
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
             if channel.message_encoding == "json":
                 assert schema is not None and schema.encoding == "jsonschema"
                 docs.setdefault(channel.topic, []).append(json.loads(message.data))
