@@ -36,6 +36,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from hil.bench.common import Row, Target
+from hil.runtime.procs import descendants, node_of
 
 SUITE = "soak"
 RSS_TARGET = Target("ratio", "<=", 1.1, "issue 15: RSS within +10% of its value at 1 min")
@@ -87,40 +88,7 @@ def soak_scenario(base: Path, out: Path) -> Path:
     return path
 
 
-# ----- the processes of the run, from /proc ---------------------------------------------
-
-def _children(pid: int) -> set[int]:
-    """Every descendant of pid (a /proc scan: no psutil here)."""
-    parent: dict[int, int] = {}
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                with open(f"/proc/{d}/stat") as f:
-                    parent[int(d)] = int(f.read().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-    out, todo = set(), [pid]
-    while todo:
-        p = todo.pop()
-        kids = [c for c, pp in parent.items() if pp == p]
-        out.update(kids)
-        todo += kids
-    return out
-
-
-def node_name(pid: int) -> str | None:
-    """``plant-3``, ``attacker``, ... of a node process (None: not a node)."""
-    try:
-        with open(f"/proc/{pid}/cmdline", "rb") as f:
-            argv = f.read().split(b"\0")
-    except OSError:
-        return None
-    if b"hil.cli.node" not in argv:
-        return None
-    kind = argv[argv.index(b"hil.cli.node") + 1].decode()
-    agent = argv[argv.index(b"--agent") + 1].decode() if b"--agent" in argv else None
-    return f"{kind}-{agent}" if agent else kind
-
+# ----- the processes of the run, from /proc (hil.runtime.procs) --------------------------
 
 def _sample(pid: int) -> tuple[int, float] | None:
     """(RSS kB, CPU s) of a process, None once it is gone."""
@@ -137,8 +105,8 @@ def _sample(pid: int) -> tuple[int, float] | None:
 def sample_nodes(root: int, t: float, ev: Events) -> dict[str, int]:
     """Sample every live node process; name -> pid of the live ones."""
     live: dict[str, int] = {}
-    for pid in _children(root):
-        name = node_name(pid)
+    for pid in descendants(root):
+        name = node_of(pid)
         s = _sample(pid) if name else None
         if name is None or s is None:
             continue

@@ -73,8 +73,7 @@ LAG_SHIFT = 8
 LAG_OLDER, LAG_NONE = 254, 255
 #: the flags a gateway carries from a y into its measurement
 SLIP_BITS = FLAG_SLIP | (0xFF << LAG_SHIFT)
-_KIND_AT = 32
-_SEQ_AT = 4
+_KIND_AT = 32  # the kind's byte, in a message's header
 
 
 def slip_flags(lag: int | None) -> int:

@@ -27,6 +27,7 @@ import foxglove
 from hil.net import keyexpr as kx
 from hil.net.codec import CARRIES, Kind
 from hil.nodes.base import NodeError
+from hil.nodes.protocol import KINDS, PER_AGENT, node_name
 from hil.recording.writer import RecordingWriter, channel_schema
 
 DEFAULT_ADDRESS = "127.0.0.1:8765"
@@ -161,9 +162,9 @@ def run_channels(n: int) -> list[tuple[str, Kind | None]]:
     out: list[tuple[str, Kind | None]] = [
         (kx.channel(topic, i, leaf), kind) for i in range(1, n + 1)
         for (topic, leaf), kind in CARRIES.items()]
-    nodes = [f"{k}-{i}" for i in range(1, n + 1) for k in ("plant", "gateway", "controller")]
-    return out + [(kx.node_channel(name, "health"), None)
-                  for name in [*nodes, "attacker", "recorder"]]
+    names = [node_name(k, i) for k in KINDS
+             for i in (range(1, n + 1) if k in PER_AGENT else (None,))]
+    return out + [(kx.node_channel(name, "health"), None) for name in names]
 
 
 def live_writer(writer: RecordingWriter, address: str, n: int,

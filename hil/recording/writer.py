@@ -36,35 +36,29 @@ class RecordingWriter:
         self._stream: IO[bytes] = open(out, "wb") if isinstance(out, str) else out  # noqa: SIM115
         self._w = Writer(self._stream, chunk_size=chunk_size, compression=compression)
         self._w.start(profile="hil", library="hil")
-        self._schemas: dict[Kind, int] = {}
-        self._json_schema: int | None = None
+        self._schemas: dict[Kind | None, int] = {}
         self._channels: dict[str, int] = {}
         self.count = 0
 
     def channel(self, topic: str, kind: Kind) -> int:
         """Channel id of a topic (registered with its kind's schema on first use)."""
         cid = self._channels.get(topic)
-        if cid is None:
-            sid = self._schemas.get(kind)
-            if sid is None:
-                name, encoding, data, _ = channel_schema(kind)
-                sid = self._w.register_schema(name, encoding, data)
-                self._schemas[kind] = sid
-            cid = self._w.register_channel(topic, channel_schema(kind)[3], sid,
-                                           {"kind": kind.name})
-            self._channels[topic] = cid
-        return cid
+        return cid if cid is not None else self._register(topic, kind)
 
     def json_channel(self, topic: str) -> int:
         """Channel id of a JSON topic (node health), encoded so that Foxglove decodes it."""
         cid = self._channels.get(topic)
-        if cid is None:
-            if self._json_schema is None:
-                name, encoding, data, _ = channel_schema(None)
-                self._json_schema = self._w.register_schema(name, encoding, data)
-            cid = self._w.register_channel(topic, channel_schema(None)[3], self._json_schema,
-                                           {"kind": "health"})
-            self._channels[topic] = cid
+        return cid if cid is not None else self._register(topic, None)
+
+    def _register(self, topic: str, kind: Kind | None) -> int:
+        """Register a topic's channel, and its kind's schema on the kind's first channel
+        (kind None: health JSON), as ``channel_schema`` declares them."""
+        name, encoding, data, message_encoding = channel_schema(kind)
+        sid = self._schemas.get(kind)
+        if sid is None:
+            sid = self._schemas[kind] = self._w.register_schema(name, encoding, data)
+        cid = self._channels[topic] = self._w.register_channel(
+            topic, message_encoding, sid, {"kind": kind.name if kind is not None else "health"})
         return cid
 
     def write(self, topic: str, kind: Kind, payload: bytes, log_time_ns: int,

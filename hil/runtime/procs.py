@@ -26,6 +26,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hil.nodes.protocol import node_name
+
 #: One BLAS thread per process: tiny matrices gain nothing from threads, and 17 processes
 #: with idle-spinning BLAS pools on two cores would steal the CPU from the pacing.
 CHILD_ENV = {"PYTHONUNBUFFERED": "1", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
@@ -132,3 +134,40 @@ def pid_alive(pid: int) -> bool:
             return f.read().split(")")[-1].split()[0] != "Z"
     except OSError:
         return True
+
+
+def descendants(pid: int) -> set[int]:
+    """Every live descendant of ``pid`` (a scan of /proc: no psutil here)."""
+    parent: dict[int, int] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    parent[int(d)] = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        kids = {c for c, pp in parent.items() if pp == p}
+        out |= kids
+        todo += kids
+    return out
+
+
+def node_of(pid: int) -> str | None:
+    """The node name (``plant-3``, ``attacker``) of a ``hil.cli.node`` process, from its
+    command line; None for any other process or one that is gone."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            argv = f.read().split(b"\0")
+    except OSError:
+        return None
+    if b"hil.cli.node" not in argv:
+        return None
+    kind = argv[argv.index(b"hil.cli.node") + 1].decode()
+    agent = int(argv[argv.index(b"--agent") + 1]) if b"--agent" in argv else None
+    try:
+        return node_name(kind, agent)
+    except ValueError:
+        return None

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from hil.runtime.procs import descendants, node_of
+
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = str(ROOT / "scenarios" / "paper_case_a.toml")
 #: The tick of the e2e runs. 1 kHz does not hold on the 2-core development machine with
@@ -28,25 +30,6 @@ TICK_HZ = 100.0
 def hil(*args: str, env: dict[str, str], timeout: float = 30.0) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "hil.cli.main", *args], capture_output=True,
                           text=True, env=env, timeout=timeout, cwd=ROOT)
-
-
-def children_of(pid: int) -> set[int]:
-    """Every live descendant of ``pid`` (from /proc)."""
-    parents: dict[int, int] = {}
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                with open(f"/proc/{d}/stat") as f:
-                    parents[int(d)] = int(f.read().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-    out, todo = set(), [pid]
-    while todo:
-        p = todo.pop()
-        kids = {c for c, pp in parents.items() if pp == p}
-        out |= kids
-        todo += list(kids)
-    return out
 
 
 def alive(pid: int) -> bool:
@@ -103,7 +86,7 @@ class LiveRun:
         self.snapshot_pids()
 
     def snapshot_pids(self) -> None:
-        self.pids |= children_of(self.proc.pid)
+        self.pids |= descendants(self.proc.pid)
 
     def wait(self, timeout: float = 120.0) -> int:
         return self.proc.wait(timeout=timeout)
@@ -155,19 +138,7 @@ def output_of(tmp: Path, run_id: str) -> str:
 
 def node_pids(run: LiveRun) -> dict[str, int]:
     """name -> pid of the run's node processes (from their command lines)."""
-    out = {}
-    for pid in run.pids:
-        try:
-            with open(f"/proc/{pid}/cmdline", "rb") as f:
-                argv = f.read().split(b"\0")
-        except OSError:
-            continue
-        if b"hil.cli.node" in argv:
-            k = argv.index(b"hil.cli.node")
-            kind = argv[k + 1].decode()
-            agent = argv[argv.index(b"--agent") + 1].decode() if b"--agent" in argv else None
-            out[f"{kind}-{agent}" if agent else kind] = pid
-    return out
+    return {name: pid for pid in run.pids if (name := node_of(pid)) is not None}
 
 
 def started(run: LiveRun) -> None:
