@@ -7,15 +7,20 @@ import secrets
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from hil.cli.console import console
-from hil.cli.tables import detection_table
 from hil.errors import UserError
+from hil.net.address import DEFAULT_ADDRESS, check_bindable, parse_address, url
 from hil.net.keyexpr import check_run_id
-from hil.nodes.live import DEFAULT_ADDRESS, check_bindable, parse_address, url
-from hil.scenario.tick import load_for_run
+from hil.runtime.forkserver import ForkServer, launch_fork_server
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from hil.runtime.supervisor import RunConfig, RunOutcome
 
 
 def _mode(mode: str | None, secure: bool, tls: bool) -> str:
@@ -97,16 +102,18 @@ def default_run_id() -> str:
               metavar="[HOST:PORT]",
               help=f"Serve the run live to the Foxglove app over its WebSocket protocol "
                    f"(default {DEFAULT_ADDRESS}): the recording's channels, as they arrive.")
+@click.option("--fork-server/--no-fork-server", default=True, show_default=True,
+              help="Fork the nodes from one interpreter that imported their code once "
+                   "(Linux; a start-up of seconds instead of 17 interpreters importing at "
+                   "once), or start each as a fresh interpreter.")
 def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
         no_defense: bool, run_id: str | None, listen: str | None, connect: tuple[str, ...],
         only: str | None, keys: str | None, lead: float, tick_hz: float | None,
         spin_us: float | None, realtime: bool, mode: str | None, secure: bool,
-        tls_dir: str | None, lowlatency: bool, foxglove: str | None) -> None:
+        tls_dir: str | None, lowlatency: bool, foxglove: str | None,
+        fork_server: bool) -> None:
     """Run SCENARIO as separate processes over Zenoh; write DIR/run.mcap and summary.json."""
-    from hil.report.timing import timing_line
     from hil.runtime.plan import parse_only
-    from hil.runtime.results import link_table, summarise, timing_table
-    from hil.runtime.supervisor import RunConfig, Supervisor
 
     if duration is not None and duration <= 0:
         raise click.BadParameter(f"must be positive, got {duration}", param_hint="--duration")
@@ -121,19 +128,40 @@ def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
     mode = _mode(mode, secure, tls_dir is not None)
     kinds = parse_only(only)
     live = _live_address(foxglove, kinds)
-    sc = load_for_run(scenario, tick_hz)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    cfg = RunConfig(sc, out, duration or sc.duration, rid, kinds, attack=not no_attack,
-                    defense=not no_defense, listen=listen, connect=connect, keys=keys,
-                    lead_s=lead, tick_hz=tick_hz, spin_us=spin_us, realtime=realtime,
-                    lowlatency=lowlatency,
-                    mode=mode, secure=secure, tls=tls_dir, foxglove=foxglove)
-    con = console()
-    con.print(f"[bold]{sc.name}[/]: run {rid}, {sc.n} agents, {cfg.duration:g} s at "
-              f"{sc.cfg.tick_hz:g} Hz, nodes: {', '.join(kinds)}")
-    guards = [g for g, on in (("secure (per-process users, router ACL)", secure),
-                              (f"TLS (CA in {tls_dir})", tls_dir)) if on]
+    # First, before our own imports: the fork server's overlap them.
+    forker = _fork_server(scenario, tick_hz, out, fork_server)
+    try:
+        from hil.runtime.supervisor import RunConfig, Supervisor
+        from hil.scenario.tick import load_for_run
+
+        sc = load_for_run(scenario, tick_hz)
+        out.mkdir(parents=True, exist_ok=True)
+        cfg = RunConfig(sc, out, duration or sc.duration, rid, kinds, attack=not no_attack,
+                        defense=not no_defense, listen=listen, connect=connect, keys=keys,
+                        lead_s=lead, tick_hz=tick_hz, spin_us=spin_us, realtime=realtime,
+                        lowlatency=lowlatency, mode=mode, secure=secure, tls=tls_dir,
+                        foxglove=foxglove, fork_server=fork_server)
+        con = console()
+        _say_plan(con, cfg, scenario, live)
+        outcome = Supervisor(cfg, con, forker).run()
+    finally:
+        if forker is not None:  # the Supervisor closed it, unless it never ran
+            forker.close()
+    if outcome.message:
+        click.echo(f"hil run: {outcome.message}", err=True)
+    if outcome.recording is not None and outcome.recording.exists() and outcome.start:
+        _say_results(con, cfg, outcome)
+    if outcome.exit_code:
+        sys.exit(outcome.exit_code)
+
+
+def _say_plan(con: Console, cfg: RunConfig, scenario: str, live: str | None) -> None:
+    sc = cfg.sc
+    con.print(f"[bold]{sc.name}[/]: run {cfg.run_id}, {sc.n} agents, {cfg.duration:g} s at "
+              f"{sc.cfg.tick_hz:g} Hz, nodes: {', '.join(cfg.kinds)}")
+    guards = [g for g, on in (("secure (per-process users, router ACL)", cfg.secure),
+                              (f"TLS (CA in {cfg.tls})", cfg.tls)) if on]
     if guards:
         con.print(" and ".join(guards) + ": nodes are Zenoh clients of the router "
                   "(--mode client), so that every message crosses it", highlight=False)
@@ -141,17 +169,27 @@ def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
         con.print(f"live view: {live} (in Foxglove: Open connection -> Foxglove WebSocket -> "
                   f"{live}; a layout for it: hil layout {scenario} -o layout.json)",
                   highlight=False)
-    outcome = Supervisor(cfg, con).run()
-    if outcome.message:
-        click.echo(f"hil run: {outcome.message}", err=True)
-    if outcome.recording is not None and outcome.recording.exists() and outcome.start:
-        summary = summarise(cfg, outcome)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        con.print(detection_table(summary))
-        con.print(timing_table(summary))
-        con.print(link_table(summary))
-        con.print(timing_line(summary["timing"]), highlight=False)
-        con.print(f"endpoint {outcome.endpoint}; wrote {outcome.recording} "
-                  f"({summary['messages']} messages) and {out / 'summary.json'}")
-    if outcome.exit_code:
-        sys.exit(outcome.exit_code)
+
+
+def _say_results(con: Console, cfg: RunConfig, outcome: RunOutcome) -> None:
+    from hil.cli.tables import detection_table
+    from hil.report.timing import timing_line
+    from hil.runtime.results import link_table, summarise, timing_table
+
+    summary = summarise(cfg, outcome)
+    (cfg.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    con.print(detection_table(summary))
+    con.print(timing_table(summary))
+    con.print(link_table(summary))
+    con.print(timing_line(summary["timing"]), highlight=False)
+    con.print(f"endpoint {outcome.endpoint}; wrote {outcome.recording} "
+              f"({summary['messages']} messages) and {cfg.out_dir / 'summary.json'}")
+
+
+def _fork_server(scenario: str, tick_hz: float | None, out: Path,
+                 wanted: bool) -> ForkServer | None:
+    """Launch the fork server before anything else: its imports overlap ours."""
+    if not wanted:
+        return None
+    out.mkdir(parents=True, exist_ok=True)
+    return launch_fork_server(scenario, tick_hz, out / "logs")

@@ -1,8 +1,9 @@
 """Child processes of a run: started fresh, each in its own process group, always reaped.
 
 Nodes are never forked from a process that has a Zenoh session open (sessions are not
-fork-safe): each is a new interpreter (``subprocess``). Each child leads its own process
-group (``start_new_session``), so that
+fork-safe): a node is forked from the run's fork server (hil.runtime.forkserver, an
+interpreter that imported the nodes' code and never opens a session), or, without one, is
+a new interpreter (``subprocess``). Each child leads its own process group, so that
 
 * a Ctrl-C in the terminal reaches only the supervisor, which then stops the nodes in
   order (recorder last) instead of every process dying at once mid-write;
@@ -27,11 +28,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hil.nodes.protocol import node_name
-
-#: One BLAS thread per process: tiny matrices gain nothing from threads, and 17 processes
-#: with idle-spinning BLAS pools on two cores would steal the CPU from the pacing.
-CHILD_ENV = {"PYTHONUNBUFFERED": "1", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
-             "MKL_NUM_THREADS": "1"}
+from hil.runtime.forkserver import (
+    CHILD_ENV,
+    NODE_MODULE,
+    ForkedProcess,
+    ForkServer,
+    ForkServerError,
+)
 
 #: How often the supervisor's waiting loops look again (s).
 POLL_S = 0.05
@@ -44,7 +47,7 @@ class Child:
     name: str
     argv: list[str]
     log_path: Path
-    proc: subprocess.Popen | None = field(default=None, repr=False)
+    proc: subprocess.Popen | ForkedProcess | None = field(default=None, repr=False)
     #: How many times this child was restarted, and the pid of each earlier process.
     restarts: int = 0
     previous_pids: list[int] = field(default_factory=list)
@@ -52,14 +55,36 @@ class Child:
     started_at: float = 0.0
     #: Variables added to the child's environment (the run's health key file).
     env: dict[str, str] = field(default_factory=dict)
+    #: The run's fork server: a node is forked from it while it lives (restarts too).
+    forker: ForkServer | None = field(default=None, repr=False)
 
     def start(self, append: bool = False) -> None:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self.started_at = time.time()
+        if self.forker is not None and self.argv[1:3] == ["-m", NODE_MODULE]:
+            if self._fork(append):
+                return
+            append = True  # after the line saying why it was not forked
         with open(self.log_path, "ab" if append else "wb") as log:
             self.proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=log,
                                          stderr=subprocess.STDOUT, start_new_session=True,
                                          env={**os.environ, **CHILD_ENV, **self.env})
+
+    def _fork(self, append: bool) -> bool:
+        """Fork the node from the fork server; False (its log says why) if it cannot."""
+        assert self.forker is not None
+        try:
+            if self.forker.alive():
+                self.proc = self.forker.spawn(self.argv[3:], self.log_path, append,
+                                              {**CHILD_ENV, **self.env})
+                return True
+            why = "it is gone"
+        except ForkServerError as exc:
+            why = str(exc)
+        self.forker = None
+        with open(self.log_path, "ab" if append else "wb") as log:
+            log.write(f"--- not forked ({why}): a fresh interpreter ---\n".encode())
+        return False
 
     @property
     def pid(self) -> int | None:
@@ -157,10 +182,11 @@ def descendants(pid: int) -> set[int]:
 
 def node_of(pid: int) -> str | None:
     """The node name (``plant-3``, ``attacker``) of a ``hil.cli.node`` process, from its
-    command line; None for any other process or one that is gone."""
+    command line (or a forked node's title, one string: hil.runtime.forkserver); None for
+    any other process or one that is gone."""
     try:
         with open(f"/proc/{pid}/cmdline", "rb") as f:
-            argv = f.read().split(b"\0")
+            argv = f.read().replace(b"\0", b" ").split()
     except OSError:
         return None
     if b"hil.cli.node" not in argv:

@@ -9,7 +9,10 @@
 3. endpoint: ``--connect EP`` joins an existing router; otherwise the run's own router
    listens on ``--listen EP`` or on a free loopback port (hil.runtime.router);
 4. the liveness watch: node liveliness tokens and health documents (hil.runtime.liveness);
-5. nodes: one fresh process each (hil.runtime.procs), logs in ``DIR/logs/<name>.log``;
+5. nodes: one process each (hil.runtime.procs), forked from the run's fork server
+   (hil.runtime.forkserver, started at once so that its imports overlap the router's
+   start; on Linux, else or with ``fork_server=False`` a fresh interpreter each), logs in
+   ``DIR/logs/<name>.log``;
 6. start: every node declares ``node/<name>/alive`` once its subscriptions exist; the
    supervisor waits for all of them (the whole scenario's, when it leads), then sends the
    start message, repeated for the whole run (hil.runtime.start);
@@ -46,6 +49,12 @@ from hil.runtime.control import zenoh_reason
 from hil.runtime.credentials import RunCredentials
 from hil.runtime.drain import drain_recorder
 from hil.runtime.failure import InterruptedRunError, RunFailedError
+from hil.runtime.forkserver import (
+    ForkServer,
+    ForkServerError,
+    become_subreaper,
+    launch_fork_server,
+)
 from hil.runtime.liveness import LivenessWatch
 from hil.runtime.plan import NodeSpec, plan
 from hil.runtime.procs import POLL_S, Child, stop_all
@@ -81,6 +90,8 @@ class RunConfig:
     tls: str | None = None
     #: HOST:PORT of the recorder's live view over the Foxglove WebSocket protocol.
     foxglove: str | None = None
+    #: Fork the nodes from one pre-imported interpreter (hil.runtime.forkserver).
+    fork_server: bool = True
 
     @property
     def leader(self) -> bool:
@@ -110,8 +121,27 @@ class RunOutcome:
     forged_health: dict[str, int] = field(default_factory=dict)
 
 
+class StartupPhases:
+    """Where a run's start-up went: the seconds between successive marks from launch."""
+
+    def __init__(self, launched_ns: int) -> None:
+        self._last = launched_ns
+        self.phases: list[tuple[str, float]] = []
+
+    def mark(self, what: str, at_ns: int | None = None) -> None:
+        now = time.time_ns() if at_ns is None else at_ns
+        self.phases.append((what, (now - self._last) / 1e9))
+        self._last = now
+
+    def __str__(self) -> str:
+        return ", ".join(f"{what} {s:.1f} s" for what, s in self.phases)
+
+
 class Supervisor:
-    def __init__(self, cfg: RunConfig, console: Console) -> None:
+    def __init__(self, cfg: RunConfig, console: Console,
+                 forker: ForkServer | None = None) -> None:
+        """``forker``: the run's fork server if already launched
+        (hil.runtime.forkserver.launch_fork_server), closed with the run."""
         self.cfg = cfg
         self.console = console
         self.children: list[Child] = []
@@ -131,6 +161,7 @@ class Supervisor:
         self.recording = cfg.out_dir / "run.mcap" if cfg.leader else None
         #: what the nodes' environment adds (the health key file)
         self._child_env: dict[str, str] = {}
+        self.forker = forker
 
     def run(self) -> RunOutcome:
         """Run to the end; the outcome says how it ended (failures are not raised)."""
@@ -140,18 +171,26 @@ class Supervisor:
         message, code, interrupted = "", 0, False
         launched_ns, startup_s = IMPORTED_NS, None
         try:
+            phases = StartupPhases(launched_ns)
             if set(cfg.kinds) & set(WARM_KINDS):
                 self._warm()
             keys = self.creds.key_dir(cfg.keys)
             self._health_key()
+            self._start_fork_server()
+            phases.mark("hil's imports, kernels, keys")
             endpoint = self._endpoint()
+            phases.mark("router")
             self._open_watch(endpoint)
             self._runfile = runfile.write(cfg.run_id, endpoint, cfg.sc.path)
             self._spawn(endpoint, keys)
+            phases.mark("fork server ready, nodes forked" if self.forker
+                        else "nodes started")
             self.start = self._start()
+            phases.mark("nodes live", self.start.t0_ns - round(cfg.lead_s * 1e9))
+            phases.mark("lead to t0", self.start.t0_ns)
             startup_s = (self.start.t0_ns - launched_ns) / 1e9
             self.console.print(f"start-up: {len(self.children)} node processes live, t0 "
-                               f"{startup_s:.1f} s after launch", highlight=False)
+                               f"{startup_s:.1f} s after launch ({phases})", highlight=False)
             self._monitor(self.start)
             self._drain()
             self._say_foreign()
@@ -187,6 +226,30 @@ class Supervisor:
             self.watch.verifier = HealthVerifier(key, self.cfg.run_id)
             self._child_env = {KEY_ENV: str(path)}
 
+    def _start_fork_server(self) -> None:
+        """The fork server imports while the router starts (``hil run`` starts it sooner,
+        before its own imports: ``launch_fork_server``)."""
+        if self.forker is None and self.cfg.fork_server:
+            self.forker = launch_fork_server(self.cfg.sc.path, self.cfg.tick_hz,
+                                             self.log_dir)
+
+    def _ready_forker(self) -> ForkServer | None:
+        """The fork server once it is ready, or None (said) if it did not start, or if a
+        forked node could not be the supervisor's own child (no subreaper: not Linux)."""
+        if self.forker is None:
+            return None
+        try:
+            if not become_subreaper():
+                raise ForkServerError("this system cannot adopt forked nodes (no "
+                                      "PR_SET_CHILD_SUBREAPER)")
+            self.forker.wait_ready()
+        except ForkServerError as exc:
+            self.console.print(f"[yellow]warning:[/] {exc}; starting a fresh interpreter "
+                               "per node", highlight=False)
+            self.forker.close()
+            self.forker = None
+        return self.forker
+
     def _endpoint(self) -> str:
         cfg = self.cfg
         if cfg.connect:
@@ -221,11 +284,12 @@ class Supervisor:
             spin_us=cfg.spin_us, realtime=cfg.realtime, foxglove=cfg.foxglove,
             tls_ca=str(secrets.ca) if cfg.tls and secrets else None)
         users = secrets.user_file if cfg.secure and secrets else None
+        forker = self._ready_forker()
         for spec in plan(cfg.sc.n, cfg.kinds):
             argv = [sys.executable, "-m", "hil.cli.node",
                     *common.for_node(spec.kind, spec.agent, users).argv()]
             child = Child(spec.name, argv, self.log_dir / f"{spec.name}.log",
-                          env=self._child_env)
+                          env=self._child_env, forker=forker)
             child.start()
             self.children.append(child)
 
@@ -307,6 +371,8 @@ class Supervisor:
     def _shutdown(self) -> None:
         """Nodes first (the recorder flushes what it has), then our session, the router."""
         stop_all(self.children)
+        if self.forker is not None:
+            self.forker.close()
         self._decls.clear()
         if self.session is not None:
             self.session.close()

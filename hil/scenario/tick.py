@@ -11,8 +11,10 @@ file named, never silently misread.
 from __future__ import annotations
 
 import math
+import os
 import re
 import tomllib
+from pathlib import Path
 
 from hil.scenario.errors import ScenarioError
 from hil.scenario.load import Scenario, build, load_scenario, parse_text
@@ -46,6 +48,8 @@ def load_for_run(path: str, tick_hz: float | None = None, seed: int | None = Non
     same code as for the file's own (hil.scenario.load); ``hil check`` on the effective
     scenario says whether its assumptions still hold there.
     """
+    if seed is None and (hit := _preloaded(path, tick_hz)) is not None:
+        return hit
     sc = load_scenario(path, seed)
     if tick_hz is None or tick_hz == sc.cfg.tick_hz:
         return sc
@@ -53,3 +57,31 @@ def load_for_run(path: str, tick_hz: float | None = None, seed: int | None = Non
         raise ScenarioError(path, "tick_hz", f"--tick-hz must be positive, got {tick_hz:g}")
     text = with_tick_hz(sc.text, float(tick_hz), sc.path)
     return build(parse_text(text, sc.path), sc.path, text, seed)
+
+
+#: (absolute path, tick) -> (the file's text when loaded, the scenario): see ``preload``.
+_PRELOADS: dict[tuple[str, float | None], tuple[str, Scenario]] = {}
+
+
+def preload(path: str, tick_hz: float | None = None) -> Scenario:
+    """``load_for_run`` once, for the processes forked after (hil.runtime.forkserver):
+    their own ``load_for_run`` of the same file at the same tick returns this scenario,
+    designs included, while the file's text is unchanged (else it loads afresh)."""
+    sc = load_for_run(path, tick_hz)
+    sc.designs  # noqa: B018 - the gains are what is worth sharing
+    _PRELOADS[(os.path.abspath(sc.path), tick_hz)] = (_text(sc.path), sc)
+    return sc
+
+
+def _preloaded(path: str, tick_hz: float | None) -> Scenario | None:
+    hit = _PRELOADS.get((os.path.abspath(path), tick_hz))
+    if hit is None:
+        return None
+    try:
+        return hit[1] if _text(path) == hit[0] else None
+    except (OSError, UnicodeDecodeError):
+        return None
+
+
+def _text(path: str) -> str:
+    return Path(path).read_text(encoding="utf-8")
