@@ -17,28 +17,31 @@ u of that tick (its clock right after the step). Two readings:
 * ``recorded`` (the default): an input is available at tick k when the recorder received
   it no later than controller i sent its u of tick k (without that u: the tick's due time
   t0 + (k + 1/2) / tick_hz; before the controller's first u, nothing: it was waiting for a
-  first measurement, whatever had reached the recorder). Measurements then reach the loop
-  as late as they reached the node, so a late measurement is late in the rerun too (its
-  model error, its withdrawn tests), and a neighbour's yhat of the same tick is used where
-  the node had it already.
+  first measurement, whatever had reached the recorder). Two records of the node's own view
+  then correct what the recorder's receive time gets wrong, where an input reached the
+  recorder and the controller on different sides of the controller's tick: its STATUS
+  counts the measurements it had accepted by each tick (``accepted``), which pins each
+  measurement's tick (``by_counts``); and in normal mode its u is u^n = -K L yhat exactly,
+  which tells which of each neighbour's last few yhat it held (``NeighbourMatch``).
+  Measurements then reach the loop as late as they reached the node, so a late
+  measurement is late in the rerun too (its model error, its withdrawn tests).
 * ``nominal``: every measurement at the tick it was taken (t_sim), every neighbour's yhat
   of tick k - 1 at tick k: the run as if no message had been late (what the simulator
   assumes); it cannot reproduce the handling of a late measurement.
 
-Measured on three 2.5-3 s runs of case A at 100 Hz on the 2-core development machine
-(10-30 late measurements per controller): the rerun's first alarm equalled the recorded
-one for 11 of the 12 attacked agents and came one tick earlier for the twelfth, no alarm
-on agent 3, modes agreeing at 99.6-100% of the ticks (``nominal`` gave the same alarms
-on the two runs it was tried on). The recorded
-u was reproduced (within U_TOL) at 39-81% of the ticks: the first input taken a tick
-apart (within the first 2-34 ticks, where the controllers' links come up after the
-recorder's) leaves an observer difference that decays but is never 0 again. ``recorded``
-is the default because it follows the run longer before that first difference (ticks
-3-34 against 2-4 on the first run, 2-5 against 2 on the second).
+Measured on case A at 100 Hz (2.5 s runs, 2-core development machine, the e2e test's).
+With receive times alone, a first alarm came 5 ticks before the recorded one in 1 of 4
+runs (the test's bound is one tick); with the counts but not the neighbour match, 2
+ticks before in 2 of 7. With both, on 4 new runs and on the recording of one that had
+failed: all 20 attacked agents' first alarms equal to the tick, agent 3 silent, modes
+agreeing at 100% of the ticks, u reproduced (within U_TOL) at 63-100% of the ticks (a u
+differs in defense mode, where the estimate is added, or where a yhat came that none of
+the last few seqs explains; the observer then differs until the match finds the node's
+inputs again).
 
-What neither can reproduce: an input that reached the recorder and the controller on
-different sides of the controller's tick (the receive paths differ by tens of
-microseconds, and the u's send time is the end of the tick's work, not its start); the
+What neither can reproduce: in defense mode, a yhat that reached the recorder and the
+controller on different sides of the controller's tick (the receive paths differ by tens
+of microseconds, and the u's send time is the end of the tick's work, not its start); the
 measurement verification's freshness window (without ``keys`` a measurement is trusted
 when it decodes, names the agent and has a newer seq; with the run's keys it is verified as
 the node did, its freshness judged at the recorder's receive time); a controller restarted
@@ -48,6 +51,7 @@ file reruns the ticks it holds inputs for).
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -55,6 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.core.controller import NORMAL, consensus_input
 from hil.errors import UserError
 from hil.net.auth import Verifier
 from hil.net.codec import STATUS_FIELDS, CodecError, Kind, Message, decode_expected
@@ -112,6 +117,8 @@ class Status:
     mode: Array
     alarm: Array
     flag: Array
+    #: measurements the node had accepted by each tick's step (its verifier's count)
+    accepted: Array
 
 
 def _decoded(rec: RawRecording, topic: str, kind: Kind, agent: int, size: int
@@ -186,26 +193,115 @@ def tick_times(inputs: AgentInputs, n_ticks: int, t0_ns: int, tick_hz: float) ->
     return np.maximum.accumulate(t) if n_ticks else t
 
 
-def available_at(inputs: AgentInputs, reading: str, times: Array, tick_hz: float
-                 ) -> tuple[Array, Array]:
+def available_at(inputs: AgentInputs, reading: str, times: Array, tick_hz: float,
+                 status: Status | None = None) -> tuple[Array, Array]:
     """The tick at which each measurement and each yhat reaches the loop (by ``reading``,
-    module docstring); an input after the last tick gets ``len(times)``."""
+    module docstring); an input after the last tick gets ``len(times)``. ``recorded``
+    with the recorded ``status``: each measurement's tick is held to what the node's own
+    count of accepted measurements says (``by_counts``)."""
     if reading == "recorded":
         at = lambda ms: np.searchsorted(times, [m.log_time for m in ms], "left")  # noqa: E731
-        return at(inputs.meas), at(inputs.yhat)
+        m_at = at(inputs.meas)
+        if status is not None:
+            m_at = by_counts(m_at, status, len(times))
+        return m_at, at(inputs.yhat)
     if reading == "nominal":
         return (np.array([round(m.msg.t_sim * tick_hz) for m in inputs.meas], dtype=int),
                 np.array([m.msg.seq + 1 for m in inputs.yhat], dtype=int))
     raise ValueError(f"unknown reading {reading!r}: expected one of {', '.join(READINGS)}")
 
 
+def by_counts(m_at: Array, status: Status, n_ticks: int) -> Array:
+    """Measurement j (in the order received) reached the node's loop by the first status
+    tick whose accepted count exceeds j, and not by the last one whose count does not: the
+    node's own view, where the recorder's receive time (``m_at``) can fall on the other side
+    of a tick. Those after the node's last count (arrived after its last tick) are held
+    to after it. Used only where the counts can be these measurements' (the node did not
+    accept more than are fed): else ``m_at`` unchanged."""
+    acc = np.maximum.accumulate(status.accepted) if status.accepted.size else status.accepted
+    if not acc.size or int(acc[-1]) > len(m_at):
+        return m_at
+    j = np.arange(1, len(m_at) + 1)
+    s = np.searchsorted(acc, j, "left")  # the first status with acc >= j + 1 (1-based j)
+    ticks = np.append(status.ticks, n_ticks)
+    hi = ticks[s]
+    lo = np.where(s > 0, ticks[np.maximum(s - 1, 0)] + 1, 0)
+    return np.minimum(np.maximum(m_at, lo), hi)
+
+
+class NeighbourMatch:
+    """Which neighbours' yhat a tick of the node used, told by the u it sent.
+
+    In normal mode the node's u is u^n = -K L yhat exactly (hil.core.controller), with its
+    own row its observer's output: so of the few yhat of each neighbour that could have
+    been the newest at tick k (seq k-2..k, not older than the one used at the tick before),
+    the set whose u^n equals the recorded u (within U_TOL) is the one the node held, where
+    the recorder's receive time can fall on the other side of the tick. No set matches once
+    the rerun's observer has drifted from the node's (or in defense mode, which adds the
+    estimate): the receive-time reading stands then."""
+
+    #: yhat seqs tried per neighbour: the newest few up to the tick
+    DEPTH = 3
+
+    def __init__(self, loop: ControlLoop, inputs: AgentInputs) -> None:
+        self.loop = loop
+        self.by_seq: dict[int, dict[int, Message]] = {}
+        for m in inputs.yhat:
+            self.by_seq.setdefault(m.source, {})[m.msg.seq] = m.msg
+        self.used = dict.fromkeys(loop.neighbours, -1)
+        #: per neighbour, the newest yhat handed over by receive time
+        self.fed: dict[int, Message] = {}
+        self.matched = 0
+
+    def fed_by_time(self, j: int, msg: Message) -> None:
+        if j not in self.fed or msg.seq > self.fed[j].seq:
+            self.fed[j] = msg
+
+    def apply(self, k: int, u: Array | None) -> None:
+        """Before tick k's step: hold the neighbours' yhat the node's u of tick k says,
+        else the newest handed over by receive time."""
+        if not self._match(k, u):
+            loop = self.loop
+            for j, msg in self.fed.items():
+                if msg.seq > loop.yhat_seq[j]:
+                    loop.yhat_all[j], loop.yhat_seq[j] = msg.values, msg.seq
+
+    def _match(self, k: int, u: Array | None) -> bool:
+        loop = self.loop
+        if u is None or loop.ybar is None or loop.last is None or loop.last.mode[0] != NORMAL:
+            return False
+        options = [[(s, self.by_seq[j][s]) for s in range(k, k - self.DEPTH, -1)
+                    if s >= self.used[j] and s in self.by_seq.get(j, {})]
+                   for j in loop.neighbours]
+        if not all(options):
+            return False
+        yhat = loop.yhat_all.copy()
+        yhat[loop.i0] = loop.bank.observer.output()[0]
+        for choice in itertools.product(*options):
+            for j, (_, msg) in zip(loop.neighbours, choice, strict=True):
+                yhat[j] = msg.values
+            if np.allclose(consensus_input(loop.K, loop.L, yhat)[0], u, rtol=U_TOL,
+                           atol=U_TOL):
+                for j, (seq, msg) in zip(loop.neighbours, choice, strict=True):
+                    loop.yhat_all[j], loop.yhat_seq[j], self.used[j] = msg.values, seq, seq
+                self.matched += 1
+                return True
+        return False
+
+
 def rerun_agent(sc: Scenario, i0: int, inputs: AgentInputs, n_ticks: int, t0_ns: int,
-                defense: bool = True, reading: str = "recorded") -> Trace:
+                defense: bool = True, reading: str = "recorded",
+                status: Status | None = None,
+                recorded_u: dict[int, Array] | None = None) -> Trace:
     """Drive a fresh ControlLoop of agent i0 over ticks 0..n_ticks-1 with its recorded
-    inputs, each handed over at the tick ``available_at`` says, in recorded order."""
+    inputs, each handed over at the tick ``available_at`` says, in recorded order; with
+    the ``recorded`` reading and the recorded u, the neighbours' yhat are those that u
+    says (NeighbourMatch)."""
     loop = ControlLoop(sc, i0, defense)
+    match = NeighbourMatch(loop, inputs) if reading == "recorded" and recorded_u else None
     hz = sc.cfg.tick_hz
-    m_at, y_at = available_at(inputs, reading, tick_times(inputs, n_ticks, t0_ns, hz), hz)
+    m_at, y_at = available_at(inputs, reading, tick_times(inputs, n_ticks, t0_ns, hz), hz,
+                              status)
     m_order, y_order = np.argsort(m_at, kind="stable"), np.argsort(y_at, kind="stable")
     mode = np.full(n_ticks, -1, dtype=np.int64)
     alarm = np.zeros(n_ticks, dtype=bool)
@@ -219,7 +315,11 @@ def rerun_agent(sc: Scenario, i0: int, inputs: AgentInputs, n_ticks: int, t0_ns:
         while yi < len(y_order) and y_at[y_order[yi]] <= k:
             y = inputs.yhat[y_order[yi]]
             loop.neighbour(y.source, y.msg)
+            if match is not None:
+                match.fed_by_time(y.source, y.msg)
             yi += 1
+        if match is not None:
+            match.apply(k, recorded_u.get(k) if recorded_u else None)
         step = loop.step(k)
         if step is not None:
             mode[k], alarm[k] = int(step.mode[0]), bool(step.alarm[0])
@@ -234,7 +334,8 @@ def recorded_status(rec: RawRecording, sc: Scenario, i0: int) -> Status:
     ms = _decoded(rec, agent_channel(a, "status"), Kind.STATUS, a, len(STATUS_FIELDS) + sc.p)
     col = lambda f: np.array([m.msg.values[STATUS_FIELDS.index(f)] for m in ms])  # noqa: E731
     ticks = np.array([m.msg.seq * every for m in ms], dtype=np.int64)
-    return Status(ticks, col("mode").astype(np.int64), col("alarm") > 0.5, col("flag") > 0.5)
+    return Status(ticks, col("mode").astype(np.int64), col("alarm") > 0.5, col("flag") > 0.5,
+                  col("accepted").astype(np.int64))
 
 
 def _first(ticks: Array, where: Array, tick_hz: float) -> float | None:
@@ -325,10 +426,10 @@ def rerun(rec: RawRecording, sc: Scenario, reading: str = "recorded",
                               "truncated": rec.truncated, "agents": []}
     for i0 in agents if agents is not None else range(sc.n):
         inputs = inputs_of(rec, sc, i0, key_of(i0 + 1))
-        trace = rerun_agent(sc, i0, inputs, n_ticks, t0, defense, reading)
         status = recorded_status(rec, sc, i0)
         u = {m.msg.seq: m.msg.values for m in
              _decoded(rec, agent_channel(i0 + 1, "u"), Kind.U, i0 + 1, sc.p)}
+        trace = rerun_agent(sc, i0, inputs, n_ticks, t0, defense, reading, status, u)
         doc = {"agent": i0 + 1, "measurements": len(inputs.meas),
                **compare(trace, status, hz, u), "rows": _rows(trace, status, hz)}
         out["agents"].append(doc)  # type: ignore[attr-defined]

@@ -43,6 +43,8 @@ from tests.e2e.conftest import (
 LEASE_S = 2.0
 #: Detection of a frozen node may take the lease plus this (poll periods, a loaded machine).
 FREEZE_MARGIN_S = 3.0
+#: the plants' watchdog (network.watchdog_s)
+WATCHDOG_S = load_scenario(SCENARIO).cfg.network.watchdog_s
 #: The recorder flushes once a second; allow this much more for its backlog under load.
 FLUSH_SLACK_S = 0.5
 STATUS = {f: k for k, f in enumerate(STATUS_FIELDS)}
@@ -272,6 +274,11 @@ def test_killed_and_frozen_nodes_are_named_restarted_and_plants_fail_safe(
         started(run)
         time.sleep(2.0)  # detectors armed (about 1.5 s at 250 Hz)
         pids = node_pids(run)
+        # The attacker is held for twice the plants' watchdog before it dies: a node forked
+        # from the fork server is back within a watchdog period (0.5 s), and the plants'
+        # fail-safe is under test here, not the restart's speed.
+        os.kill(pids["attacker"], signal.SIGSTOP)
+        time.sleep(2 * WATCHDOG_S)
         kill_ns = time.time_ns()
         for name in KILLED:
             os.kill(pids[name], signal.SIGKILL)

@@ -102,11 +102,13 @@ def test_forged_health_is_counted_and_ignored(start_run: Callable[..., LiveRun])
                                   daemon=True)
         worker.start()
         pids = node_pids(run)
-        for pid in pids.values():  # the key reaches the nodes by file, never by argv
-            with open(f"/proc/{pid}/cmdline", "rb") as f:
-                assert key.hex().encode() not in f.read()
-            with open(f"/proc/{pid}/environ", "rb") as f:
-                assert f"{healthauth.KEY_ENV}={key_file}".encode() in f.read().split(b"\0")
+        for pid in pids.values():  # the key reaches the nodes by file (its path in their
+            # environment), never by argv or environment; that they all had it, the
+            # summary's verified documents say below (a forked node's /proc environ is
+            # the fork server's: hil.runtime.forkserver)
+            for what in ("cmdline", "environ"):
+                with open(f"/proc/{pid}/{what}", "rb") as f:
+                    assert key.hex().encode() not in f.read()
         # hil nodes' reading, in this process (a CLI process starts too slowly for a 3 s
         # run on a loaded machine; its table is tests/net/test_inspect.py's)
         time.sleep(1.0)  # the nodes' first health documents
