@@ -89,6 +89,7 @@ class Forger:
 def test_forged_health_is_counted_and_ignored(start_run: Callable[..., LiveRun]) -> None:
     rid = f"hf{secrets.token_hex(3)}"
     run = start_run(rid, DURATION, "--no-attack")
+    forger: Forger | None = None
     try:
         endpoint = wait_for(lambda: run.endpoint() or run.proc.poll() is not None, 60,
                             "the run's endpoint")
@@ -116,8 +117,9 @@ def test_forged_health_is_counted_and_ignored(start_run: Callable[..., LiveRun])
             listed = list_nodes(reader, rid, 1.2, health_verifier(rid, key_file.parent))
         worker.join(FORGE_S + 5)
         code = run.wait(120)
-        forger.close()
     finally:
+        if forger is not None:  # its session's thread would keep pytest from exiting
+            forger.close()
         run.stop()
     log = output_of(start_run.tmp, rid)
     assert code == 0, log
