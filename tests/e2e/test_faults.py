@@ -403,3 +403,53 @@ def test_a_frozen_attacker_is_restarted_and_the_recorder_keeps_recording(
             seq = rec.series[f"agent/{i}/{leaf}"].seq
             assert np.all(np.diff(np.sort(seq)) == 1), (i, leaf)  # nothing lost meanwhile
         assert np.sum(rec.series[f"agent/{i}/uc"].log_time > live_ns) > 0, i
+
+
+#: How long the old failure froze the attacker while other nodes restarted (README "Faults").
+FREEZE_S = 8.0
+
+
+@pytest.mark.net
+def test_a_frozen_attacker_beside_restarting_nodes_does_not_stall_the_recorder(
+        start_run: Callable[..., LiveRun]) -> None:
+    """The old failure (issue 15, item 4): the attacker hop frozen for 8 s while a
+    controller and a gateway are killed and restarted stalled the recorder for seconds in
+    3 runs of 5, its Zenoh threads waiting for the GIL while two fresh interpreters
+    imported numpy, scipy and numba beside 15 nodes. The recorder must receive on: no
+    stall, and no sequence gap in any plant's y or in the yhat of a controller not
+    killed."""
+    sc = _scenario(start_run.tmp, restart=["controller", "gateway", "attacker"])
+    run = start_run(f"frs{secrets.token_hex(2)}", 60.0, "--no-attack", "--no-defense",
+                    scenario=sc)
+    frozen = None
+    try:
+        started(run)
+        time.sleep(1.0)
+        pids = node_pids(run)
+        frozen = pids["attacker"]
+        os.kill(frozen, signal.SIGSTOP)
+        t_stop = time.monotonic()
+        for name in ("controller-2", "gateway-4"):
+            os.kill(pids[name], signal.SIGKILL)
+        for name in ("controller-2", "gateway-4"):
+            _wait_output(run, rf"node {name} \(pid \d+\) is live again", 75)
+        time.sleep(max(0.0, FREEZE_S - (time.monotonic() - t_stop)))
+        os.kill(frozen, signal.SIGCONT)
+        run.snapshot_pids()
+        _end_run(run, 4.0)
+    finally:
+        _thaw_and_kill(frozen)
+    time.sleep(0.5)
+    assert [p for p in run.pids if alive(p)] == []
+    summary = json.loads((run.out / "summary.json").read_text())
+    recorder = summary["nodes"]["recorder"]
+    links = summary["links"]
+    print(f"recorder: {recorder['stalls']} stalls; missing per link: "
+          + ", ".join(f"{k} {v.get('missing')}" for k, v in links.items()))
+    assert recorder["stalls"] == 0, recorder  # first_stall_t says from when
+    rec = read_recording(run.out / "run.mcap")
+    for i in range(1, 6):
+        leaves = ("y", "yhat") if i != 2 else ("y",)
+        for leaf in leaves:
+            seq = rec.series[f"agent/{i}/{leaf}"].seq
+            assert np.all(np.diff(np.sort(seq)) == 1), (i, leaf)
