@@ -233,6 +233,19 @@ def _fork_node(request: dict) -> int:
     return pid
 
 
+def title(argv: Sequence[str]) -> str:
+    """A forked node's process title: what names it (kind, agent, run), as a fresh node's
+    command line would begin. Short, because the title can only reuse the server's own
+    argv and environment area (a few hundred bytes where the environment is small, as in
+    CI): a full command line was cut before the node's kind there."""
+    named = [argv[0]] if argv else []
+    for opt in ("--agent", "--run-id"):
+        if opt in argv[:-1]:
+            i = list(argv).index(opt)
+            named += [opt, argv[i + 1]]
+    return " ".join([sys.executable, "-m", NODE_MODULE, *named])
+
+
 def _become_node(request: dict) -> None:
     code = 1
     try:
@@ -252,7 +265,7 @@ def _become_node(request: dict) -> None:
         with contextlib.suppress(ImportError):
             import setproctitle
 
-            setproctitle.setproctitle(" ".join([sys.executable, "-m", NODE_MODULE, *argv]))
+            setproctitle.setproctitle(title(argv))
         sys.argv = [NODE_MODULE, *argv]
         try:
             importlib.import_module(NODE_MODULE).main(argv)  # what ``python -m`` runs

@@ -189,11 +189,9 @@ def node_of(pid: int) -> str | None:
             argv = f.read().replace(b"\0", b" ").split()
     except OSError:
         return None
-    if b"hil.cli.node" not in argv:
-        return None
-    kind = argv[argv.index(b"hil.cli.node") + 1].decode()
-    agent = int(argv[argv.index(b"--agent") + 1]) if b"--agent" in argv else None
     try:
+        kind = argv[argv.index(b"hil.cli.node") + 1].decode()
+        agent = int(argv[argv.index(b"--agent") + 1]) if b"--agent" in argv else None
         return node_name(kind, agent)
-    except ValueError:
+    except (ValueError, IndexError):  # not a node, or a title cut short
         return None

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.runtime.forkserver import ForkServer, become_subreaper, launch_fork_server
+from hil.runtime.forkserver import CHILD_ENV, ForkServer, become_subreaper, title
 from hil.runtime.procs import Child, node_of, pid_alive
 from hil.scenario.shipped import find
 from hil.scenario.tick import load_for_run, preload
@@ -28,7 +28,10 @@ CASE_A = str(find("paper_case_a"))
 @pytest.fixture
 def server(tmp_path: Path) -> Iterator[ForkServer]:
     assert become_subreaper()
-    fs = launch_fork_server(CASE_A, 100.0, tmp_path / "logs")
+    # A small environment, as in CI: a forked node's title can only reuse the server's
+    # argv and environment area, so a long title is cut there.
+    env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), **CHILD_ENV}
+    fs = ForkServer(CASE_A, 100.0, env, tmp_path / "logs" / "forkserver.log")
     try:
         yield fs
     finally:
@@ -129,3 +132,14 @@ def test_a_preloaded_scenario_is_shared_until_its_file_changes(tmp_path: Path) -
     assert load_for_run(str(path)) is not sc  # another tick is another scenario
     path.write_text(path.read_text().replace("seed =", "# edited\nseed =", 1))
     assert load_for_run(str(path), 200.0) is not sc
+
+
+def test_a_forked_nodes_title_names_it_before_anything_else() -> None:
+    """The title reuses the server's own argv area, which can be short (in CI's venv a
+    full command line was cut after ``--r``): what names the node comes first, the long
+    options (the scenario's path, the endpoints) not at all."""
+    argv = ["controller", "--scenario", "/a/long/path/to/the/scenario.toml", "--run-id",
+            "r1", "--agent", "3", "--connect", "tcp/127.0.0.1:7447", "--tick-hz", "100.0"]
+    words = title(argv).split()
+    assert words[1:7] == ["-m", "hil.cli.node", "controller", "--agent", "3", "--run-id"]
+    assert "--scenario" not in words and "--connect" not in words
