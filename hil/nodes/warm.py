@@ -62,13 +62,18 @@ def _stamp() -> Path:
 
 def warm_if_cold(sc: Scenario) -> bool:
     """``warm_kernels`` unless this code was warmed already; True when it ran."""
-    stamp = _stamp()
-    if stamp.exists() and not os.environ.get("HIL_NO_CACHE"):
+    if _stamp().exists() and not os.environ.get("HIL_NO_CACHE"):
         return False
     warm_kernels(sc)
+    mark_warm()
+    return True
+
+
+def mark_warm() -> None:
+    """Say that this code's kernels are in numba's cache (``warm_kernels`` just ran)."""
+    stamp = _stamp()
     try:
         stamp.parent.mkdir(parents=True, exist_ok=True)
         stamp.touch()
     except OSError:
         pass  # an unwritable cache only costs the warm-up again next time
-    return True

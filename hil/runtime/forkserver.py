@@ -51,9 +51,9 @@ CHILD_ENV = {"PYTHONUNBUFFERED": "1", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THRE
              "MKL_NUM_THREADS": "1"}
 
 NODE_MODULE = "hil.cli.node"
-#: From the server's launch to its ``ready`` (imports, scenario, warm kernels); a cold
-#: numba cache is compiled by the supervisor before, so this is loading only.
-READY_TIMEOUT_S = 60.0
+#: From the server's launch to its ``ready``: imports, scenario, kernels (loaded from
+#: numba's cache, or on a first run compiled into it: about 10 s on 2 cores).
+READY_TIMEOUT_S = 90.0
 _PR_SET_CHILD_SUBREAPER = 36
 
 
@@ -188,7 +188,7 @@ def _prepare(scenario: str, tick_hz: float | None) -> None:
     """Import every node kind's code, load the run's scenario, warm the kernels."""
     from hil.nodes import node_class
     from hil.nodes.protocol import KINDS
-    from hil.nodes.warm import warm_kernels
+    from hil.nodes.warm import mark_warm, warm_kernels
     from hil.scenario.tick import preload
 
     importlib.import_module(NODE_MODULE)  # by name: the entry a fresh node would run
@@ -196,7 +196,8 @@ def _prepare(scenario: str, tick_hz: float | None) -> None:
         node_class(kind)
     sc = preload(scenario, tick_hz)
     with contextlib.redirect_stdout(io.StringIO()):  # notes on nodes that never run
-        warm_kernels(sc)
+        warm_kernels(sc)  # compiles into numba's cache if cold: the run's one compile
+    mark_warm()
     # Out of the collector's sight before any fork: a node's first full collection would
     # otherwise touch, and so copy, every page of the shared heap (Python's advice for
     # pre-fork servers: gc.freeze). Measured: without it, case A's forked nodes began

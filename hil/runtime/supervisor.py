@@ -2,7 +2,8 @@
 
 ``Supervisor.run`` is the sequence of a run, over parts with one job each:
 
-1. warm the kernel cache once if it is cold (hil.nodes.warm);
+1. warm the kernel cache once if it is cold (hil.nodes.warm): in the fork server, or
+   here without one;
 2. secrets: the key files, the run's health key (its nodes sign their health with it,
    the watch ignores documents that do not verify), and a ``--secure``/``--tls`` run's
    router credentials (hil.runtime.credentials);
@@ -172,11 +173,11 @@ class Supervisor:
         launched_ns, startup_s = IMPORTED_NS, None
         try:
             phases = StartupPhases(launched_ns)
-            if set(cfg.kinds) & set(WARM_KINDS):
-                self._warm()
+            self._start_fork_server()
+            if set(cfg.kinds) & set(WARM_KINDS) and self.forker is None:
+                self._warm()  # else the fork server's own warm-up is the one compile
             keys = self.creds.key_dir(cfg.keys)
             self._health_key()
-            self._start_fork_server()
             phases.mark("hil's imports, kernels, keys")
             endpoint = self._endpoint()
             phases.mark("router")
@@ -242,7 +243,10 @@ class Supervisor:
             if not become_subreaper():
                 raise ForkServerError("this system cannot adopt forked nodes (no "
                                       "PR_SET_CHILD_SUBREAPER)")
-            self.forker.wait_ready()
+            with self.console.status("fork server: importing the nodes' code (the first "
+                                     "run of new code also compiles their kernels once, "
+                                     "about 10 s)"):
+                self.forker.wait_ready()
         except ForkServerError as exc:
             self.console.print(f"[yellow]warning:[/] {exc}; starting a fresh interpreter "
                                "per node", highlight=False)
