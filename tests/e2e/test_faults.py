@@ -243,6 +243,15 @@ def _end_run(run: LiveRun, linger_s: float) -> None:
     assert run.wait(60) == 130
 
 
+def _freeze_attacker(run: LiveRun) -> tuple[dict[str, int], int]:
+    """A second into the run, SIGSTOP the attacker hop; the nodes' pids and its pid."""
+    started(run)
+    time.sleep(1.0)
+    pids = node_pids(run)
+    os.kill(pids["attacker"], signal.SIGSTOP)
+    return pids, pids["attacker"]
+
+
 def _thaw_and_kill(pid: int | None) -> None:
     """The SIGSTOP'd original of a restarted node: continue it so that it can die."""
     if pid is not None and alive(pid):
@@ -378,10 +387,7 @@ def test_a_frozen_attacker_is_restarted_and_the_recorder_keeps_recording(
                     scenario=sc)
     frozen = None
     try:
-        started(run)
-        time.sleep(1.0)
-        frozen = node_pids(run)["attacker"]
-        os.kill(frozen, signal.SIGSTOP)
+        _, frozen = _freeze_attacker(run)
         t_stop = time.monotonic()
         _wait_output(run, rf"node attacker \(pid {frozen}\) is frozen", LEASE_S + 30)
         detected_s = time.monotonic() - t_stop
@@ -423,11 +429,7 @@ def test_a_frozen_attacker_beside_restarting_nodes_does_not_stall_the_recorder(
                     scenario=sc)
     frozen = None
     try:
-        started(run)
-        time.sleep(1.0)
-        pids = node_pids(run)
-        frozen = pids["attacker"]
-        os.kill(frozen, signal.SIGSTOP)
+        pids, frozen = _freeze_attacker(run)
         t_stop = time.monotonic()
         for name in ("controller-2", "gateway-4"):
             os.kill(pids[name], signal.SIGKILL)
