@@ -60,9 +60,14 @@ def _stamp() -> Path:
     return cache_root() / "kernels" / digest
 
 
+def is_warm() -> bool:
+    """Whether this code's kernels are in numba's cache already (by its stamp)."""
+    return _stamp().exists() and not os.environ.get("HIL_NO_CACHE")
+
+
 def warm_if_cold(sc: Scenario) -> bool:
     """``warm_kernels`` unless this code was warmed already; True when it ran."""
-    if _stamp().exists() and not os.environ.get("HIL_NO_CACHE"):
+    if is_warm():
         return False
     warm_kernels(sc)
     mark_warm()

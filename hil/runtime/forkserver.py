@@ -184,26 +184,31 @@ def launch_fork_server(scenario: str, tick_hz: float | None, log_dir: Path) -> F
 # ----- the server's side -----------------------------------------------------------------
 
 
-def _prepare(scenario: str, tick_hz: float | None) -> None:
-    """Import every node kind's code, load the run's scenario, warm the kernels."""
+def _prepare(scenario: str, tick_hz: float | None) -> bool:
+    """Import every node kind's code, load the run's scenario, warm the kernels; True if
+    they were compiled here (numba's cache was cold)."""
     from hil.nodes import node_class
     from hil.nodes.protocol import KINDS
-    from hil.nodes.warm import mark_warm, warm_kernels
+    from hil.nodes.warm import is_warm, mark_warm, warm_kernels
     from hil.scenario.tick import preload
 
     importlib.import_module(NODE_MODULE)  # by name: the entry a fresh node would run
     for kind in KINDS:
         node_class(kind)
     sc = preload(scenario, tick_hz)
+    cold = not is_warm()
     with contextlib.redirect_stdout(io.StringIO()):  # notes on nodes that never run
         warm_kernels(sc)  # compiles into numba's cache if cold: the run's one compile
     mark_warm()
+    if cold and is_warm():  # (never again: a later start finds the cache warm)
+        return True
     # Out of the collector's sight before any fork: a node's first full collection would
     # otherwise touch, and so copy, every page of the shared heap (Python's advice for
     # pre-fork servers: gc.freeze). Measured: without it, case A's forked nodes began
     # pacing 5-24 ticks after t0 at 100 Hz (a lead of 1 s); with it, at tick 0.
     gc.collect()
     gc.freeze()
+    return False
 
 
 def _threads() -> int:
@@ -286,10 +291,17 @@ def serve(scenario: str, tick_hz: float | None) -> int:
     """Prepare, say ``ready``, then fork a node per request line until stdin closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the supervisor ends us (stdin closed)
     try:
-        _prepare(scenario, tick_hz)
+        compiled = _prepare(scenario, tick_hz)
     except Exception as exc:  # reported to the supervisor in one line
         print(f"error: {type(exc).__name__}: {exc}", flush=True)
         return 1
+    if compiled:
+        # Start again, now loading the kernels from the cache: the nodes are then forked
+        # from the same process as on every later run, not from one holding a compiler's
+        # heap (same pid and pipes: the supervisor still waits for "ready").
+        sys.stdout.flush()
+        os.execv(sys.executable, [sys.executable, "-m", "hil.runtime.forkserver",
+                                  scenario, "" if tick_hz is None else repr(tick_hz)])
     out = sys.stdout
     print("ready", file=out, flush=True)
     for line in sys.stdin:

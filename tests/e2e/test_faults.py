@@ -332,7 +332,14 @@ def test_killed_and_frozen_nodes_are_named_restarted_and_plants_fail_safe(
     new = meas2.log_time > kill_ns + round(0.5e9)  # the killed gateway's were in flight
     assert np.any(new) and meas2.seq[new].min() > meas2.seq[~new].max()
     assert st2[-1, STATUS["rejected_replay"]] == 0
-    assert st2[-1, STATUS["accepted"]] >= len(meas2) - 1  # only the last may be in flight
+    # every measurement the recorder had by the controller's last status (its send time)
+    # was accepted; one may have reached the two on different sides of that tick. Those
+    # after it (the gateway stops after the controller) cannot be in that status (the test
+    # counted all and allowed one; a CI run had two after it).
+    last_status_ns = rec.series["agent/2/status"].publish_time.max()
+    before = int(np.sum(meas2.log_time <= last_status_ns))
+    assert st2[-1, STATUS["accepted"]] >= before - 1, (st2[-1, STATUS["accepted"]], before,
+                                                       len(meas2))
     # the restarted controller: a fresh detector, disarmed, that re-arms before it may flag
     # (statuses the killed process had in flight land after kill_ns: skip half a second;
     # the new process needs seconds to come up)
