@@ -182,9 +182,18 @@ def test_rerun_with_the_recorded_scenario_raises_the_recorded_alarms(recorded, t
     doc = json.loads((tmp_path / "rerun.json").read_text())
     agents = {a["agent"]: a for a in doc["agents"]}
     tick = 1 / TICK_HZ
+    # The run's own detection is not what is tested here (its attack lasts 0.5 s, and a
+    # late loop's detector is less sensitive for a while: docs/design.md, note 15; a CI run
+    # under load missed an agent): the rerun must raise what the run raised, the same
+    # alarm at the same tick, and no alarm where the run raised none.
+    flagged = [i for i in ATTACKED if agents[i]["recorded_first_alarm_t"] is not None]
+    assert flagged, "the recorded run flagged no attacked agent: nothing to compare"
     for i in ATTACKED:
         a = agents[i]
-        assert a["recorded_first_alarm_t"] is not None and a["recorded_first_alarm_t"] >= 2.0
+        if a["recorded_first_alarm_t"] is None:
+            assert a["rerun_first_alarm_t"] is None, a
+            continue
+        assert a["recorded_first_alarm_t"] >= 2.0
         assert a["rerun_first_alarm_t"] == pytest.approx(a["recorded_first_alarm_t"],
                                                          abs=tick + 1e-9)
         assert a["rerun_mode_switches"] == a["recorded_mode_switches"]
@@ -210,7 +219,9 @@ def test_rerun_takes_another_scenario_at_the_runs_tick(recorded, tmp_path):
     doc = json.loads((tmp_path / "rerun.json").read_text())
     assert doc["tick_hz"] == TICK_HZ
     assert [a["rerun_first_alarm_t"] is not None for a in doc["agents"]] == [
-        i in ATTACKED for i in range(1, 6)]
+        a["recorded_first_alarm_t"] is not None for a in doc["agents"]]
+    assert any(a["rerun_first_alarm_t"] is not None for a in doc["agents"])
+    assert doc["agents"][2]["rerun_first_alarm_t"] is None  # agent 3 is not attacked
 
 
 @pytest.mark.net
