@@ -141,7 +141,7 @@ def run(scenario: str, out_dir: str, duration: float | None, no_attack: bool,
                         defense=not no_defense, listen=listen, connect=connect, keys=keys,
                         lead_s=lead, tick_hz=tick_hz, spin_us=spin_us, realtime=realtime,
                         lowlatency=lowlatency, mode=mode, secure=secure, tls=tls_dir,
-                        foxglove=foxglove, fork_server=fork_server)
+                        foxglove=foxglove)
         con = console()
         _say_plan(con, cfg, scenario, live)
         outcome = Supervisor(cfg, con, forker).run()

@@ -129,6 +129,12 @@ class ControlLoop:
             return float("inf")
         return float(np.linalg.norm(self.Bd @ (applied - assumed)))
 
+    def consensus(self, yhat_all: Array) -> Array:
+        """u^n of this agent for the yhat of all N agents, its own row first set (in
+        ``yhat_all``) to its observer's current output."""
+        yhat_all[self.i0] = self.bank.observer.output()[0]
+        return consensus_input(self.K, self.L, yhat_all)
+
     def step(self, k: int) -> ControlStep | None:
         """Tick k: take the measurements due (``take``), then one control step; None while
         no measurement has come yet (stepping the observer on a made-up ybar would start it
@@ -140,9 +146,7 @@ class ControlLoop:
         bank = self.bank
         # measurements arrive in order: every test up to the newest one's tick is final
         bank.detector.settle(k - self.newest_meas)
-        self.yhat_all[self.i0] = bank.observer.output()[0]
-        un = consensus_input(self.K, self.L, self.yhat_all)
-        step = bank.step(self.ybar[None, :], un)
+        step = bank.step(self.ybar[None, :], self.consensus(self.yhat_all))
         self.alarms += int(step.raised[0])
         self.last = step
         self.u_sent[k] = step.u[0].copy()

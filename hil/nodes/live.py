@@ -24,14 +24,11 @@ from typing import Any
 import foxglove
 
 from hil.net import keyexpr as kx
-from hil.net.address import DEFAULT_ADDRESS, check_bindable, parse_address, url
+from hil.net.address import parse_address
 from hil.net.codec import CARRIES, Kind
 from hil.nodes.base import NodeError
 from hil.nodes.protocol import KINDS, PER_AGENT, node_name
 from hil.recording.writer import RecordingWriter, channel_schema
-
-__all__ = ["DEFAULT_ADDRESS", "LiveView", "LiveWriter", "check_bindable", "live_writer",
-           "parse_address", "run_channels", "url"]
 
 #: Messages buffered per client before the oldest are dropped: about 2 s of case A at a
 #: 100 Hz tick (37 messages a tick), so that a browser tab that hiccups loses nothing.

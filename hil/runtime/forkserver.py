@@ -112,10 +112,8 @@ class ForkServer:
         self.launched = time.monotonic()
         with open(log, "wb") as out:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "hil.runtime.forkserver", scenario,
-                 "" if tick_hz is None else repr(tick_hz)],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=out,
-                start_new_session=True, env=env)
+                _server_argv(scenario, tick_hz), stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE, stderr=out, start_new_session=True, env=env)
         self.log = log
         self.ready_s: float | None = None
 
@@ -173,6 +171,12 @@ class ForkServer:
         except OSError:
             return "no output"
         return lines[-1] if lines else "no output"
+
+
+def _server_argv(scenario: str, tick_hz: float | None) -> list[str]:
+    """The server's command line (``__main__`` below parses it)."""
+    return [sys.executable, "-m", "hil.runtime.forkserver", scenario,
+            "" if tick_hz is None else repr(tick_hz)]
 
 
 def launch_fork_server(scenario: str, tick_hz: float | None, log_dir: Path) -> ForkServer:
@@ -300,8 +304,7 @@ def serve(scenario: str, tick_hz: float | None) -> int:
         # from the same process as on every later run, not from one holding a compiler's
         # heap (same pid and pipes: the supervisor still waits for "ready").
         sys.stdout.flush()
-        os.execv(sys.executable, [sys.executable, "-m", "hil.runtime.forkserver",
-                                  scenario, "" if tick_hz is None else repr(tick_hz)])
+        os.execv(sys.executable, _server_argv(scenario, tick_hz))
     out = sys.stdout
     print("ready", file=out, flush=True)
     for line in sys.stdin:

@@ -190,7 +190,7 @@ def node_of(pid: int) -> str | None:
     except OSError:
         return None
     try:
-        kind = argv[argv.index(b"hil.cli.node") + 1].decode()
+        kind = argv[argv.index(NODE_MODULE.encode()) + 1].decode()
         agent = int(argv[argv.index(b"--agent") + 1]) if b"--agent" in argv else None
         return node_name(kind, agent)
     except (ValueError, IndexError):  # not a node, or a title cut short

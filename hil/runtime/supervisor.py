@@ -10,9 +10,9 @@
 3. endpoint: ``--connect EP`` joins an existing router; otherwise the run's own router
    listens on ``--listen EP`` or on a free loopback port (hil.runtime.router);
 4. the liveness watch: node liveliness tokens and health documents (hil.runtime.liveness);
-5. nodes: one process each (hil.runtime.procs), forked from the run's fork server
-   (hil.runtime.forkserver, started at once so that its imports overlap the router's
-   start; on Linux, else or with ``fork_server=False`` a fresh interpreter each), logs in
+5. nodes: one process each (hil.runtime.procs), forked from the run's fork server when
+   one is given (hil.runtime.forkserver, which ``hil run`` launches before its own imports
+   so that they overlap; Linux only), else a fresh interpreter each; logs in
    ``DIR/logs/<name>.log``;
 6. start: every node declares ``node/<name>/alive`` once its subscriptions exist; the
    supervisor waits for all of them (the whole scenario's, when it leads), then sends the
@@ -51,10 +51,10 @@ from hil.runtime.credentials import RunCredentials
 from hil.runtime.drain import drain_recorder
 from hil.runtime.failure import InterruptedRunError, RunFailedError
 from hil.runtime.forkserver import (
+    NODE_MODULE,
     ForkServer,
     ForkServerError,
     become_subreaper,
-    launch_fork_server,
 )
 from hil.runtime.liveness import LivenessWatch
 from hil.runtime.plan import NodeSpec, plan
@@ -91,8 +91,6 @@ class RunConfig:
     tls: str | None = None
     #: HOST:PORT of the recorder's live view over the Foxglove WebSocket protocol.
     foxglove: str | None = None
-    #: Fork the nodes from one pre-imported interpreter (hil.runtime.forkserver).
-    fork_server: bool = True
 
     @property
     def leader(self) -> bool:
@@ -173,7 +171,6 @@ class Supervisor:
         launched_ns, startup_s = IMPORTED_NS, None
         try:
             phases = StartupPhases(launched_ns)
-            self._start_fork_server()
             if set(cfg.kinds) & set(WARM_KINDS) and self.forker is None:
                 self._warm()  # else the fork server's own warm-up is the one compile
             keys = self.creds.key_dir(cfg.keys)
@@ -226,13 +223,6 @@ class Supervisor:
         if path is not None and key is not None:
             self.watch.verifier = HealthVerifier(key, self.cfg.run_id)
             self._child_env = {KEY_ENV: str(path)}
-
-    def _start_fork_server(self) -> None:
-        """The fork server imports while the router starts (``hil run`` starts it sooner,
-        before its own imports: ``launch_fork_server``)."""
-        if self.forker is None and self.cfg.fork_server:
-            self.forker = launch_fork_server(self.cfg.sc.path, self.cfg.tick_hz,
-                                             self.log_dir)
 
     def _ready_forker(self) -> ForkServer | None:
         """The fork server once it is ready, or None (said) if it did not start, or if a
@@ -290,7 +280,7 @@ class Supervisor:
         users = secrets.user_file if cfg.secure and secrets else None
         forker = self._ready_forker()
         for spec in plan(cfg.sc.n, cfg.kinds):
-            argv = [sys.executable, "-m", "hil.cli.node",
+            argv = [sys.executable, "-m", NODE_MODULE,
                     *common.for_node(spec.kind, spec.agent, users).argv()]
             child = Child(spec.name, argv, self.log_dir / f"{spec.name}.log",
                           env=self._child_env, forker=forker)

@@ -59,7 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.core.controller import NORMAL, consensus_input
+from hil.core.controller import NORMAL
 from hil.errors import UserError
 from hil.net.auth import Verifier
 from hil.net.codec import STATUS_FIELDS, CodecError, Kind, Message, decode_expected
@@ -222,7 +222,7 @@ def by_counts(m_at: Array, status: Status, n_ticks: int) -> Array:
     if not acc.size or int(acc[-1]) > len(m_at):
         return m_at
     j = np.arange(1, len(m_at) + 1)
-    s = np.searchsorted(acc, j, "left")  # the first status with acc >= j + 1 (1-based j)
+    s = np.searchsorted(acc, j, "left")  # the first status counting at least j of them
     ticks = np.append(status.ticks, n_ticks)
     hi = ticks[s]
     lo = np.where(s > 0, ticks[np.maximum(s - 1, 0)] + 1, 0)
@@ -251,7 +251,6 @@ class NeighbourMatch:
         self.used = dict.fromkeys(loop.neighbours, -1)
         #: per neighbour, the newest yhat handed over by receive time
         self.fed: dict[int, Message] = {}
-        self.matched = 0
 
     def fed_by_time(self, j: int, msg: Message) -> None:
         if j not in self.fed or msg.seq > self.fed[j].seq:
@@ -276,15 +275,12 @@ class NeighbourMatch:
         if not all(options):
             return False
         yhat = loop.yhat_all.copy()
-        yhat[loop.i0] = loop.bank.observer.output()[0]
         for choice in itertools.product(*options):
             for j, (_, msg) in zip(loop.neighbours, choice, strict=True):
                 yhat[j] = msg.values
-            if np.allclose(consensus_input(loop.K, loop.L, yhat)[0], u, rtol=U_TOL,
-                           atol=U_TOL):
+            if np.allclose(loop.consensus(yhat)[0], u, rtol=U_TOL, atol=U_TOL):
                 for j, (seq, msg) in zip(loop.neighbours, choice, strict=True):
                     loop.yhat_all[j], loop.yhat_seq[j], self.used[j] = msg.values, seq, seq
-                self.matched += 1
                 return True
         return False
 

@@ -9,9 +9,10 @@ import socket
 import numpy as np
 import pytest
 
+from hil.net.address import parse_address, url
 from hil.net.codec import NAMED, Kind, decode, encode
 from hil.nodes.base import NodeError
-from hil.nodes.live import LiveView, LiveWriter, live_writer, parse_address, run_channels, url
+from hil.nodes.live import LiveView, LiveWriter, live_writer, run_channels
 from hil.recording.writer import RecordingWriter, channel_schema
 from tests.e2e.live_client import Session, watch
 
