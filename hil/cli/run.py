@@ -173,7 +173,7 @@ def _say_plan(con: Console, cfg: RunConfig, scenario: str, live: str | None) -> 
 
 def _say_results(con: Console, cfg: RunConfig, outcome: RunOutcome) -> None:
     from hil.cli.tables import detection_table
-    from hil.report.timing import timing_line
+    from hil.report.timing import detector_health_lines, timing_line
     from hil.runtime.results import link_table, summarise, timing_table
 
     summary = summarise(cfg, outcome)
@@ -182,6 +182,8 @@ def _say_results(con: Console, cfg: RunConfig, outcome: RunOutcome) -> None:
     con.print(timing_table(summary))
     con.print(link_table(summary))
     con.print(timing_line(summary["timing"]), highlight=False)
+    for line in detector_health_lines(summary.get("detector_health") or {}):
+        con.print(line, highlight=False)
     con.print(f"endpoint {outcome.endpoint}; wrote {outcome.recording} "
               f"({summary['messages']} messages) and {cfg.out_dir / 'summary.json'}")
 

@@ -21,15 +21,15 @@ hil.core.design and printed by ``hil check``:
 * arming (Assumption assum_obs): the detector tests from tick ``arm_ticks`` (counted from the
   controller's first measurement) on, when the initial error's share of r_bar has decayed
   below its noise share: a fixed time of the design, which no event can reset;
-* a decision delay (``delay_ticks``, networked runs only: ``network.settle_s``): the
-  violation of tick k is decided at tick k + delay, so that a measurement that reaches the
-  controller late can withdraw the violations of the ticks that ran without it (their
-  innovation used an older ybar than the gateway's, an event error beyond e_max): ``void``;
-* a model error the loop learns of after the fact (the networked loop's timing faults,
-  hil.nodes.controller; docs/design.md, note 15), an extra estimation error Delta injected
-  at a known tick, adds its own share ||Delta|| sup_{j>=k-k_f} ||C F^j|| to r_bar (the same
-  unit envelope as the initial error's, by linearity of the error loop): ``model_error``.
-  Only an error of unknown size starts the arming over (``rearm``).
+* a decision delay (``delay_ticks``, networked runs only: the history horizon of
+  hil.nodes.control_loop): the test of tick k is decided once the caller says that no
+  measurement still on its way can change it (``settle``: every measurement up to tick k
+  is in), and at the latest ``delay`` ticks after it. A test decided at that deadline
+  without its data is *void*: it counts as no violation and is counted (``voided``), so
+  that a controller short of data says it was blind instead of guessing; the caller
+  re-runs the observer and these tests when a late measurement comes
+  (hil.core.history), so a test is decided on the data the gateway sent, never on a
+  held ybar that the gateway had already replaced.
 
 Two forms: ``instantaneous`` (the test at every tick) and ``windowed`` (dissipation form: the
 statistic and its threshold integrated over the last W ticks). A detection is ``confirm``
@@ -83,7 +83,6 @@ class DetectorParams(NamedTuple):
     env_len: Array
     arm_ticks: Array
     res: Array  # the storage solver's residual
-    unit_len: Array  # length of the unit envelope (0: none)
     delay: int  # decision delay, ticks (all agents)
 
 
@@ -96,10 +95,10 @@ class DetectorState(NamedTuple):
     thr_ring: Array
     filled: Array
     kk: Array  # one value: the ticks run
-    faults: Array
     pending: Array
     decide: Array
     settled: Array  # one value: the last tick whose test is final
+    voided: Array  # per agent: tests decided at the deadline without their data
 
 
 @jit
@@ -107,21 +106,21 @@ def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
     """One tick of the passivity test for every agent (see the module docstring).
 
     params: DetectorParams; state: DetectorState, updated in place
-    (``faults[k, kk % unit_len[k]]``: the model errors' share of r_bar at this tick,
-    consumed; ``pending[i % (delay + 1), k]``: the violation of tick i, decided in tick
-    order from ``decide[k]`` on, up to tick ``settled[0]`` (the caller knows no measurement
-    can change their tests) and at the latest ``delay`` ticks after their own); out: a
+    (``pending[i % (delay + 1), k]``: the violation of tick i, decided in tick order from
+    ``decide[k]`` on, up to tick ``settled[0]`` (the caller knows no measurement can change
+    their tests) and at the latest ``delay`` ticks after their own, then void unless
+    settled); out: a
     DetectorTerms, ``violation`` and ``flag`` of the ticks decided at this one (with delay 0:
     this tick's own). Every record is read by field name.
     """
     form, W, dt, confirm = params.form, params.W, params.dt, params.confirm
     A, B, H, P, nu, noise = params.A, params.B, params.H, params.P, params.nu, params.noise
     env, env_len, arm_ticks, res = params.env, params.env_len, params.arm_ticks, params.res
-    unit_len, delay = params.unit_len, params.delay
+    delay = params.delay
     ticks, streak, stat_ring, thr_ring = state.ticks, state.streak, state.stat_ring, \
         state.thr_ring
-    filled, kk, faults, pending = state.filled, state.kk, state.faults, state.pending
-    decide, settled = state.decide, state.settled
+    filled, kk, pending = state.filled, state.kk, state.pending
+    decide, settled, voided = state.decide, state.settled, state.voided
     S, dS, supply, stat, thr = out.S, out.dS, out.supply, out.statistic, out.threshold
     violation, flag, armed = out.violation, out.flag, out.armed
     n, m = xhat.shape
@@ -162,10 +161,6 @@ def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
         g = np.sqrt(g)
         t = ticks[k]
         r_bar = noise[k] + (env[k, t] if t < env_len[k] else 0.0)
-        if unit_len[k] > 0:
-            q = now % unit_len[k]
-            r_bar += faults[k, q]
-            faults[k, q] = 0.0
         th = g * r_bar + res[k] * (xx + uu) + 1e-9 * (abs(w) + abs(ds)) + 1e-300
         st = w - ds
         S[k], dS[k], supply[k] = 0.5 * s, ds, w
@@ -188,6 +183,9 @@ def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
         v_any, f_any = False, False
         while decide[k] <= last:
             v = pending[decide[k] % (delay + 1), k]
+            if delay > 0 and decide[k] > settled[0]:
+                voided[k] += 1  # its data never came: no evidence either way
+                v = False
             streak[k] = streak[k] + 1 if v else 0
             v_any = v_any or v
             f_any = f_any or streak[k] >= confirm
@@ -210,9 +208,6 @@ class DetectorConstants:
     envelope: Array
     arm_ticks: int
     residual: float
-    #: sup_{j>=k} ||C F^j||, k = 0.. (the share a unit error leaves); none: a model error
-    #: of the loop starts the arming over
-    unit_envelope: Array | None = None
 
 
 class PassivityDetector:
@@ -230,12 +225,6 @@ class PassivityDetector:
         W = max(1, int(window_ticks)) if form == "windowed" else 1
         f = lambda v: np.ascontiguousarray(v, dtype=float)  # noqa: E731
         env_len = np.array([len(a.envelope) for a in agents], dtype=np.int64)
-        units = [np.zeros(0) if a.unit_envelope is None else np.asarray(a.unit_envelope, float)
-                 for a in agents]
-        unit_len = np.array([len(u) for u in units], dtype=np.int64)
-        self.unit = np.zeros((n, max(1, int(unit_len.max()))))
-        for k, u in enumerate(units):
-            self.unit[k, : len(u)] = u
         env = np.zeros((n, int(env_len.max())))
         for k, a in enumerate(agents):
             env[k, : len(a.envelope)] = a.envelope
@@ -245,64 +234,34 @@ class PassivityDetector:
             pad_stack([a.H for a in agents], M, p), pad_stack([a.P for a in agents], M, M),
             f([a.nu for a in agents]), f([a.noise for a in agents]), env, env_len,
             np.array([a.arm_ticks for a in agents], dtype=np.int64),
-            f([max(0.0, a.residual) for a in agents]), unit_len, max(0, int(delay_ticks)))
+            f([max(0.0, a.residual) for a in agents]), max(0, int(delay_ticks)))
         self.state = DetectorState(
                       np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
                       np.zeros((W, n)), np.zeros((W, n)), np.zeros(n, dtype=np.int64),
-                      np.zeros(1, dtype=np.int64), np.zeros((n, max(1, int(unit_len.max())))),
+                      np.zeros(1, dtype=np.int64),
                       np.zeros((max(0, int(delay_ticks)) + 1, n), dtype=np.bool_),
-                      np.zeros(n, dtype=np.int64), np.full(1, -1, dtype=np.int64))
-
-    def rearm(self, mask: Array) -> None:
-        """Start the arming of the agents in ``mask`` over: their bound holds again only
-        once an error as large as the initial one would have decayed (a timing fault of
-        the networked loop, hil.nodes.controller)."""
-        self.state.ticks[np.asarray(mask, dtype=np.bool_)] = 0
-        self.state.streak[np.asarray(mask, dtype=np.bool_)] = 0
-
-    def model_error(self, sizes: Array) -> None:
-        """Account for estimation errors injected by model errors the loop learned of at
-        this tick, ``sizes[k]`` = ||Delta_k|| for agent k (0: none; inf: unknown).
-
-        From this tick on, agent k's r_bar includes ||Delta_k|| sup_{j>=t-now} ||C F^j||
-        (module docstring): an upper bound of what Delta_k leaves in the innovation at
-        every later tick t, if it was injected at this tick or earlier (the envelope does
-        not increase). Beyond the unit envelope's length its share is below 1e-14 of its
-        peak, the cut of every summed response of the design. An agent without a unit
-        envelope, or with an error of unknown size, arms again.
-        """
-        sizes = np.asarray(sizes, dtype=float)
-        unit_len, faults, now = self.params.unit_len, self.state.faults, int(self.state.kk[0])
-        unknown = ~np.isfinite(sizes) | ((sizes > 0) & (unit_len == 0))
-        for k in np.flatnonzero(~unknown & (sizes > 0)):
-            L = int(unit_len[k])
-            faults[k, :L] += sizes[k] * np.roll(self.unit[k, :L], now % L)
-        if unknown.any():
-            self.rearm(unknown)
+                      np.zeros(n, dtype=np.int64), np.full(1, -1, dtype=np.int64),
+                      np.zeros(n, dtype=np.int64))
 
     def settle(self, back: int) -> None:
         """The tests of the ticks up to ``back`` ticks before this one (0: this one too) are
-        final: no measurement still on its way can change them (the caller has one of a
-        later or the same tick; measurements arrive in order)."""
+        final: no measurement still on its way can change them (the caller has every
+        measurement up to that tick)."""
         self.state.settled[0] = int(self.state.kk[0]) - max(0, back)
 
-    def void(self, first_back: int, last_back: int) -> int:
-        """Withdraw the violations of the ticks ``first_back..last_back`` ticks before this
-        one (1: the previous tick), whose innovation is now known to be wrong (they ran on a
-        ybar older than the gateway's, a measurement late). Only tests not yet decided can be
-        withdrawn; returns how many of those ticks were decided already (their test stood on
-        a wrong innovation)."""
+    def withdraw(self, first_back: int, last_back: int) -> None:
+        """Void the tests of the ticks ``first_back..last_back`` ticks before this one (1:
+        the previous tick) that are not decided yet: their data is lost for good (a hole in
+        the gateway's sequence), so they are no evidence either way (counted in
+        ``voided``)."""
         delay, now = int(self.params.delay), int(self.state.kk[0])
-        pending, decide = self.state.pending, self.state.decide
-        first_back, last_back = max(1, first_back), min(last_back, now)
-        decided = 0
-        for back in range(first_back, last_back + 1):
+        pending, decide, voided = self.state.pending, self.state.decide, self.state.voided
+        for back in range(max(1, first_back), min(last_back, delay, now) + 1):
             i = now - back
-            if i >= int(decide.min()) and back <= delay:
-                pending[i % (delay + 1)] = False
-            else:
-                decided += 1
-        return decided
+            for k in range(self.n):
+                if i >= decide[k] and pending[i % (delay + 1), k]:
+                    pending[i % (delay + 1), k] = False
+                    voided[k] += 1
 
     @property
     def ticks(self) -> Array:

@@ -119,8 +119,13 @@ STATUS_STATE = ("mode", "alarm", "flag", "armed", "violation", "S", "dS", "suppl
 #: The measurement authentication counters in a STATUS message (0 in a simulated run).
 STATUS_COUNTERS = ("accepted", "rejected_tag", "rejected_agent", "rejected_replay",
                    "rejected_stale", "rejected_malformed")
+#: A networked controller's view of its own detector (0 in a simulated run): ``degraded``,
+#: the bits of the reasons it could not flag an attack in time at this tick
+#: (hil.nodes.control_loop.DEGRADED), and ``timing_alarm``, raised by a rate of timing
+#: faults above the platform's (hil.core.timing_alarm).
+STATUS_NETWORK = ("degraded", "timing_alarm")
 #: Leading values of a STATUS message, then uahat (p values).
-STATUS_FIELDS = STATUS_STATE + STATUS_COUNTERS
+STATUS_FIELDS = STATUS_STATE + STATUS_COUNTERS + STATUS_NETWORK
 
 
 #: ROS 2 field names are lower case: the schema's names of the fields that are not.

@@ -67,6 +67,8 @@ class PlantHealth(NodeHealth):
     slips: int = Field(description="ticks that applied an older command than assumed")
     failsafe: str = Field(description="the fail-safe policy when commands stop")
     failsafe_entries: int
+    hold_expired: int = Field(0, description="ticks on zero: the newest command was older "
+                              "than the command hold")
     in_failsafe: bool
     resumed_gap_s: float | None = Field(description="the gap a restart resumed across")
 
@@ -74,6 +76,7 @@ class PlantHealth(NodeHealth):
 class GatewayHealth(NodeHealth):
     kind: Literal["gateway"]
     events: int = Field(description="measurements sent (triggered events)")
+    heartbeats: int = Field(0, description="measurements sent again unchanged (heartbeat)")
     eta: float = Field(description="the trigger's internal variable eta")
     resyncs: int
 
@@ -84,10 +87,20 @@ class ControllerHealth(NodeHealth):
     steps: int
     waiting_ticks: int
     alarms: int
-    rearms: int
-    model_errors: int
-    unsettled: int
-    late_meas: int = Field(description="measurements that arrived after their tick")
+    late_meas: int = Field(description="measurements of a tick already run (re-run)")
+    slips_seen: int = Field(0, description="slips its plant reported (corrected by re-run)")
+    reruns: int = Field(0, description="re-runs of the bank on data that came late")
+    rerun_ticks: int = Field(0, description="ticks those re-runs stepped again")
+    refused: int = Field(0, description="measurements older than the history, refused")
+    lost_meas: int = Field(0, description="measurements lost for good (sequence holes)")
+    degraded: dict[str, int] = Field(
+        {}, description="ticks the detector could not flag an attack in time, by reason "
+        "(waiting, refused, lost, void) and in all (any)")
+    degraded_now: list[str] = Field([], description="the reasons at the last tick")
+    timing_alarm: bool = Field(False, description="timing faults above the platform's rate")
+    timing_alarm_tick: int | None = Field(None, description="the tick it was raised at")
+    timing_peak: int = Field(0, description="the most faulty ticks seen in one window")
+    timing_bound: int = Field(0, description="faulty ticks in a window that raise it")
     links: dict[str, dict[str, Any]] | None = Field(
         None, description="per impaired link (sensor/i, neighbour/j->i): hil.nodes.link")
     mode: int | None = Field(None, description="0 normal, 1 defense")

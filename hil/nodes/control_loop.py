@@ -4,70 +4,186 @@ tick (hil.nodes.controller) and what ``hil rerun`` drives from a recording
 
 No I/O and no clock: the caller verifies a measurement (or trusts a recorded one) and hands
 it over with ``measurement``, hands a neighbour's yhat over with ``neighbour``, and calls
-``step(k)`` at tick k. The step uses, in order, the measurements of plant ticks up to k
-that it has been given, takes the newest yhat of each neighbour, computes u^n with this
-agent's own current observer output in row i and runs ControllerBank.step (observer,
-detector, estimator, switching law). docs/design.md, note 15, says why late measurements
-and slips are model errors of known size.
+``step(k)`` at tick k. The step uses, for every tick, the newest measurement of a plant
+tick up to it; takes the newest yhat of each neighbour; computes u^n with this agent's own
+current observer output in row i and runs ControllerBank.step (observer, detector,
+estimator, switching law).
+
+Everything that crosses a link is adversarial input (docs/design.md, note 16), so timing
+faults are corrected, never absorbed into the bound:
+
+* a measurement of a tick already run (late, or reordered) re-runs the bank from its tick
+  (hil.core.history), exactly; so does a slip (the plant's y names the command it applied,
+  the controller's own, or the fail-safe zero), from the tick whose observer step assumed
+  another input. A measurement older than the history (``network.freshness_s``) is
+  refused and counted;
+* the detector decides a tick's test once every measurement up to that tick is in (the
+  gateway's sequence has no hole up to one of that tick or later; heartbeats bound the
+  silence), at the latest at the history's horizon, and then *void* (no evidence);
+* a hole in the gateway's sequence that stays open for ``settle_s`` past a later
+  measurement is a lost measurement: the tests of the ticks it covers are void, and the
+  observer carries an error of unknown size until it has decayed (the design's arming
+  time), a span in which the bound is not guaranteed;
+* the controller is *degraded* at every tick where its detector could not flag an attack
+  in time: tests waiting longer than ``settle_s`` for their data, a measurement refused
+  as too old, a loss's unknown error still decaying, a test decided void. Reported by
+  reason, never silent;
+* the rate of faulty ticks (slips, late and lost measurements) is watched against the
+  platform's attack-free rate: the timing alarm (hil.core.timing_alarm).
 """
 
 from __future__ import annotations
 
-from collections import deque
+import bisect
+from collections import Counter
 
 import numpy as np
 
 from hil.core.controller import ControllerBank, ControlStep, consensus_input
-from hil.net.codec import LAG_OLDER, Message, slip_lag
+from hil.core.history import BankHistory
+from hil.core.timing_alarm import TimingMonitor, timing_bound
+from hil.net.codec import Message, slip_lag
+from hil.nodes.protocol import command_hold_ticks
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
 
 Array = np.ndarray
+
+#: Why a detector is degraded at a tick (the bits of STATUS ``degraded``, in this order).
+DEGRADED = ("waiting", "refused", "lost", "void")
+
+
+def horizon_ticks(sc: Scenario) -> int:
+    """Ticks of history a controller keeps: ``network.freshness_s`` (the verifier refuses
+    an older measurement anyway), and at least the plant's command hold plus the three
+    ticks between a command and the y that names it (so a slip's command is always kept)."""
+    net, hz = sc.cfg.network, sc.cfg.tick_hz
+    return max(round(net.freshness_s * hz), command_hold_ticks(net.watchdog_s, hz) + 3)
 
 
 class ControlLoop:
     """Observer, detector, estimator and switching law of one agent, one tick at a time.
 
     Counters (the node's health): ``steps`` control steps taken, ``waiting_ticks`` ticks
-    before the first measurement, ``alarms`` alarms raised, ``late_meas`` measurements used
-    after their tick, ``model_errors`` and ``rearms`` timing faults of known and unknown
-    size, ``unsettled`` decided tests that a late measurement showed wrong.
+    before the first measurement, ``alarms`` alarms raised, ``late_meas`` measurements of a
+    tick already run, ``slips`` slips corrected, ``reruns`` re-runs and ``rerun_ticks`` the
+    ticks they stepped again, ``refused`` measurements older than the history, ``lost``
+    measurements lost for good, ``degraded`` ticks by reason (DEGRADED), ``timing`` the
+    timing monitor.
     """
 
     def __init__(self, sc: Scenario, i0: int, defense: bool = True) -> None:
         self.i0 = i0
-        #: the detector decides a tick's test this many ticks after it (network.settle_s)
-        self.settle_ticks = round(sc.cfg.network.settle_s * sc.cfg.tick_hz)
-        self.bank: ControllerBank = assemble.controllers(sc, [i0], defense, self.settle_ticks)
-        self.tick_hz = sc.cfg.tick_hz
+        net, hz = sc.cfg.network, sc.cfg.tick_hz
+        self.tick_hz = hz
+        self.horizon = horizon_ticks(sc)
+        #: a test may wait this many ticks for its data before the detector is degraded
+        self.deadline = max(1, round(net.settle_s * hz))
+        self.bank: ControllerBank = assemble.controllers(sc, [i0], defense, self.horizon)
+        self.history = BankHistory(self.bank, self.horizon)
         self.K = sc.cfg.control.K
         self.L = sc.graph.laplacian[i0: i0 + 1]
         self.neighbours = sc.graph.neighbours(i0)
         self.yhat_all = np.zeros((sc.n, sc.p))
         self.yhat_seq = [-1] * sc.n
+        self.arm_ticks = sc.designs[i0].arm_ticks
+        #: accepted measurements by plant tick, and their ticks in order
+        self.meas: dict[int, Array] = {}
+        self._ticks: list[int] = []
+        #: controller tick j -> the tick whose observer input the plant applied over the
+        #: tick after j (None: the fail-safe zero), from slips
+        self.applied: dict[int, int | None] = {}
+        #: the gateway's sequence: the highest seq with none missing below it, its tick,
+        #: and the measurements beyond a hole (seq -> tick)
+        self.contig: int | None = None
+        self.settled_tick = -1
+        self._beyond: dict[int, int] = {}
+        self.dirty: int | None = None  # the first tick whose data changed since its step
+        self.k_last: int | None = None
         self.ybar: Array | None = None
-        self.newest_meas = -1  # the newest plant tick a measurement has come for
-        #: measurements given and not yet used: (plant tick, values, slip lag), in order
-        self.meas_ahead: deque[tuple[int, Array, int | None]] = deque()
-        loop = sc.designs[i0].loop
-        self.Bd, self.Hd = loop.Bd, loop.Hd
-        #: the commands computed, by tick (the last LAG_OLDER ticks): what a slip applied
-        self.u_sent: dict[int, Array] = {}
+        self.timing = TimingMonitor(timing_bound(
+            round(net.timing_window_s * hz), net.timing_fault_rate, net.timing_alarm_p,
+            sc.ticks(None)))
+        self._faulty = False  # a timing fault learned since the last step
+        self._refused_now = False
+        self._lost_until = -1  # ticks up to this one carry a loss's unknown error
         self.steps = 0
         self.waiting_ticks = 0
         self.alarms = 0
         self.late_meas = 0
-        self.model_errors = 0
-        self.rearms = 0
-        self.unsettled = 0
+        self.slips = 0
+        self.reruns = 0
+        self.rerun_ticks = 0
+        self.refused = 0
+        self.lost = 0
+        self.degraded: Counter[str] = Counter()
+        self.degraded_now: tuple[str, ...] = ()
         self.last: ControlStep | None = None
 
+    # --- inputs ---------------------------------------------------------------------
     def measurement(self, msg: Message) -> None:
         """An authenticated measurement: it is for the plant tick whose sample fired it (its
-        t_sim), and waits for that tick if it came early."""
+        t_sim); one of a tick already run re-runs the bank from that tick at the next step."""
         k_y = round(msg.t_sim * self.tick_hz)
-        self.meas_ahead.append((k_y, msg.values.copy(), slip_lag(msg.flags)))
-        self.newest_meas = max(self.newest_meas, k_y)
+        oldest = self.history.oldest()
+        if self.k_last is not None and oldest is not None and k_y < oldest:
+            self.refused += 1  # beyond the history: it cannot be put where it belongs
+            self._refused_now = self._faulty = True
+            self._sequence(msg.seq, k_y)  # it came: not a hole
+            return
+        if k_y not in self.meas:
+            bisect.insort(self._ticks, k_y)
+        self.meas[k_y] = msg.values.copy()
+        self._sequence(msg.seq, k_y)
+        if self.k_last is not None and k_y <= self.k_last:
+            self.late_meas += 1
+            self._faulty = True
+            self._changed(k_y)
+        lag = slip_lag(msg.flags)
+        if lag != 0:
+            # the plant applied, over the tick sample k_y ends, the command of k_y - 2 - lag
+            # (or none), where the observer assumed k_y - 2's: its step of tick k_y - 1
+            self.slips += 1
+            self._faulty = True
+            self.applied[k_y - 1] = None if lag is None else k_y - 2 - lag
+            if self.k_last is not None and k_y - 1 <= self.k_last:
+                self._changed(k_y - 1)
+
+    def _changed(self, j: int) -> None:
+        self.dirty = j if self.dirty is None else min(self.dirty, j)
+
+    def _sequence(self, seq: int, k_y: int) -> None:
+        """Track the gateway's sequence: ticks up to the newest measurement with none
+        missing before it are settled (their tests are final)."""
+        if self.contig is None:
+            self.contig, self.settled_tick = seq, k_y
+            return
+        if seq <= self.contig:
+            return
+        self._beyond[seq] = k_y
+        while self.contig + 1 in self._beyond:
+            self.contig += 1
+            self.settled_tick = max(self.settled_tick, self._beyond.pop(self.contig))
+
+    def _expire_holes(self, k: int) -> None:
+        """A hole that stayed open ``deadline`` ticks past a later measurement's tick is a
+        loss: the ticks it covers lose their tests (void), and the observer carries an
+        error of unknown size for the design's arming time."""
+        while self._beyond:
+            first = min(self._beyond)
+            if k - self._beyond[first] <= self.deadline:
+                return
+            assert self.contig is not None
+            self.lost += first - self.contig - 1
+            self._faulty = True
+            self._lost_until = k + self.arm_ticks
+            # ticks after the last settled one ran on a ybar the lost one had replaced;
+            # the step of tick k - 1 was the last (this one is not run yet)
+            last_run = -1 if self.k_last is None else self.k_last
+            self.bank.detector.withdraw(last_run - self._beyond[first] + 2,
+                                        last_run - self.settled_tick)
+            self.contig = first - 1
+            self._sequence(first, self._beyond.pop(first))
 
     def neighbour(self, j: int, msg: Message) -> None:
         """A yhat of neighbour j (0-based); only a newer one than held replaces it."""
@@ -75,81 +191,96 @@ class ControlLoop:
             self.yhat_seq[j] = msg.seq
             self.yhat_all[j] = msg.values
 
-    def take(self, k: int) -> None:
-        """Use, in order, the measurements of plant ticks up to k.
+    # --- the data of a tick ---------------------------------------------------------
+    def ybar_at(self, j: int) -> Array | None:
+        """The newest measurement of a plant tick up to j (None: none yet)."""
+        i = bisect.bisect_right(self._ticks, j)
+        return None if i == 0 else self.meas[self._ticks[i - 1]]
 
-        Two timing faults are model errors of the observer, learned after the fact, whose
-        size the controller knows; it adds their share to its detector's bound
-        (PassivityDetector.model_error; docs/design.md, note 15):
+    def _u_obs(self, j: int) -> Array | None:
+        """The observer input of tick j's step when a slip said the plant applied another
+        one (None: the one the bank holds)."""
+        if j not in self.applied:
+            return None
+        src = self.applied[j]
+        if src is None:
+            return np.zeros(self.bank.p)
+        obs = self.history.obs_in(src)
+        # the history holds every command the plant may still apply (horizon_ticks): one
+        # it lacks was computed before this controller's first step, i.e. by a predecessor
+        # (a restart) whose commands it cannot know; zero is then the best it has
+        return obs if obs is not None else np.zeros(self.bank.p)
 
-        * a late measurement (of a tick before k, ``late_meas``): the ticks since its own
-          ran on the previous ybar, each an extra Hd (ybar_new - ybar_held) of estimation
-          error; and their own tests stood on an event error beyond e_max, so they are
-          withdrawn where not yet decided (a test is decided once a measurement of its tick
-          or a later one has come, which shows none is still on its way, and at the latest
-          ``settle_ticks`` after it; those decided already are counted, ``unsettled``);
-        * a slip (FLAG_SLIP, hil.nodes.plant): its plant applied the command of ``lag``
-          ticks earlier (or none) over the tick the sample ends, an extra Bd (u_applied -
-          u_assumed), both commands this controller's own (the attacker's share is the
-          attack's).
+    def _settle(self, j: int) -> None:
+        self.bank.detector.settle(j - self.settled_tick)
 
-        An error of unknown size (a command older than this controller remembers) starts
-        the arming over (``rearms``).
-        """
-        ahead, used = self.meas_ahead, []
-        while ahead and ahead[0][0] <= k:
-            used.append(ahead.popleft())
-        if not used:
+    def _forget(self, k: int) -> None:
+        """Drop what the history no longer reaches (keeping the measurement in force)."""
+        oldest = self.history.oldest()
+        if oldest is None:
             return
-        size, held = 0.0, self.ybar
-        for i, (k_y, y, lag) in enumerate(used):
-            if lag != 0:
-                size += self._slip_size(k_y, lag)
-            stale = (used[i + 1][0] if i + 1 < len(used) else k) - k_y
-            if held is not None and stale > 0:
-                self.late_meas += 1
-                size += stale * float(np.linalg.norm(self.Hd @ (y - held)))
-                self.unsettled += self.bank.detector.void(k - k_y - stale + 1, k - k_y)
-        self.ybar = used[-1][1]
-        if size > 0.0:
-            self.bank.detector.model_error(np.array([size]))
-            if np.isfinite(size):
-                self.model_errors += 1
-            else:
-                self.rearms += 1
+        while len(self._ticks) > 1 and self._ticks[1] <= oldest:
+            del self.meas[self._ticks.pop(0)]
+        for j in [j for j in self.applied if j < oldest]:
+            del self.applied[j]
 
-    def _slip_size(self, k_y: int, lag: int | None) -> float:
-        """||Bd (u_applied - u_assumed)|| of a slip over the tick plant sample k_y ends."""
-        assumed = self.u_sent.get(k_y - 2)
-        if lag is None:  # fail-safe zero
-            applied = None if assumed is None else np.zeros_like(assumed)
-        else:
-            applied = self.u_sent.get(k_y - 2 - lag) if lag < LAG_OLDER else None
-        if assumed is None or applied is None:
-            return float("inf")
-        return float(np.linalg.norm(self.Bd @ (applied - assumed)))
-
+    # --- the step -------------------------------------------------------------------
     def consensus(self, yhat_all: Array) -> Array:
         """u^n of this agent for the yhat of all N agents, its own row first set (in
         ``yhat_all``) to its observer's current output."""
         yhat_all[self.i0] = self.bank.observer.output()[0]
         return consensus_input(self.K, self.L, yhat_all)
 
+    def _rerun(self) -> None:
+        first, self.dirty = self.dirty, None
+        if first is None or self.k_last is None:
+            return
+        oldest = self.history.oldest()
+        first = max(first, oldest if oldest is not None else first)
+        if self.history.rerun(first, self._ybar_or_held, self._u_obs, self._settle) is None:
+            return
+        self.reruns += 1
+        self.rerun_ticks += self.k_last - first + 1
+
+    def _ybar_or_held(self, j: int) -> Array:
+        y = self.ybar_at(j)
+        assert y is not None  # ticks are run only from the first measurement on
+        return y
+
     def step(self, k: int) -> ControlStep | None:
-        """Tick k: take the measurements due (``take``), then one control step; None while
+        """Tick k: re-run the ticks whose data changed, then one control step; None while
         no measurement has come yet (stepping the observer on a made-up ybar would start it
         on a false transient: the tick is only counted)."""
-        self.take(k)
-        if self.ybar is None:
+        self._expire_holes(k)
+        ybar = self.ybar_at(k)
+        if ybar is None:
             self.waiting_ticks += 1
             return None
-        bank = self.bank
-        # measurements arrive in order: every test up to the newest one's tick is final
-        bank.detector.settle(k - self.newest_meas)
-        step = bank.step(self.ybar[None, :], self.consensus(self.yhat_all))
+        self._rerun()
+        self.ybar = ybar
+        self._settle(k)
+        voided = int(self.bank.detector.state.voided[0])
+        step = self.history.step(k, ybar, self.consensus(self.yhat_all), self._u_obs(k))
+        self.k_last = k
+        self._forget(k)
         self.alarms += int(step.raised[0])
+        self._account(k, int(self.bank.detector.state.voided[0]) > voided)
         self.last = step
-        self.u_sent[k] = step.u[0].copy()
-        self.u_sent.pop(k - LAG_OLDER - 2, None)
         self.steps += 1
         return step
+
+    def _account(self, k: int, voided: bool) -> None:
+        reasons = [r for r, on in zip(DEGRADED, (
+            k - self.settled_tick > self.deadline, self._refused_now,
+            k <= self._lost_until, voided), strict=True) if on]
+        self.degraded.update(reasons)
+        if reasons:
+            self.degraded["any"] += 1
+        self.degraded_now = tuple(reasons)
+        self.timing.tick(k, self._faulty)
+        self._faulty = self._refused_now = False
+
+    @property
+    def degraded_bits(self) -> int:
+        """The reasons of this tick as STATUS ``degraded`` bits (DEGRADED's order)."""
+        return sum(1 << DEGRADED.index(r) for r in self.degraded_now)

@@ -60,12 +60,14 @@ COUNTERS = {"accepted": "ok", "rejected_tag": "tag", "rejected_agent": "agent",
             "rejected_malformed": "malformed"}
 
 
-def status_vector(step: ControlStep, counts: dict[str, int]) -> Array:
-    """STATUS values of one controller tick (N = 1): STATUS_FIELDS then uahat."""
+def status_vector(step: ControlStep, counts: dict[str, int],
+                  network: dict[str, float] | None = None) -> Array:
+    """STATUS values of one controller tick (N = 1): STATUS_FIELDS then uahat;
+    ``network`` the STATUS_NETWORK fields (degraded bits, timing alarm)."""
     state = {f: getattr(step if f in ("mode", "alarm") else step.terms, f)[0]
              for f in STATUS_STATE}
-    return status_rows({**state, **{f: counts.get(r, 0) for f, r in COUNTERS.items()}},
-                       step.uahat[0])
+    return status_rows({**state, **{f: counts.get(r, 0) for f, r in COUNTERS.items()},
+                        **(network or {})}, step.uahat[0])
 
 
 class ControllerNode(Node):
@@ -178,8 +180,11 @@ class ControllerNode(Node):
         self.pub_u.put(encode(Kind.U, a, seq, now, t, step.u[0]))
         self.pub_yhat.put(encode(Kind.YHAT, a, seq, now, t, step.yhat[0]))
         if seq % self.status_every == 0:
+            loop = self.loop
             self.pub_status.add(encode(Kind.STATUS, a, seq // self.status_every, now, t,
-                                       status_vector(step, self.verifier.counts)))
+                                       status_vector(step, self.verifier.counts, {
+                                           "degraded": loop.degraded_bits,
+                                           "timing_alarm": loop.timing.alarm})))
 
     def finish(self) -> None:
         """Verify (and count) what arrived after the last tick, so that the final health
@@ -196,12 +201,19 @@ class ControllerNode(Node):
         counts = self.verifier.counts
         rejected = dict(self.stats.rejected)
         rejected.update({r: c for r, c in counts.items() if r != "ok" and c})
+        timing = loop.timing
         doc: dict[str, object] = {"accepted": counts["ok"], "rejected": rejected,
                                   "steps": loop.steps, "waiting_ticks": loop.waiting_ticks,
-                                  "alarms": loop.alarms, "rearms": loop.rearms,
-                                  "model_errors": loop.model_errors,
-                                  "unsettled": loop.unsettled,
-                                  "late_meas": loop.late_meas,
+                                  "alarms": loop.alarms, "late_meas": loop.late_meas,
+                                  "slips_seen": loop.slips, "reruns": loop.reruns,
+                                  "rerun_ticks": loop.rerun_ticks, "refused": loop.refused,
+                                  "lost_meas": loop.lost,
+                                  "degraded": dict(loop.degraded),
+                                  "degraded_now": list(loop.degraded_now),
+                                  "timing_alarm": timing.alarm,
+                                  "timing_alarm_tick": timing.raised_at,
+                                  "timing_peak": timing.peak,
+                                  "timing_bound": timing.bound.bound,
                                   "links": {n: k.health() for n, k in self.links.items()}}
         if last is not None:
             doc.update(mode=int(last.mode[0]), alarm=bool(last.alarm[0]),

@@ -21,6 +21,13 @@ weakens (event_cond). A y flagged FLAG_SLIP (its plant applied an older command 
 observer assumes, hil.nodes.plant) fires too, and its measurement carries the flag and its
 lag: the controller must account for the model error at the tick it reaches the innovation.
 
+Heartbeat: when no measurement has gone out for ``network.heartbeat_s`` (half of
+``settle_s``), the next y sends ybar again, unchanged, signed with the next sequence
+number and that y's tick. It changes nothing in the observer (the same ybar), but it tells
+the controller that no event is missing up to that tick, so that its detector decides the
+tests of a quiet stretch within settle_s, and knows within that bound when data is missing
+(lost, jammed, delayed): a silent gateway and a cut link would otherwise look the same.
+
 The work is a few microseconds, so it runs in the Zenoh callback: a thread hand-over would
 add latency to the sensor path for nothing. A y older than the last one seen (duplicate,
 reordered) is dropped: the trigger must see the plant's samples in order.
@@ -58,7 +65,10 @@ class GatewayNode(Node):
         self.seq: int | None = None  # set by the first y (see the module docstring)
         self.y_seq = -1
         self.events = 0
+        self.heartbeats = 0
         self.resyncs = 0
+        self.heartbeat_ticks = max(1, round(sc.cfg.network.heartbeat_s * sc.cfg.tick_hz))
+        self.sent_y_seq: int | None = None  # the y seq of the last measurement sent
         self.lock = threading.Lock()
 
     def declare(self) -> None:
@@ -100,14 +110,20 @@ class GatewayNode(Node):
                 self.seq = msg.seq
             if msg.flags & FLAG_SLIP:
                 self.trigger.force(FIRE)  # the controller must know at this very tick
-            if not self.trigger.step(msg.values[None, :])[0]:
+            if self.trigger.step(msg.values[None, :])[0]:
+                self.events += 1
+            elif (self.sent_y_seq is not None
+                  and msg.seq - self.sent_y_seq >= self.heartbeat_ticks):
+                self.heartbeats += 1  # ybar unchanged, sent again (module docstring)
+            else:
                 return
             payload = self.signer.sign(self.seq, time.time_ns(), msg.t_sim, self.trigger.ybar[0],
                                        msg.flags & SLIP_BITS)
             self.seq += 1
-            self.events += 1
+            self.sent_y_seq = msg.seq
             self.pub_meas.put(payload)  # under the lock: sent in sequence order
 
     def health(self) -> dict[str, object]:
-        return {"events": self.events, "eta": float(self.trigger.eta[0]),
+        return {"events": self.events, "heartbeats": self.heartbeats,
+                "eta": float(self.trigger.eta[0]),
                 "resyncs": self.resyncs}

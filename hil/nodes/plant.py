@@ -11,18 +11,22 @@ simulator and in the observer's model (hil.core.loop: one tick of command delay)
 is chosen by its sequence number (the controller's tick index), not by when it arrived, so
 a plant that wakes late does not apply a command computed after its tick (it waits in
 ``pending``). When k - 1's command has not arrived, the newest older one applies: that is
-a slip, a model error of the observer; the next y carries FLAG_SLIP and how many ticks
-older the applied command was (its LAG, or none applied: fail-safe zero), the gateway sends
-it at once, and the controller accounts for the error it made in its detector's bound
-(hil.nodes.controller). The controller
-runs half a tick after the plant (controller.py), so a slip means a hop took more than half
-a period.
+a slip: the next y carries FLAG_SLIP and how many ticks older the applied command was (its
+LAG, or none applied: fail-safe zero), the gateway sends it at once, and the controller
+re-runs its observer and detector with the input the plant really applied (hil.core.history).
+A command is held at most ``command_hold_ticks`` (hil.nodes.protocol) after the tick it was
+for; after that, and for any command older than that when it comes, the plant applies zero.
+So whatever the actuator hop does to sequence numbers, order and timing (it is the
+attacker's, docs/design.md, note 16), every input the plant applies is one its controller
+knows exactly: a command of its own at most that old, or zero. The controller runs half a
+tick after the plant (controller.py), so a slip means a hop took more than half a period.
 
 Watchdog: when no u^c has arrived for ``network.watchdog_s``, the fail-safe
 ``network.failsafe`` applies ("zero": u^c = 0 until the next actuator message; "hold":
 keep the last value); each entry into the fail-safe is counted in health. This is what
 keeps a plant safe while its controller or the attacker hop is dead or being restarted: the
-plant keeps pacing and publishing y, on u^c = 0 (or held), until u^c flows again.
+plant keeps pacing and publishing y, on u^c = 0 (or held, within the command hold), until
+u^c flows again.
 
 A plant restarted mid-run (``network.restart``) joins at the run's current tick index, so
 its y sequence continues and its gateway keeps accepting it. Its state carries on: every
@@ -51,7 +55,7 @@ from hil.net import keyexpr as kx
 from hil.net.codec import CodecError, Kind, decode_expected, encode, slip_flags
 from hil.nodes import state
 from hil.nodes.base import Node, NodeArgs
-from hil.nodes.protocol import StartInfo
+from hil.nodes.protocol import StartInfo, command_hold_ticks
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
 
@@ -82,6 +86,8 @@ class PlantNode(Node):
         self.pending: dict[int, Array] = {}
         self.max_pending = max(8, round(PENDING_S * sc.cfg.tick_hz))
         net = sc.cfg.network
+        self.hold_ticks = command_hold_ticks(net.watchdog_s, sc.cfg.tick_hz)
+        self.expired = 0  # ticks on zero because the newest command was older than the hold
         self.watchdog_ns = round(net.watchdog_s * 1e9)
         self.failsafe = net.failsafe
         self.in_failsafe = False
@@ -158,8 +164,12 @@ class PlantNode(Node):
             self.pending[msg.seq] = msg.values
         ready = [q for q in self.pending if q <= due]
         if ready:
-            self.uc_seq = max(ready)
-            self.uc[0] = self.pending[self.uc_seq]
+            newest = max(ready)
+            if newest >= due - self.hold_ticks:
+                self.uc_seq = newest
+                self.uc[0] = self.pending[newest]
+            else:
+                self.stats.reject("expired")  # older than the hold when it came
             for q in ready:
                 del self.pending[q]
 
@@ -179,6 +189,10 @@ class PlantNode(Node):
         self._take_uc(k - 1)
         now = time.time_ns()
         self._watchdog(now)
+        expired = self.uc_seq >= 0 and k - 1 - self.uc_seq > self.hold_ticks
+        if expired:
+            self.uc[:] = 0.0  # the hold's bound: zero, a command the controller knows
+            self.expired += 1
         bank = self.bank
         # the command applied over the tick that ends now was not k - 2's, which the
         # controller's observer assumed (it was computed earlier: k - 2's arrived late)
@@ -188,7 +202,7 @@ class PlantNode(Node):
         flags = slip_flags(None if self.applied_zero else k - 2 - applied) if slip else 0
         self.pub_y.put(encode(Kind.Y, self.agent, k, now, t, bank.output()[0], flags))
         self.applied_seq = self.uc_seq if self.uc_seq >= 0 else None
-        self.applied_zero = self.in_failsafe and self.failsafe == "zero"
+        self.applied_zero = expired or (self.in_failsafe and self.failsafe == "zero")
         if k % self.truth_every == 0:
             self.pub_x.add(encode(Kind.TRUTH_X, self.agent, k // self.truth_every, now, t,
                                   bank.x[0, : self.m]))
@@ -208,6 +222,6 @@ class PlantNode(Node):
 
     def health(self) -> dict[str, object]:
         self._write_checkpoint()  # the health thread, once a second: off the tick path
-        return {"slips": self.slips, "failsafe": self.failsafe,
+        return {"slips": self.slips, "failsafe": self.failsafe, "hold_expired": self.expired,
                 "failsafe_entries": self.failsafe_entries, "in_failsafe": self.in_failsafe,
                 "resumed_gap_s": self.resumed_gap_s}

@@ -91,3 +91,12 @@ class StartInfo:
         if not (math.isfinite(info.duration_s) and info.duration_s > 0):
             raise ValueError(f"start message duration {info.duration_s} is not positive")
         return info
+
+
+def command_hold_ticks(watchdog_s: float, tick_hz: float) -> int:
+    """The plant's bound on a held command: it applies a command at most this many ticks
+    after the one it was computed for, then the fail-safe zero (hil.nodes.plant). So every
+    input a plant can apply is one its controller knows: a command of its own at most this
+    old, or zero. The watchdog's period, and at most 253 ticks, the largest lag a slip's
+    flags can name (hil.net.codec.LAG_OLDER - 1)."""
+    return max(1, min(253, round(watchdog_s * tick_hz)))

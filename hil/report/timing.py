@@ -5,11 +5,12 @@ node (plant, controller) missed more than MISS_LIMIT of its deadlines or woke la
 LATE_P99 of a period at the 99th percentile (the targets of the networked runtime), no
 message went unrecorded, the recorder never stalled, and every command reached its plant
 for the tick it was computed for and every measurement reached its controller for the tick
-it was taken at (plant health ``slips``, controller health ``late_meas``: either is a model
-error of the observer, which the controller adds to its detector's bound, ``model_errors``,
-or, of unknown size, after which the detector arms again, ``rearms``). A run that did not
-keep real time is not wrong, but its detection figures are those of a late loop, not of
-the scenario: its detectors were less sensitive for a while after each fault.
+it was taken at (plant health ``slips``, controller health ``late_meas``). Every such
+fault is corrected exactly by the controller, which re-runs its bank on the data it now has
+(``reruns``, hil.core.history); measurements older than its history are refused
+(``refused``) and lost ones counted (``lost_meas``). A run that did not keep real time is
+not wrong, but it ran a late loop: its controllers' degraded ticks and timing alarms
+(``detector_health``) say whether the detectors could see through it.
 """
 
 from __future__ import annotations
@@ -39,9 +40,7 @@ def timing(nodes: dict[str, dict], links: dict[str, dict], tick_hz: float) -> di
     missing = sum(int(v.get("missing", 0)) for v in links.values())
     stalls = int((nodes.get("recorder") or {}).get("stalls", 0) or 0)
     slips = sum(int(d.get("slips", 0) or 0) for d in nodes.values())
-    rearms = sum(int(d.get("rearms", 0) or 0) for d in nodes.values())
-    errors = sum(int(d.get("model_errors", 0) or 0) for d in nodes.values())
-    unsettled = sum(int(d.get("unsettled", 0) or 0) for d in nodes.values())
+    total = lambda f: sum(int(d.get(f, 0) or 0) for d in nodes.values())  # noqa: E731
     # a process restarted mid-run begins after t0 by design; a first one should not
     late_starts = {n: int(d["first_tick"]) for n, d in nodes.items()
                    if (d.get("first_tick") or 0) > 0 and not d.get("restarts")}
@@ -49,7 +48,8 @@ def timing(nodes: dict[str, dict], links: dict[str, dict], tick_hz: float) -> di
     out = {"kept": False, "period_us": period_us, "miss_limit": MISS_LIMIT,
            "late_p99_limit": LATE_P99, "missing_messages": missing,
            "recorder_stalls": stalls, "command_slips": slips, "late_measurements": late,
-           "detector_rearms": rearms, "model_errors": errors, "unsettled_tests": unsettled,
+           "reruns": total("reruns"), "rerun_ticks": total("rerun_ticks"),
+           "refused_measurements": total("refused"), "lost_measurements": total("lost_meas"),
            "late_starts": late_starts,
            "worst_node": worst}
     if worst is None:
@@ -92,7 +92,42 @@ def _loop_faults(t: dict) -> str:
     if not (slips or late):
         return ""
     return (f"; {slips} commands reached their plant and {late} measurements their "
-            f"controller after their tick (the detectors' bounds took "
-            f"{t.get('model_errors', 0)} model errors in; they armed again "
-            f"{t.get('detector_rearms', 0)} times; {t.get('unsettled_tests', 0)} tests stood on "
-            f"a measurement later than network.settle_s)")
+            f"controller after their tick (corrected exactly: {t.get('reruns', 0)} re-runs of "
+            f"{t.get('rerun_ticks', 0)} ticks; {t.get('refused_measurements', 0)} refused as "
+            f"older than the history, {t.get('lost_measurements', 0)} lost)")
+
+
+def detector_health(nodes: dict[str, dict], tick_hz: float) -> dict[str, dict]:
+    """Per controller: the time its detector was degraded, by reason, and its timing
+    alarm (hil.nodes.control_loop; a blind detector is never reported as silent)."""
+    out: dict[str, dict] = {}
+    for name, d in sorted(nodes.items()):
+        if d.get("kind") != "controller":
+            continue
+        deg = {r: int(v) / tick_hz for r, v in (d.get("degraded") or {}).items()}
+        out[name] = {"degraded_s": deg.get("any", 0.0),
+                     "degraded_by_reason_s": {r: v for r, v in deg.items() if r != "any"},
+                     "timing_alarm": bool(d.get("timing_alarm")),
+                     "timing_alarm_s": (None if d.get("timing_alarm_tick") is None
+                                        else int(d["timing_alarm_tick"]) / tick_hz),
+                     "timing_peak": int(d.get("timing_peak", 0) or 0),
+                     "timing_bound": int(d.get("timing_bound", 0) or 0)}
+    return out
+
+
+def detector_health_lines(h: dict[str, dict]) -> list[str]:
+    """The closing lines of ``hil run``: every controller whose detector was degraded or
+    raised its timing alarm (one line each), or one line saying none was."""
+    lines = []
+    for name, d in h.items():
+        if not d["degraded_s"] and not d["timing_alarm"]:
+            continue
+        why = ", ".join(f"{r} {v:.2f} s" for r, v in sorted(d["degraded_by_reason_s"].items())
+                        if v)
+        alarm = (f"; TIMING ALARM at {d['timing_alarm_s']:.2f} s ({d['timing_peak']} faulty "
+                 f"ticks in a window, bound {d['timing_bound']})" if d["timing_alarm"] else "")
+        lines.append(f"detector {name}: degraded {d['degraded_s']:.2f} s"
+                     + (f" ({why})" if why else "") + alarm)
+    if not lines and h:
+        lines.append(f"detectors: none degraded, no timing alarm ({len(h)} controllers)")
+    return lines

@@ -29,7 +29,7 @@ from hil.report.jitter import health_auth
 from hil.report.latency import LINKS, link_stats
 from hil.report.summary import build_summary
 from hil.report.terminal import compact_table
-from hil.report.timing import timing
+from hil.report.timing import detector_health, timing
 from hil.runtime.supervisor import RunConfig, RunOutcome
 
 
@@ -52,8 +52,9 @@ def commanded_attacks(health: dict[str, dict]) -> list[AttackSpec]:
 COUNTERS = ("ticks", "deadline_misses", "msgs_in", "msgs_out", "cpu_s", "events",
             "failsafe_entries", "accepted", "steps", "waiting_ticks", "alarms", "lost",
             "commands", "written", "ignored", "callback_errors", "slips", "late_meas",
-            "model_errors", "rearms", "unsettled")
-COUNTER_MAPS = ("sent", "rejected")
+            "slips_seen", "reruns", "rerun_ticks", "refused", "lost_meas", "heartbeats",
+            "hold_expired")
+COUNTER_MAPS = ("sent", "rejected", "degraded")
 
 
 def _add_counts(a: dict, b: dict) -> dict:
@@ -116,6 +117,7 @@ def summarise(cfg: RunConfig, outcome: RunOutcome) -> dict:
         interrupted=outcome.interrupted, recording_truncated=rec.truncated,
         messages=rec.messages, links=links, nodes=node_totals(health),
         timing=timing(health, links, sc.cfg.tick_hz),
+        detector_health=detector_health(health, sc.cfg.tick_hz),
         restarts=dict(outcome.restarts), startup_s=outcome.startup_s,
         health_auth=run_health_auth(outcome, rec))
 

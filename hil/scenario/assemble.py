@@ -47,7 +47,7 @@ def detector_constants(sc: Scenario, i: int) -> DetectorConstants:
     m, d = sc.models[i], sc.designs[i]
     return DetectorConstants(A=m.A, B=m.B, H=d.gains.H, P=d.storage.P, nu=d.storage.nu,
                              noise=d.noise_bound, envelope=d.envelope, arm_ticks=d.arm_ticks,
-                             residual=d.storage.residual, unit_envelope=d.unit_envelope)
+                             residual=d.storage.residual)
 
 
 def release_levels(sc: Scenario, agents: Sequence[int]) -> np.ndarray:

@@ -220,6 +220,18 @@ class NetworkCfg(Strict):
     controller), a property of the platform: on the 2-core development machine at 100 Hz
     that reached 0.12-0.24 s in four runs of case A, hence 0.25 s; each run counts the
     tests that stood on a later measurement (``unsettled_tests`` of its timing verdict).
+    With the exact re-run of late data (hil.core.history) no test stands on a late
+    measurement: ``settle_s`` is how long a test may wait for its data before the
+    controller says its detector is *degraded* (``waiting``); the gateways' heartbeat is
+    derived from it (half of it, ``heartbeat_s``), and the history's horizon is
+    ``freshness_s`` (a measurement older than that is refused by the verifier anyway).
+
+    ``timing_fault_rate``: the platform's attack-free rate of ticks with a timing fault
+    (slip, late or lost measurement), per agent; ``timing_window_s`` and ``timing_alarm_p``
+    the timing alarm's window and its false-alarm probability over a run
+    (hil.core.timing_alarm derives the bound). The default rate is what the 2-core
+    development machine shows at 100 Hz with two busy loops beside the run (docs/design.md,
+    note 16).
     """
 
     latency_ms: NonNeg = 0.0
@@ -232,7 +244,17 @@ class NetworkCfg(Strict):
     max_restarts: Annotated[int, Field(ge=0, le=100)] = 3
     lease_s: Annotated[float, Field(ge=0.2, le=3600)] = 10.0
     settle_s: Annotated[float, Field(ge=0, le=5)] = 0.25
+    timing_fault_rate: Annotated[float, Field(gt=0, lt=1)] = 0.05
+    timing_window_s: Pos = 1.0
+    timing_alarm_p: Annotated[float, Field(gt=0, lt=1)] = 1e-3
     links: LinksCfg = LinksCfg()
+
+    @property
+    def heartbeat_s(self) -> float:
+        """The longest a gateway stays silent: half of ``settle_s``, so that a quiet tick's
+        test has its data (the next heartbeat) within settle_s under a sensor latency up to
+        the other half."""
+        return self.settle_s / 2
 
     @model_validator(mode="after")
     def _one_actuator(self) -> NetworkCfg:
