@@ -196,10 +196,13 @@ class PlantNode(Node):
         bank = self.bank
         # the command applied over the tick that ends now was not k - 2's, which the
         # controller's observer assumed (it was computed earlier: k - 2's arrived late)
+        # (or none: zero, also before any command came, which an attacker who never lets
+        # one through would otherwise leave unsaid; tick 1's assumes none either)
         applied = self.applied_seq
-        slip = applied is not None and (self.applied_zero or applied != k - 2)
+        zero = self.applied_zero or applied is None
+        slip = k >= 2 and (zero or applied != k - 2)
         self.slips += int(slip)
-        flags = slip_flags(None if self.applied_zero else k - 2 - applied) if slip else 0
+        flags = slip_flags(None if zero else k - 2 - applied) if slip else 0
         self.pub_y.put(encode(Kind.Y, self.agent, k, now, t, bank.output()[0], flags))
         self.applied_seq = self.uc_seq if self.uc_seq >= 0 else None
         self.applied_zero = expired or (self.in_failsafe and self.failsafe == "zero")

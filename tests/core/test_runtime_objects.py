@@ -65,13 +65,11 @@ def test_causal_estimator_recovers_a_constant_attack_and_the_other_reading_diver
 
 
 def _detector(form: str = "instantaneous", window: int = 1, arm: int = 3,
-              envelope: tuple[float, ...] = (1.0,), delay: int = 0,
-              unit: tuple[float, ...] | None = None) -> PassivityDetector:
+              envelope: tuple[float, ...] = (1.0,), delay: int = 0) -> PassivityDetector:
     """A one-state agent (A = -1, B = C = 1, P = 1, H = 2): passive with identity storage."""
     one = np.ones((1, 1))
     c = DetectorConstants(A=-one, B=one, H=2 * one, P=one, nu=0.0, noise=0.1,
-                          envelope=np.array(envelope), arm_ticks=arm, residual=0.0,
-                          unit_envelope=None if unit is None else np.array(unit))
+                          envelope=np.array(envelope), arm_ticks=arm, residual=0.0)
     return PassivityDetector([c], 1e-3, form, window, delay_ticks=delay)
 
 
@@ -103,38 +101,24 @@ def test_detector_tests_only_from_its_arming_tick_and_flags_an_innovation_beyond
     assert not _tick(det, x=1.0, u=0.0, r=-10.0).violation[0]  # energy drawn, not supplied
 
 
-def test_a_model_error_raises_the_bound_by_its_size_times_the_unit_envelope():
-    """Note 15: ||Delta|| sup_{j>=k} ||C F^j|| added from the tick it is learned; an error
-    of unknown size (or no unit envelope) starts the arming over instead."""
-    det = _detector(arm=0, envelope=(0.0,), unit=(1.0, 0.5, 0.25))
-    base = _tick(det, x=1.0, u=0.0, r=0.0).threshold[0]  # 2 * 0.1 (+ rounding)
-    det.model_error(np.array([0.4]))
-    got = [_tick(det, x=1.0, u=0.0, r=0.0).threshold[0] - base for _ in range(4)]
-    assert got == pytest.approx([2 * 0.4, 2 * 0.2, 2 * 0.1, 0.0], abs=1e-9)
-    assert det.ticks[0] == 5
-    det.model_error(np.array([np.inf]))
-    assert det.ticks[0] == 0
-    plain = _detector(arm=0)
-    plain.model_error(np.array([0.1]))
-    assert plain.ticks[0] == 0
-
-
-def test_a_decision_delay_lets_a_late_measurement_withdraw_the_tests_it_invalidates():
-    """delay_ticks = 2: a tick's violation is decided two ticks later, unless withdrawn or
-    settled earlier (a measurement of its tick or a later one has come)."""
+def test_a_test_waits_for_its_data_and_is_void_when_it_never_comes():
+    """delay_ticks = 2 (the networked controller's history horizon): a tick's violation is
+    decided once the caller settles it (every measurement up to it is in), or at the
+    deadline two ticks later: then void, counted, never a violation (no evidence)."""
     det = _detector(arm=0, delay=2)
     seen = [_tick(det, x=1.0, u=0.0, r=r).violation[0] for r in (0.0, 10.0, 0.0, 0.0)]
-    assert seen == [False, False, False, True]  # tick 1's, decided at tick 3
-    _tick(det, x=1.0, u=0.0, r=10.0)  # tick 4 violates; it ran without a late measurement
-    assert det.void(1, 1) == 0  # ... which arrived now: withdrawn before its decision
-    seen = [_tick(det, x=1.0, u=0.0, r=0.0).violation[0] for _ in range(3)]
-    assert seen == [False, False, False]
-    assert det.void(1, 4) == 2  # the older two were decided already: counted
-    det.settle(0)  # a measurement of this tick is in: its test is final at once
+    assert seen == [False, False, False, False]  # tick 1's violation: its data never came
+    assert det.state.voided[0] == 2  # ticks 0 and 1, decided at the deadline
+    det.settle(0)  # every measurement up to this tick is in: its test is final at once
     t = _tick(det, x=1.0, u=0.0, r=10.0)
     assert t.violation[0] and t.flag[0]
+    _tick(det, x=1.0, u=0.0, r=10.0)  # tick 5 violates, unsettled ...
+    det.withdraw(1, 1)  # ... and its data is lost for good: withdrawn before its decision
+    det.settle(0)
+    assert not _tick(det, x=1.0, u=0.0, r=0.0).violation[0]
+    assert det.state.voided[0] == 3
     inst = _detector(arm=0)
-    assert _tick(inst, x=1.0, u=0.0, r=10.0).violation[0]  # delay 0: at once
+    assert _tick(inst, x=1.0, u=0.0, r=10.0).violation[0]  # delay 0 (the simulator): at once
 
 
 def test_windowed_form_integrates_statistic_and_threshold_over_the_window():

@@ -98,13 +98,19 @@ def test_attacks_are_rejected_with_reason(verifier: Verifier, name: str) -> None
     assert verifier.guard.last_seq == -1  # a rejected message never advances the guard
 
 
-def test_replayed_and_reordered_seq_are_rejected(verifier: Verifier) -> None:
+def test_a_replay_is_rejected_and_a_reordered_measurement_taken_once(verifier: Verifier) -> None:
+    """Each seq passes once: a copy is a replay, an overtaken one (seq 4 after 5: the link
+    reordered) is taken, once, within the sliding window; below it, a replay."""
+    from hil.net.replay import WINDOW
+
     first = meas(seq=5)
     expect(verifier, first, "ok")
     expect(verifier, first, "replay")
+    expect(verifier, meas(seq=4), "ok")
     expect(verifier, meas(seq=4), "replay")
-    expect(verifier, meas(seq=6), "ok")
-    assert verifier.counts["replay"] == 2 and verifier.counts["ok"] == 2
+    expect(verifier, meas(seq=6 + WINDOW), "ok")
+    expect(verifier, meas(seq=3), "replay")  # below the window
+    assert verifier.counts["replay"] == 3 and verifier.counts["ok"] == 3
 
 
 def test_stale_and_future_timestamps_are_rejected(verifier: Verifier, clock: FakeClock) -> None:

@@ -234,8 +234,7 @@ def test_controller_rejections_never_reach_the_observer(sc, tmp_path) -> None:
                         (good.sign(0, now, 0.0, [1.5]), now),
                         (good.sign(0, now, 0.0, [7.0]), now)])  # replayed seq
     ctl._receive_meas()
-    ctl.loop.take(0)
-    assert ctl.loop.ybar is not None and ctl.loop.ybar.tolist() == [1.5]
+    assert ctl.loop.ybar_at(0).tolist() == [1.5]
     assert ctl.verifier.counts["tag"] == 1 and ctl.verifier.counts["replay"] == 1
     sent: list[bytes] = []
     sink = type("P", (), {"put": lambda _self, b: sent.append(b),
@@ -245,49 +244,30 @@ def test_controller_rejections_never_reach_the_observer(sc, tmp_path) -> None:
     assert len(sent) == 3 and ctl.loop.steps == 1
 
 
-def test_controller_uses_measurements_by_their_tick_and_bounds_the_model_error_of_a_late_one(
+def test_controller_takes_a_reordered_measurement_once_and_puts_it_at_its_tick(
         sc, tmp_path) -> None:
-    """A late measurement or a slip is a model error of known size: it raises the detector's
-    bound by exactly that size times the unit envelope; one of unknown size re-arms."""
+    """The sensor link may reorder (jitter, or the attacker's delay): a measurement
+    overtaken by a later one is still accepted (the replay guard's sliding window), once,
+    and the loop re-runs from its tick; a copy of it is a replay."""
     from hil.net.auth import Signer
-    from hil.net.codec import LAG_OLDER, slip_flags
     from hil.net.keys import load_key
 
     ctl = make_node("controller", sc, tmp_path, agent=1)
     loop = ctl.loop
-    det = loop.bank.detector
     sign, dt, now = Signer(load_key(tmp_path / "keys", 1), "r", 1).sign, sc.dt, time.time_ns()
-
-    def pending_bound() -> float:  # the model errors' share of r_bar at the next tick
-        return float(det.state.faults[0, int(det.state.kk[0]) % det.params.unit_len[0]])
-
-    ctl.meas_in.extend([(sign(0, now, 0.0, [1.0]), now), (sign(1, now, 6 * dt, [6.0]), now)])
+    ctl.meas_in.append((sign(0, now, 0.0, [1.0]), now))
     ctl._receive_meas()
-    loop.take(5)  # tick 6's measurement waits for tick 6 (this controller woke early)
-    assert loop.ybar.tolist() == [1.0] and len(loop.meas_ahead) == 1
+    for k in range(8):
+        loop.step(k)
+    late = sign(1, now, 6 * dt, [6.0])
+    ctl.meas_in.extend([(sign(2, now, 7 * dt, [7.0]), now), (late, now), (late, now)])
     ctl._receive_meas()
-    loop.take(6)
-    assert loop.ybar.tolist() == [6.0] and loop.model_errors == 0 and pending_bound() == 0.0
-    det.state.ticks[:] = 500  # armed
-    ctl.meas_in.append((sign(2, now, 7 * dt, [7.0]), now))
-    ctl._receive_meas()
-    loop.take(9)  # tick 7's measurement at tick 9: ticks 7, 8 ran on tick 6's
-    size = 2 * float(np.linalg.norm(loop.Hd @ np.array([1.0])))
-    assert loop.ybar.tolist() == [7.0] and loop.late_meas == 1 and loop.model_errors == 1
-    assert pending_bound() == pytest.approx(size * det.unit[0, 0], rel=1e-12)
-    assert det.ticks[0] == 500 and loop.rearms == 0  # still armed: the bound took it in
-    loop.u_sent.update({7: np.array([0.5]), 8: np.array([2.0])})
-    ctl.meas_in.append((sign(3, now, 10 * dt, [8.0], slip_flags(1)), now))
-    ctl._receive_meas()
-    loop.take(10)  # on time, but its plant applied tick 7's command instead of 8's
-    slip = float(np.linalg.norm(loop.Bd @ np.array([0.5 - 2.0])))
-    assert loop.model_errors == 2 and det.ticks[0] == 500
-    assert pending_bound() == pytest.approx(size * det.unit[0, 0] + slip * det.unit[0, 0],
-                                            rel=1e-12)
-    ctl.meas_in.append((sign(4, now, 11 * dt, [8.0], slip_flags(LAG_OLDER)), now))
-    ctl._receive_meas()
-    loop.take(11)  # a command older than the controller remembers: unknown, re-armed
-    assert loop.rearms == 1 and det.ticks[0] == 0
+    assert ctl.verifier.counts["ok"] == 3 and ctl.verifier.counts["replay"] == 1
+    loop.step(8)
+    assert loop.late_meas == 2 and loop.reruns == 1 and loop.rerun_ticks == 2  # ticks 6, 7
+    assert loop.history.ticks[6].ybar.tolist() == [6.0]
+    assert loop.history.ticks[7].ybar.tolist() == [7.0] and loop.ybar.tolist() == [7.0]
+    assert loop.lost == 0 and loop.contig == 2
 
 
 def test_a_loose_key_file_is_one_warning_line_in_the_node_log(sc, tmp_path, capsys) -> None:

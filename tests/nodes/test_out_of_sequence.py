@@ -143,14 +143,18 @@ def test_a_lost_measurement_voids_its_ticks_and_says_degraded(sc, trace) -> None
     assert loop.degraded["lost"] > 0 and loop.degraded["any"] >= loop.degraded["lost"]
 
 
-def test_a_measurement_older_than_the_history_is_refused_and_counted(sc, trace) -> None:
+def test_a_measurement_older_than_the_history_is_refused_and_counted(sc, trace,
+                                                                     tmp_path) -> None:
+    from hil.scenario import load_scenario
+
     events = _events(trace)
-    small = sc.reconfigured(network={"freshness_s": 0.05}) if hasattr(sc, "reconfigured") \
-        else None
-    if small is None:
-        pytest.skip("no scenario reconfiguration helper")
+    path = tmp_path / "short_history.toml"
+    path.write_text(sc.text.replace("freshness_s = 1.0", "freshness_s = 0.05"))
+    small = load_scenario(path)
     loop, _ = _run(small, trace, {events[4]: events[4] + 300})
-    assert loop.refused == 1 and loop.degraded["refused"] == 1
+    # the command hold (253 ticks at 1 kHz) wins over freshness_s's 50 ticks
+    assert loop.horizon == 253 + 3
+    assert loop.refused == 1 and loop.degraded["refused"] == 1 and loop.late_meas == 0
 
 
 def test_the_degraded_reasons_are_status_bits_in_their_order() -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from hil.errors import UserError
-from hil.net.codec import Kind, encode, split
+from hil.net.codec import STATUS_FIELDS, Kind, encode, split
 from hil.recording.raw import RawChannel, RawRecording
 from hil.recording.replay import Put, messages_per_channel, plan, replay, select
 
@@ -13,7 +13,7 @@ from hil.recording.replay import Put, messages_per_channel, plan, replay, select
 def _channel(kind: Kind, agent: int, times: list[int]) -> RawChannel:
     r = RawChannel("hil")
     for k, t in enumerate(times):
-        r.add(t, t, k, encode(kind, agent, k, t, k * 0.01, [float(k)] * 17
+        r.add(t, t, k, encode(kind, agent, k, t, k * 0.01, [float(k)] * (len(STATUS_FIELDS) + 1)
                               if kind is Kind.STATUS else [float(k)]))
     return r
 
