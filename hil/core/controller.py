@@ -254,9 +254,16 @@ class ControllerBank:
         self.law = law
         self.n = observer.xhat.shape[0]
         self.p = observer.P
+        self._args: ControllerArgs | None = None
 
     def kernel_args(self) -> ControllerArgs:
-        """The bank's parts as controller_step takes them (views: it updates them)."""
+        """The bank's parts as controller_step takes them (views: it updates them; made
+        once, since no part's array is ever replaced)."""
+        if self._args is None:
+            self._args = self._make_args()
+        return self._args
+
+    def _make_args(self) -> ControllerArgs:
         law = self.law
         return ControllerArgs(self.observer.params(), self.observer.xhat, self.observer.u_prev,
                               self.estimator.G, self.estimator.uahat, self.detector.params,

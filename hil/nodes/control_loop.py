@@ -39,7 +39,7 @@ from collections import Counter
 
 import numpy as np
 
-from hil.core.controller import ControllerBank, ControlStep, consensus_input
+from hil.core.controller import Consensus, ControllerBank, ControlStep
 from hil.core.history import BankHistory
 from hil.core.timing_alarm import TimingMonitor, timing_bound
 from hil.net.codec import Message, slip_lag
@@ -83,6 +83,7 @@ class ControlLoop:
         self.history = BankHistory(self.bank, self.horizon)
         self.K = sc.cfg.control.K
         self.L = sc.graph.laplacian[i0: i0 + 1]
+        self._consensus = Consensus(self.K, self.L)
         self.neighbours = sc.graph.neighbours(i0)
         self.yhat_all = np.zeros((sc.n, sc.p))
         self.yhat_seq = [-1] * sc.n
@@ -229,7 +230,7 @@ class ControlLoop:
         """u^n of this agent for the yhat of all N agents, its own row first set (in
         ``yhat_all``) to its observer's current output."""
         yhat_all[self.i0] = self.bank.observer.output()[0]
-        return consensus_input(self.K, self.L, yhat_all)
+        return self._consensus.apply(yhat_all)
 
     def _rerun(self) -> None:
         first, self.dirty = self.dirty, None

@@ -131,7 +131,7 @@ def test_a_slip_is_corrected_with_the_input_the_plant_applied(sc, trace) -> None
     np.testing.assert_allclose(loop.bank.observer.xhat[0], bank.observer.xhat[0],
                                rtol=1e-9, atol=1e-12)
     # a fail-safe zero is an input the controller knows too
-    loop0, sent0 = _run(sc, trace, {}, {e: slip_flags(None)})
+    loop0, _ = _run(sc, trace, {}, {e: slip_flags(None)})
     assert np.all(np.isfinite(loop0.bank.observer.xhat)) and loop0.slips == 1
 
 
