@@ -171,6 +171,14 @@ class LinkSpec:
         median (exact for every distribution above while latency > 0 or J >= 0)."""
         return self.latency_ns + self.jitter.median_ms() * 1e6
 
+    def stated_delay_ns(self) -> float:
+        """The delay the link's own statement allows a message: latency + jitter's mean
+        + 3 standard deviations, + the reordering hold when it reorders. Later than this
+        is not the link as the scenario describes it (hil.core.timing_alarm counts it)."""
+        j = self.jitter
+        return (self.latency_ns + (j.mean_ms() + 3.0 * math.sqrt(j.var_ms2())) * 1e6
+                + (self.reorder_ns if self.reorder > 0 else 0))
+
     def describe(self) -> dict[str, object]:
         return {"latency_ms": self.latency_ns / 1e6, "jitter": self.jitter.dist,
                 "median_ms": self.median_delay_ns() / 1e6, "loss": self.expected_loss(),

@@ -35,6 +35,7 @@ faults are corrected, never absorbed into the bound:
 from __future__ import annotations
 
 import bisect
+import math
 from collections import Counter
 
 import numpy as np
@@ -43,6 +44,7 @@ from hil.core.controller import Consensus, ControllerBank, ControlStep
 from hil.core.history import BankHistory
 from hil.core.timing_alarm import TimingMonitor, timing_bound
 from hil.net.codec import Message, slip_lag
+from hil.nodes.link import spec_for
 from hil.nodes.protocol import command_hold_ticks
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
@@ -88,6 +90,11 @@ class ControlLoop:
         self.yhat_all = np.zeros((sc.n, sc.p))
         self.yhat_seq = [-1] * sc.n
         self.arm_ticks = sc.designs[i0].arm_ticks
+        #: a measurement this many ticks after its own is as late as the scenario's sensor
+        #: link says it may be; only a later one is a timing fault (the phase-0.5 tick
+        #: leaves half a period)
+        stated = spec_for(sc, "sensor", i0 + 1).stated_delay_ns() / 1e9
+        self.stated_lag = math.ceil(stated * hz - 0.5) if stated > 0 else 0
         #: accepted measurements by plant tick, and their ticks in order
         self.meas: dict[int, Array] = {}
         self._ticks: list[int] = []
@@ -127,7 +134,8 @@ class ControlLoop:
         t_sim); one of a tick already run re-runs the bank from that tick at the next step."""
         k_y = round(msg.t_sim * self.tick_hz)
         oldest = self.history.oldest()
-        if self.k_last is not None and oldest is not None and k_y < oldest:
+        before = oldest is not None and k_y < oldest
+        if before and len(self.history.ticks) >= self.history.depth:
             self.refused += 1  # beyond the history: it cannot be put where it belongs
             self._refused_now = self._faulty = True
             self._sequence(msg.seq, k_y)  # it came: not a hole
@@ -138,8 +146,9 @@ class ControlLoop:
         self._sequence(msg.seq, k_y)
         if self.k_last is not None and k_y <= self.k_last:
             self.late_meas += 1
-            self._faulty = True
-            self._changed(k_y)
+            self._faulty = self._faulty or self.k_last + 1 - k_y > self.stated_lag
+            # one of a tick before this controller's first: it changes that first tick's ybar
+            self._changed(max(k_y, oldest if before and oldest is not None else k_y))
         lag = slip_lag(msg.flags)
         if lag != 0:
             # the plant applied, over the tick sample k_y ends, the command of k_y - 2 - lag
