@@ -5,9 +5,9 @@ One short ``hil run`` per latency of the same scenario (default case A with its 
 attacks on agents 1, 2, 4, 5 over [2, 5] s), at the same tick and seed; from each run's
 summary.json: the attacked agents flagged, their detection delays (median and max, from
 the onset), the false alarms, the measured median of the sensor link (its receiving ends'
-``delay`` p50, hil.report.impairments), the measurements used after their tick and the
-tests that stood on a measurement later than ``network.settle_s`` (note 15 of
-docs/design.md: the detector's answer to a late measurement).
+``delay`` p50, hil.report.impairments), the measurements of a tick already run (each
+corrected by a re-run, note 16 of docs/design.md), the controllers' degraded time and
+their timing alarms.
 
     python3 -m hil.bench.links [--latencies 0,5,20,50,100] [--tick-hz 100] [--duration 6]
                                [--scenario paper_case_a] [--json FILE]
@@ -69,7 +69,10 @@ def row(latency_ms: float, summary: dict) -> dict:
             "delay_max_ms": max(delays) if delays else None,
             "false_alarms": sum(a["false_alarms"] for a in agents),
             "late_meas": sum(c.get("late_meas", 0) for c in ctrls),
-            "unsettled_tests": timing.get("unsettled_tests"),
+            "degraded_s": sum(h["degraded_s"] for h in
+                              (summary.get("detector_health") or {}).values()),
+            "timing_alarms": sum(h["timing_alarm"] for h in
+                                 (summary.get("detector_health") or {}).values()),
             "worst_miss_ratio": timing.get("worst_miss_ratio")}
 
 
@@ -94,12 +97,12 @@ def _f(v: object, fmt: str = "{:.0f}") -> str:
 
 def markdown(rows: list[dict], header: bool = True) -> str:
     head = ("| sensor latency ms | measured p50 ms | flagged | delay p50 / max ms | "
-            "false alarms | late meas | unsettled tests | worst node missed |\n"
-            "|--:|--:|--:|--:|--:|--:|--:|--:|\n")
+            "false alarms | late meas | degraded s | timing alarms | worst node missed |\n"
+            "|--:|--:|--:|--:|--:|--:|--:|--:|--:|\n")
     body = "\n".join(
         f"| {r['latency_ms']:g} | {r['measured_ms']:.2f} | {r['flagged']}/{r['attacked']} | "
         f"{_f(r['delay_p50_ms'])} / {_f(r['delay_max_ms'])} | {r['false_alarms']} | "
-        f"{r['late_meas']} | {_f(r['unsettled_tests'])} | "
+        f"{r['late_meas']} | {r['degraded_s']:.2f} | {r['timing_alarms']} | "
         f"{_f(r['worst_miss_ratio'], '{:.1%}')} |" for r in rows)
     return (head if header else "") + body
 

@@ -61,12 +61,12 @@ def _run(sc, trace, arrival: dict[int, int], flags: dict[int, int] | None = None
     return loop, sent
 
 
-def _reference(sc, trace, sent: dict[int, np.ndarray], applied: dict[int, np.ndarray]):
+def _reference(sc, trace, sent: dict[int, np.ndarray], applied: dict[int, int]):
     """A bank stepped with every measurement at its tick, the commands ``sent`` and, at
-    the ticks of ``applied``, that observer input: its xhat and statistic by tick."""
+    each tick j of ``applied``, the observer input of tick applied[j]: its xhat by tick."""
     bank = assemble.controllers(sc, [0], True, 0)
     hist = BankHistory(bank, TICKS + 1)
-    ybar, xhat, stat = None, {}, {}
+    ybar, xhat = None, {}
     for k in range(TICKS):
         if trace.event[k, 0]:
             ybar = trace.y[k, 0].copy()
@@ -74,10 +74,9 @@ def _reference(sc, trace, sent: dict[int, np.ndarray], applied: dict[int, np.nda
             continue
         defense = bool(bank.law.alarm[0] and bank.law.defense_enabled[0])
         un = sent[k] + (bank.estimator.uahat[0] if defense else 0.0)
-        step = hist.step(k, ybar, un, applied.get(k))
+        hist.step(k, ybar, un, hist.obs_in(applied[k]) if k in applied else None)
         xhat[k + 1] = bank.observer.xhat[0].copy()
-        stat[k] = float(step.terms.statistic[0])
-    return xhat, stat
+    return xhat
 
 
 def _state_of(loop: ControlLoop, k: int) -> np.ndarray:
@@ -90,7 +89,7 @@ def test_a_late_measurement_re_runs_the_observer_exactly(sc, trace) -> None:
     events = _events(trace)
     late = {e: e + 20 for e in events[2:]}  # 20 ms late (at 1 kHz), every one after the start
     loop, sent = _run(sc, trace, late)
-    xhat, _ = _reference(sc, trace, sent, {})
+    xhat = _reference(sc, trace, sent, {})
     arrived = [e for e, k in late.items() if k < TICKS]
     assert loop.late_meas == len(arrived) and loop.reruns > 0 and loop.refused == 0
     # every tick up to the last measurement's, which the re-runs made exact: the
@@ -104,7 +103,7 @@ def test_a_reordered_measurement_is_put_back_at_its_tick(sc, trace) -> None:
     events = _events(trace)
     a, b = events[5], events[6]
     loop, sent = _run(sc, trace, {a: b + 3, b: b + 1})  # b overtakes a
-    xhat, _ = _reference(sc, trace, sent, {})
+    xhat = _reference(sc, trace, sent, {})
     np.testing.assert_allclose(loop.bank.observer.xhat[0], xhat[TICKS], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(_state_of(loop, b + 2), xhat[b + 2], rtol=1e-9, atol=1e-12)
     assert loop.lost == 0 and loop.late_meas == 2
@@ -117,19 +116,8 @@ def test_a_slip_is_corrected_with_the_input_the_plant_applied(sc, trace) -> None
     e = events[8]
     loop, sent = _run(sc, trace, {}, {e: slip_flags(3)})
     assert loop.slips == 1
-    bank = assemble.controllers(sc, [0], True, 0)
-    hist = BankHistory(bank, TICKS + 1)
-    ybar = None
-    for k in range(TICKS):  # the reference: tick e - 1's step with the input of e - 5
-        if trace.event[k, 0]:
-            ybar = trace.y[k, 0].copy()
-        if ybar is None:
-            continue
-        defense = bool(bank.law.alarm[0] and bank.law.defense_enabled[0])
-        un = sent[k] + (bank.estimator.uahat[0] if defense else 0.0)
-        hist.step(k, ybar, un, hist.obs_in(e - 5) if k == e - 1 else None)
-    np.testing.assert_allclose(loop.bank.observer.xhat[0], bank.observer.xhat[0],
-                               rtol=1e-9, atol=1e-12)
+    xhat = _reference(sc, trace, sent, {e - 1: e - 5})  # tick e - 1's step, e - 5's input
+    np.testing.assert_allclose(loop.bank.observer.xhat[0], xhat[TICKS], rtol=1e-9, atol=1e-12)
     # a fail-safe zero is an input the controller knows too
     loop0, _ = _run(sc, trace, {}, {e: slip_flags(None)})
     assert np.all(np.isfinite(loop0.bank.observer.xhat)) and loop0.slips == 1
