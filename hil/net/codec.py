@@ -68,6 +68,8 @@ TAG_SIZE = 32
 MAX_VALUES = 4096
 FLAG_UNSIGNED = 1
 FLAG_SLIP = 2
+#: a gateway's heartbeat: ybar sent again unchanged, not an event (hil.nodes.gateway)
+FLAG_HEARTBEAT = 4
 LAG_SHIFT = 8
 #: the LAG of a slip whose command was older than 253 ticks, and of one where none applied
 LAG_OLDER, LAG_NONE = 254, 255

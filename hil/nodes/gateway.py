@@ -24,7 +24,8 @@ lag: the controller must account for the model error at the tick it reaches the 
 Heartbeat: when no measurement has gone out for ``network.heartbeat_s`` (half of
 ``settle_s``), the next y sends ybar again, unchanged, signed with the next sequence
 number and that y's tick. It changes nothing in the observer (the same ybar), but it tells
-the controller that no event is missing up to that tick, so that its detector decides the
+the controller that no event is missing up to that tick (FLAG_HEARTBEAT marks it, so that
+the report does not count it as an event), so that its detector decides the
 tests of a quiet stretch within settle_s, and knows within that bound when data is missing
 (lost, jammed, delayed): a silent gateway and a cut link would otherwise look the same.
 
@@ -45,7 +46,7 @@ from zenoh.handlers import Callback
 
 from hil.net import keyexpr as kx
 from hil.net.auth import Signer
-from hil.net.codec import FLAG_SLIP, SLIP_BITS, CodecError, Kind, decode_expected
+from hil.net.codec import FLAG_HEARTBEAT, FLAG_SLIP, SLIP_BITS, CodecError, Kind, decode_expected
 from hil.nodes.base import Node, NodeArgs
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
@@ -110,15 +111,17 @@ class GatewayNode(Node):
                 self.seq = msg.seq
             if msg.flags & FLAG_SLIP:
                 self.trigger.force(FIRE)  # the controller must know at this very tick
+            flags = msg.flags & SLIP_BITS
             if self.trigger.step(msg.values[None, :])[0]:
                 self.events += 1
             elif (self.sent_y_seq is not None
                   and msg.seq - self.sent_y_seq >= self.heartbeat_ticks):
                 self.heartbeats += 1  # ybar unchanged, sent again (module docstring)
+                flags |= FLAG_HEARTBEAT
             else:
                 return
             payload = self.signer.sign(self.seq, time.time_ns(), msg.t_sim, self.trigger.ybar[0],
-                                       msg.flags & SLIP_BITS)
+                                       flags)
             self.seq += 1
             self.sent_y_seq = msg.seq
             self.pub_meas.put(payload)  # under the lock: sent in sequence order

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hil.net import keyexpr as kx
-from hil.net.codec import STATUS_FIELDS
+from hil.net.codec import FLAG_HEARTBEAT, STATUS_FIELDS
 from hil.recording.reader import Series
 
 Array = np.ndarray
@@ -123,11 +123,11 @@ def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25,
     onset = windows[0][0] if windows else None
     detected_at = next((a for a, _ in alarms if _inside(a, credit)), None)
     false_times = [a for a, _ in alarms if not _inside(a, credit)]
-    meas = ch.get(kx.agent_channel(i, "meas"))
-    n_events = len(meas) if meas is not None else 0
+    times = event_times(ch, i)
+    n_events = len(times)
     min_iet = None
-    if meas is not None and len(meas) > 1:
-        min_iet = float(np.min(np.diff(np.sort(meas.t_sim))))
+    if n_events > 1:
+        min_iet = float(np.min(np.diff(np.sort(times))))
     y = ch.get(kx.agent_channel(i, "y"))
     sigma = None
     if y is not None and len(y) > 1:
@@ -254,11 +254,19 @@ def phases_of(metrics: list[AgentMetrics], t_end: float) -> dict[str, tuple[floa
     return {"before_attack": (0.0, a), "during_attack": (a, b), "after_attack": (b, t_end)}
 
 
+def event_times(ch: dict[str, Series], i: int) -> Array:
+    """The sample times of agent i's events: its measurements, less the gateway's
+    heartbeats (FLAG_HEARTBEAT: ybar sent again, no event)."""
+    meas = ch.get(kx.agent_channel(i, "meas"))
+    if meas is None:
+        return np.zeros(0)
+    return meas.t_sim[(meas.flags & FLAG_HEARTBEAT) == 0]
+
+
 def event_rates(ch: dict[str, Series], agents: list[int],
                 phases: dict[str, tuple[float, float]]) -> dict[str, float | None]:
     """Events per second per agent in each phase (all agents pooled)."""
-    times = np.concatenate([ch[kx.agent_channel(i, "meas")].t_sim for i in agents
-                            if kx.agent_channel(i, "meas") in ch] or [np.zeros(0)])
+    times = np.concatenate([event_times(ch, i) for i in agents] or [np.zeros(0)])
     out: dict[str, float | None] = {}
     for name, (a, b) in phases.items():
         out[name] = None if b <= a else float(

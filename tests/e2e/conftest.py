@@ -146,3 +146,8 @@ def started(run: LiveRun) -> None:
              is not None, 120, "the run to start")
     assert run.proc.poll() is None, output_of(run.out.parent, run.run_id)
     run.snapshot_pids()
+
+
+def meas_sent(gateway: dict) -> int:
+    """Measurements a gateway's health says it sent: its events and its heartbeats."""
+    return int(gateway["events"]) + int(gateway.get("heartbeats", 0))

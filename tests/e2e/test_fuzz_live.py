@@ -49,7 +49,7 @@ from hil.net.session import make_config
 from hil.recording.reader import read_recording
 from hil.runtime.plan import plan as node_plan
 from hil.scenario.tick import load_for_run
-from tests.e2e.conftest import SCENARIO, TICK_HZ, LiveRun, output_of, wait_for
+from tests.e2e.conftest import SCENARIO, TICK_HZ, LiveRun, meas_sent, output_of, wait_for
 
 pytestmark = pytest.mark.net
 
@@ -245,7 +245,7 @@ def check_accepted(nodes: dict, agent: int, late: int) -> None:
     """The controller accepted every measurement its gateway sent, except those it took
     up more than the freshness window late: a controller starved by the machine's load
     (seen at load average 30 on 2 cores, missing nearly every tick), not by the fuzzer."""
-    ctl, events = nodes[f"controller-{agent}"], nodes[f"gateway-{agent}"]["events"]
+    ctl, events = nodes[f"controller-{agent}"], meas_sent(nodes[f"gateway-{agent}"])
     assert ctl["accepted"] + late == events > 0, (agent, ctl, events)
     assert late == 0 or ctl["deadline_misses"] > ctl["ticks"] / 2, (agent, ctl)
 

@@ -33,7 +33,7 @@ from hil.recording.reader import read_recording
 from hil.report.analysis import analyse
 from hil.scenario.tick import load_for_run
 from hil.sim.engine import Simulation
-from tests.e2e.conftest import SCENARIO, TICK_HZ, LiveRun, alive, output_of, wait_for
+from tests.e2e.conftest import SCENARIO, TICK_HZ, LiveRun, alive, meas_sent, output_of, wait_for
 from tests.recording.test_independent_reader import assert_decodes_completely
 
 pytestmark = pytest.mark.net
@@ -209,13 +209,13 @@ def test_live_run_attack_forgery_and_recording(start_run: Callable[..., LiveRun]
     authentic = [decode(b).seq for b in raw if len(b) > HEADER_SIZE + 32
                  and signer.tag(b[:-32]) == b[-32:] and decode(b).seq < 10**6]
     gw = summary["nodes"][f"gateway-{FORGED_AGENT}"]
-    assert sorted(set(authentic)) == list(range(gw["events"]))
-    assert len(meas) > gw["events"]  # the forgeries were recorded too (evidence)
+    assert sorted(set(authentic)) == list(range(meas_sent(gw)))
+    assert len(meas) > meas_sent(gw)  # the forgeries were recorded too (evidence)
 
     # rejections: counted by reason in status (and health); valid ones never rejected
     st = _status_last(rec, FORGED_AGENT)
-    assert st["accepted"] <= gw["events"]  # status: up to the last tick; health: all
-    assert summary["nodes"][f"controller-{FORGED_AGENT}"]["accepted"] == gw["events"]
+    assert st["accepted"] <= meas_sent(gw)  # status: up to the last tick; health: all
+    assert summary["nodes"][f"controller-{FORGED_AGENT}"]["accepted"] == meas_sent(gw)
     assert st["rejected_tag"] == COUNTS["tag"]
     assert st["rejected_replay"] == COUNTS["replay"]
     assert st["rejected_malformed"] == COUNTS["malformed"]
@@ -225,7 +225,7 @@ def test_live_run_attack_forgery_and_recording(start_run: Callable[..., LiveRun]
         s = _status_last(rec, i)
         assert sum(s[f] for f in STATUS_FIELDS if f.startswith("rejected")) == 0
         ctl = summary["nodes"][f"controller-{i}"]
-        assert ctl["accepted"] == summary["nodes"][f"gateway-{i}"]["events"]
+        assert ctl["accepted"] == meas_sent(summary["nodes"][f"gateway-{i}"])
         assert ctl["rejected"] == {}
     assert summary["nodes"][f"controller-{FORGED_AGENT}"]["rejected"] == COUNTS
     assert Kind.MEAS is rec.series[f"agent/{FORGED_AGENT}/meas"].kind

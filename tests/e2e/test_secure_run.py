@@ -22,7 +22,7 @@ from hil.net import keyexpr as kx
 from hil.net.acl import RunSecrets
 from hil.net.session import Security, make_config
 from hil.recording.reader import read_recording
-from tests.e2e.conftest import SCENARIO, LiveRun, alive, hil, output_of
+from tests.e2e.conftest import SCENARIO, LiveRun, alive, hil, meas_sent, output_of
 
 pytestmark = pytest.mark.net
 
@@ -120,7 +120,7 @@ def test_only_gateways_reach_the_controllers(start_run: Callable[..., LiveRun]) 
     for i in range(1, 6):
         ctl, gw = nodes[f"controller-{i}"], nodes[f"gateway-{i}"]
         assert ctl["rejected"] == {}, (i, ctl["rejected"])  # nothing forged arrived
-        assert ctl["accepted"] == gw["events"] > 0, i  # every valid measurement did
+        assert ctl["accepted"] == meas_sent(gw) > 0, i  # every valid measurement did
     forged = nodes["attacker"]["sent"].get("meas", 0)
     assert forged == jobs[0]["sent"]  # put by the attacker node, dropped by the router
     for key, link in summary["links"].items():  # every valid message recorded, no gap

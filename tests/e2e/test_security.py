@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 import pytest
 
-from tests.e2e.conftest import LiveRun, alive, output_of
+from tests.e2e.conftest import LiveRun, alive, meas_sent, output_of
 
 pytestmark = pytest.mark.net
 
@@ -38,5 +38,5 @@ def test_forged_sensor_messages_are_refused_by_reason(start_run: Callable[..., L
         assert not jobs[agent]["active"], jobs[agent]  # finished before the run's end
         assert sent >= 15, jobs[agent]  # 20/s for 1 s (fewer only if nothing was captured)
         assert ctl["rejected"] == {reason: sent}, (agent, ctl["rejected"], jobs[agent])
-        assert ctl["accepted"] == gw["events"]  # every valid measurement accepted
+        assert ctl["accepted"] == meas_sent(gw)  # every valid measurement accepted
     assert nodes["controller-5"]["rejected"] == {}
