@@ -26,14 +26,11 @@ import numpy as np
 
 from hil.bench.capacity import _stop_group
 from hil.scenario import shipped
+from hil.scenario.tick import with_sensor_latency
 
 LATENCIES_MS = (0.0, 5.0, 20.0, 50.0, 100.0)
 
 
-def scenario_text(base: str, latency_ms: float) -> str:
-    """The scenario with every agent's sensor link delayed by ``latency_ms``."""
-    return base if not latency_ms else \
-        base + f"\n[network.links.sensor]\nlatency_ms = {latency_ms}\n"
 
 
 def run(path: Path, out: Path, tick_hz: float, seconds: float) -> dict:
@@ -85,7 +82,7 @@ def sweep(scenario: str, latencies: list[float], tick_hz: float, seconds: float)
     with tempfile.TemporaryDirectory(prefix="hil-links-") as d:
         for lat in latencies:
             p = Path(d) / f"sensor-{lat:g}ms.toml"
-            p.write_text(scenario_text(base, lat))
+            p.write_text(with_sensor_latency(base, lat))
             rows.append(row(lat, run(p, Path(d) / f"run-{lat:g}", tick_hz, seconds)))
             print(markdown(rows[-1:], header=len(rows) == 1), flush=True)
     return rows

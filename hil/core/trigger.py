@@ -82,3 +82,16 @@ class EventTrigger:
         trigger_step(np.ascontiguousarray(y, dtype=float), self.ybar, self.eta, self.primed,
                      *self.params(), fired)
         return fired
+
+
+class Heartbeat:
+    """When a gateway sends ybar again unchanged although no event fired (hil.nodes.gateway):
+    once ``ticks`` samples have passed since the last measurement it sent. Not an event:
+    ybar and (event_cond) are untouched; it tells the controller that none is missing."""
+
+    def __init__(self, ticks: int) -> None:
+        self.ticks = max(1, int(ticks))
+        self.sent: int | None = None  # the sample (seq) of the last measurement sent
+
+    def due(self, seq: int) -> bool:
+        return self.sent is not None and seq - self.sent >= self.ticks

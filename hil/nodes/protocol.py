@@ -100,3 +100,8 @@ def command_hold_ticks(watchdog_s: float, tick_hz: float) -> int:
     old, or zero. The watchdog's period, and at most 253 ticks, the largest lag a slip's
     flags can name (hil.net.codec.LAG_OLDER - 1)."""
     return max(1, min(253, round(watchdog_s * tick_hz)))
+
+
+def heartbeat_ticks(heartbeat_s: float, tick_hz: float) -> int:
+    """A gateway's heartbeat period in plant samples (network.heartbeat_s), at least one."""
+    return max(1, round(heartbeat_s * tick_hz))

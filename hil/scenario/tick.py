@@ -85,3 +85,10 @@ def _preloaded(path: str, tick_hz: float | None) -> Scenario | None:
 
 def _text(path: str) -> str:
     return Path(path).read_text(encoding="utf-8")
+
+
+def with_sensor_latency(text: str, latency_ms: float) -> str:
+    """The scenario text with every agent's sensor link delayed by ``latency_ms`` (a table
+    ``[network.links.sensor]`` appended; 0: the text as it is)."""
+    return text if not latency_ms else \
+        text + f"\n[network.links.sensor]\nlatency_ms = {float(latency_ms)}\n"

@@ -8,8 +8,10 @@ from pathlib import Path
 
 from hil.report.metrics import agent_metrics, output_spread, phases_of
 from hil.report.summary import build_summary
+from hil.report.timing import detector_health
 from hil.scenario.load import Scenario
 from hil.sim.engine import Simulation
+from hil.sim.network import NetworkedSimulation, has_links
 from hil.sim.record import to_series, write_mcap
 
 
@@ -28,9 +30,11 @@ def simulate(sc: Scenario, mcap_path: str | Path | None, duration: float | None 
     if epoch_ns is None:
         epoch_ns = time.time_ns() // 1_000_000 * 1_000_000
     sc.designs  # noqa: B018 - design (and its cache) before the clock starts
-    Simulation(sc).run(sc.dt, trace=True)  # load the compiled kernels before the clock starts
+    engine = NetworkedSimulation if has_links(sc) else Simulation
+    engine(sc).run(sc.dt)  # load the compiled kernels before the clock starts
     t0 = time.perf_counter()
-    trace = Simulation(sc, attacks=attacks, defense=defense).run(duration)
+    sim = engine(sc, attacks=attacks, defense=defense)
+    trace = sim.run(duration)
     sim_s = time.perf_counter() - t0
     assert trace is not None
     T = float(len(trace.t) * sc.dt)
@@ -38,7 +42,7 @@ def simulate(sc: Scenario, mcap_path: str | Path | None, duration: float | None 
     used = sc.attacks if attacks else []
     nodef = None
     if twin and defense and used:
-        t2 = Simulation(sc, attacks=True, defense=False).run(duration)
+        t2 = engine(sc, attacks=True, defense=False).run(duration)
         assert t2 is not None
         ch2 = to_series(t2, sc)
         agents = list(range(1, sc.n + 1))
@@ -48,5 +52,9 @@ def simulate(sc: Scenario, mcap_path: str | Path | None, duration: float | None 
         messages = write_mcap(str(mcap_path), trace, sc, {
             "mode": "sim", "seed": sc.seed, "duration_s": T, "tick_hz": sc.cfg.tick_hz,
             "attacks": attacks, "defense": defense, "scenario": sc.name}, epoch_ns)
-    summary = build_summary(sc, ch, "sim", T, used, defense, nodef)
+    extra = {}
+    if isinstance(sim, NetworkedSimulation):
+        extra = {"links": "sensor and actuator links simulated (hil.sim.network)",
+                 "detector_health": detector_health(sim.detector_health(), sc.cfg.tick_hz)}
+    summary = build_summary(sc, ch, "sim", T, used, defense, nodef, **extra)
     return SimResult(summary, messages, sim_s)

@@ -174,11 +174,25 @@ def aggregate(runs: list[SeedRun]) -> dict:
                                _delays_of(runs, a["agent"])], 50),
             "delay_max_s": max((a["delay_max_s"] for a in per_agent
                                 if a["delay_max_s"] is not None), default=None),
+            **_detector_health(runs),
             "defense_bounded": bounded,
             "defense_lower_spread_every_seed": bool(helps) and all(
                 x["spread_mean_defense"] < x["spread_mean_no_defense"] for x in helps),
         },
     }
+
+
+def _detector_health(runs: list[SeedRun]) -> dict:
+    """The networked controllers' view over every run (scenarios with links,
+    hil.sim.network): the longest degraded time of an agent, and the runs x agents whose
+    timing alarm rose (attacked runs, attack-free runs)."""
+    docs = [(r.attacked.get("detector_health") or {}, r.attack_free.get("detector_health")
+             or {}) for r in runs]
+    every = [h for a, f in docs for h in (*a.values(), *f.values())]
+    return {"degraded_s_max": max((h["degraded_s"] for h in every), default=None),
+            "timing_alarms_attacked": sum(h["timing_alarm"] for a, _ in docs for h in a.values()),
+            "timing_alarms_attack_free": sum(h["timing_alarm"] for _, f in docs
+                                             for h in f.values())}
 
 
 def _delays_of(runs: list[SeedRun], i: int) -> list[float]:
@@ -224,4 +238,40 @@ def markdown(doc: dict) -> str:
               f"{ms(v['delay_max_s'])} ms; defense bounded: "
               f"{'yes' if v['defense_bounded'] else 'NO'}; defense lowers the spread in "
               f"every seed: {'yes' if v['defense_lower_spread_every_seed'] else 'NO'}"]
+    if v.get("degraded_s_max") is not None:
+        lines.append(f"links simulated: an agent degraded at most {v['degraded_s_max']:.2f} s; "
+                     f"timing alarms {v['timing_alarms_attacked']} (attacked runs) + "
+                     f"{v['timing_alarms_attack_free']} (attack-free)")
+    return "\n".join(lines) + "\n"
+
+
+def latency_row(latency_ms: float, doc: dict) -> dict:
+    """One line of the sensor-latency sweep (``hil sim --sensor-latency-ms``) from the
+    seed sweep of the scenario with that latency on every sensor link."""
+    v, agents = doc["verdict"], doc["agents"]
+    return {"latency_ms": latency_ms,
+            "windows": sum(a["windows"] for a in agents),
+            "flagged": sum(a["flagged"] for a in agents),
+            "covered": sum(a["covered"] for a in agents),
+            "missed_after_arming": v["missed_after_arming"],
+            "delay_p50_s": v["delay_p50_s"], "delay_max_s": v["delay_max_s"],
+            "false_alarms": v["false_alarms"],
+            "degraded_s_max": v.get("degraded_s_max"),
+            "timing_alarms": (v.get("timing_alarms_attacked") or 0)
+            + (v.get("timing_alarms_attack_free") or 0)}
+
+
+def latency_markdown(doc: dict) -> str:
+    """The sensor-latency sweep as one Markdown table."""
+    ms = lambda v: "-" if v is None else f"{v * 1e3:.0f}"  # noqa: E731
+    lines = [f"### {doc['scenario']} at {doc['tick_hz']:g} Hz, seeds {doc['seeds']}, sensor "
+             "latency on every agent", "",
+             "| sensor latency ms | flagged | missed after arming | delay p50 / max ms | "
+             "false alarms | degraded s max | timing alarms |", "|--:|--:|--:|--:|--:|--:|--:|"]
+    for r in doc["rows"]:
+        deg = "-" if r["degraded_s_max"] is None else f"{r['degraded_s_max']:.2f}"
+        lines.append(f"| {r['latency_ms']:g} | {r['flagged']}/{r['windows']} | "
+                     f"{r['missed_after_arming']} | {ms(r['delay_p50_s'])} / "
+                     f"{ms(r['delay_max_s'])} | {r['false_alarms']} | {deg} | "
+                     f"{r['timing_alarms']} |")
     return "\n".join(lines) + "\n"
