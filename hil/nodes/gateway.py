@@ -44,10 +44,12 @@ import numpy as np
 import zenoh
 from zenoh.handlers import Callback
 
+from hil.core.trigger import Heartbeat
 from hil.net import keyexpr as kx
 from hil.net.auth import Signer
 from hil.net.codec import FLAG_HEARTBEAT, FLAG_SLIP, SLIP_BITS, CodecError, Kind, decode_expected
 from hil.nodes.base import Node, NodeArgs
+from hil.nodes.protocol import heartbeat_ticks
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
 
@@ -68,8 +70,7 @@ class GatewayNode(Node):
         self.events = 0
         self.heartbeats = 0
         self.resyncs = 0
-        self.heartbeat_ticks = max(1, round(sc.cfg.network.heartbeat_s * sc.cfg.tick_hz))
-        self.sent_y_seq: int | None = None  # the y seq of the last measurement sent
+        self.beat = Heartbeat(heartbeat_ticks(sc.cfg.network.heartbeat_s, sc.cfg.tick_hz))
         self.lock = threading.Lock()
 
     def declare(self) -> None:
@@ -114,8 +115,7 @@ class GatewayNode(Node):
             flags = msg.flags & SLIP_BITS
             if self.trigger.step(msg.values[None, :])[0]:
                 self.events += 1
-            elif (self.sent_y_seq is not None
-                  and msg.seq - self.sent_y_seq >= self.heartbeat_ticks):
+            elif self.beat.due(msg.seq):
                 self.heartbeats += 1  # ybar unchanged, sent again (module docstring)
                 flags |= FLAG_HEARTBEAT
             else:
@@ -123,7 +123,7 @@ class GatewayNode(Node):
             payload = self.signer.sign(self.seq, time.time_ns(), msg.t_sim, self.trigger.ybar[0],
                                        flags)
             self.seq += 1
-            self.sent_y_seq = msg.seq
+            self.beat.sent = msg.seq
             self.pub_meas.put(payload)  # under the lock: sent in sequence order
 
     def health(self) -> dict[str, object]:

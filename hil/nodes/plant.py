@@ -49,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.core.actuator import ActuatorPolicy
 from hil.core.plant import propagate
 from hil.files import write_atomic
 from hil.net import keyexpr as kx
@@ -75,19 +76,12 @@ class PlantNode(Node):
         super().__init__(args, sc)
         self.bank = assemble.plants(sc, [self.i0])
         self.m = sc.models[self.i0].m
-        self.uc = np.zeros((1, sc.p))
-        self.uc_seq = -1
-        #: seq of the command applied over the current tick (None before the first one)
-        self.applied_seq: int | None = None
-        self.applied_zero = False  # ... or u^c = 0 (fail-safe zero) over it
-        self.slips = 0
-        self.inbox: deque[tuple[bytes, int]] = deque()
-        #: commands that arrived before the tick they are for: seq -> values
-        self.pending: dict[int, Array] = {}
-        self.max_pending = max(8, round(PENDING_S * sc.cfg.tick_hz))
         net = sc.cfg.network
-        self.hold_ticks = command_hold_ticks(net.watchdog_s, sc.cfg.tick_hz)
-        self.expired = 0  # ticks on zero because the newest command was older than the hold
+        #: which command applies at each tick, and the slips it reports (hil.core.actuator)
+        self.policy = ActuatorPolicy(sc.p, command_hold_ticks(net.watchdog_s, sc.cfg.tick_hz),
+                                     max(8, round(PENDING_S * sc.cfg.tick_hz)))
+        self.uc = self.policy.uc.reshape(1, -1)  # a view: the policy updates it in place
+        self.inbox: deque[tuple[bytes, int]] = deque()
         self.watchdog_ns = round(net.watchdog_s * 1e9)
         self.failsafe = net.failsafe
         self.in_failsafe = False
@@ -142,8 +136,9 @@ class PlantNode(Node):
               f"(fail-safe {self.failsafe})", flush=True)
 
     def _take_uc(self, due: int) -> None:
-        """Drain the actuator inbox into ``pending`` and apply the newest command whose seq
-        is at most ``due`` (see the module docstring)."""
+        """Drain the actuator inbox into the policy, then take the newest command of a tick
+        up to ``due`` (see the module docstring)."""
+        pol = self.policy
         while self.inbox:
             payload, rx = self.inbox.popleft()
             self.stats.msgs_in += 1
@@ -153,25 +148,16 @@ class PlantNode(Node):
                 self.stats.reject("malformed")
                 continue
             self.stats.received("uc", msg.t_send_ns, rx)
-            if msg.seq <= self.uc_seq or msg.seq in self.pending:
+            why = pol.offer(msg.seq, msg.values)
+            if why == "stale":
                 self.stats.reject("stale")  # overtaken by a newer value (jitter), or again
                 continue
+            if why is not None:
+                self.stats.reject(why)
             self.last_uc_ns = rx
             self.in_failsafe = False
-            if len(self.pending) >= self.max_pending:  # a hop sending far ahead: keep the nearest
-                del self.pending[max(self.pending)]
-                self.stats.reject("ahead")
-            self.pending[msg.seq] = msg.values
-        ready = [q for q in self.pending if q <= due]
-        if ready:
-            newest = max(ready)
-            if newest >= due - self.hold_ticks:
-                self.uc_seq = newest
-                self.uc[0] = self.pending[newest]
-            else:
-                self.stats.reject("expired")  # older than the hold when it came
-            for q in ready:
-                del self.pending[q]
+        if not pol.take(due):
+            self.stats.reject("expired")  # older than the hold when it came
 
     def _watchdog(self, now_ns: int) -> None:
         if not self.in_failsafe and now_ns - self.last_uc_ns > self.watchdog_ns:
@@ -189,23 +175,12 @@ class PlantNode(Node):
         self._take_uc(k - 1)
         now = time.time_ns()
         self._watchdog(now)
-        expired = self.uc_seq >= 0 and k - 1 - self.uc_seq > self.hold_ticks
-        if expired:
-            self.uc[:] = 0.0  # the hold's bound: zero, a command the controller knows
-            self.expired += 1
         bank = self.bank
-        # the command applied over the tick that ends now was not k - 2's, which the
-        # controller's observer assumed (it was computed earlier: k - 2's arrived late)
-        # (or none: zero, also before any command came, which an attacker who never lets
-        # one through would otherwise leave unsaid; tick 1's assumes none either)
-        applied = self.applied_seq
-        zero = self.applied_zero or applied is None
-        slip = k >= 2 and (zero or applied != k - 2)
-        self.slips += int(slip)
-        flags = slip_flags(None if zero else k - 2 - applied) if slip else 0
+        # y_k says whether the input applied over the tick that ends now was the command
+        # the controller's observer assumed (k - 2's), and if not which (hil.core.actuator)
+        slip, lag = self.policy.tick(k, self.in_failsafe and self.failsafe == "zero")
+        flags = slip_flags(lag) if slip else 0
         self.pub_y.put(encode(Kind.Y, self.agent, k, now, t, bank.output()[0], flags))
-        self.applied_seq = self.uc_seq if self.uc_seq >= 0 else None
-        self.applied_zero = expired or (self.in_failsafe and self.failsafe == "zero")
         if k % self.truth_every == 0:
             self.pub_x.add(encode(Kind.TRUTH_X, self.agent, k // self.truth_every, now, t,
                                   bank.x[0, : self.m]))
@@ -225,6 +200,7 @@ class PlantNode(Node):
 
     def health(self) -> dict[str, object]:
         self._write_checkpoint()  # the health thread, once a second: off the tick path
-        return {"slips": self.slips, "failsafe": self.failsafe, "hold_expired": self.expired,
+        return {"slips": self.policy.slips, "failsafe": self.failsafe,
+                "hold_expired": self.policy.expired,
                 "failsafe_entries": self.failsafe_entries, "in_failsafe": self.in_failsafe,
                 "resumed_gap_s": self.resumed_gap_s}

@@ -133,9 +133,8 @@ def test_a_signed_measurement_of_the_wrong_size_spends_no_sequence_number(sc, tm
     now = time.time_ns()
     ctl.meas_in.extend([(sign(1000, now, 0.0, [1.0, 2.0]), now), (sign(1, now, 0.0, [4.0]), now)])
     ctl._receive_meas()
-    ctl.loop.take(0)
     assert ctl.verifier.counts["malformed"] == 1 and ctl.verifier.counts["ok"] == 1
-    assert ctl.loop.ybar is not None and ctl.loop.ybar.tolist() == [4.0]
+    assert ctl.loop.ybar_at(0).tolist() == [4.0]
 
 
 def test_the_attacker_forwards_a_u_only_on_its_own_agents_key(sc, tmp_path) -> None:

@@ -182,15 +182,16 @@ def test_live_run_attack_forgery_and_recording(start_run: Callable[..., LiveRun]
     timing = summary["timing"]
     delay = a4["detection_delay_s"]
     print(f"detection delay agent 4: hil {delay} s, sim {sim_delay} s (onset {onset:.3f}); "
-          f"{timing['command_slips']} slips, {timing['model_errors']} model errors, "
-          f"{timing['detector_rearms']} re-arms, {timing['unsettled_tests']} unsettled tests")
+          f"{timing['command_slips']} slips, {timing['late_measurements']} late measurements, "
+          f"{timing['reruns']} re-runs; detectors {summary['detector_health']}")
     if timing["kept"]:  # the loop the design assumed: the simulator's delay, within a hop
         assert sim_delay is not None and delay is not None  # (and the decision delay)
         settle = load_for_run(SCENARIO, TICK_HZ).cfg.network.settle_s
         assert delay <= sim_delay + 2 / TICK_HZ + 0.05 + settle, (delay, sim_delay)
-    else:  # a late loop: its detectors took each slip's model error in, and it says so
+    else:  # a late loop: corrected exactly (note 16), so flagged, or its detector degraded
         assert timing["command_slips"] > 0 or timing["worst_miss_ratio"] > 0
-        assert delay is None or 0 <= delay <= DURATION
+        assert (delay is not None and 0 <= delay <= DURATION) or \
+            summary["detector_health"]["controller-4"]["degraded_s"] > 0
 
     # every sensor and actuator message recorded, in sequence, nothing missing
     for key in ("y", "meas", "u", "uc", "yhat"):

@@ -171,9 +171,10 @@ def test_plant_applies_commands_by_their_tick_and_has_a_watchdog(sc, tmp_path) -
         plant.inbox.append((encode(Kind.UC, 1, seq, 0, 0.0, [v]), 10))
     plant.inbox.append((b"junk", 10))
     plant._take_uc(1)  # tick 2 applies controller tick 1's command, not the later ones
-    assert plant.uc[0, 0] == 2.0 and plant.uc_seq == 1 and sorted(plant.pending) == [2, 4]
+    pol = plant.policy
+    assert plant.uc[0, 0] == 2.0 and pol.uc_seq == 1 and sorted(pol.pending) == [2, 4]
     plant._take_uc(3)  # tick 4: 3's never came, the newest older one applies (a slip)
-    assert plant.uc[0, 0] == 3.0 and list(plant.pending) == [4]
+    assert plant.uc[0, 0] == 3.0 and list(plant.policy.pending) == [4]
     plant.inbox.append((encode(Kind.UC, 1, 2, 0, 0.0, [9.0]), 10))  # a duplicate, too late
     plant._take_uc(4)
     assert plant.uc[0, 0] == 5.0 and plant.stats.rejected == {"stale": 1, "malformed": 1}
@@ -197,7 +198,7 @@ def test_plant_flags_a_slip_with_the_lag_of_the_command_it_applied(sc, tmp_path)
             plant.inbox.append((encode(Kind.UC, 1, k - 1, 0, 0.0, [float(k)]), time.time_ns()))
         plant.tick(k, k * sc.dt)
     # tick k's y reports the command applied over [k-1, k): 2's over [4, 5), [5, 6)
-    assert ys == [0, 0, 0, 0, 0, 1, 2, 0] and plant.slips == 2
+    assert ys == [0, 0, 0, 0, 0, 1, 2, 0] and plant.policy.slips == 2
     plant._watchdog(time.time_ns() + plant.watchdog_ns + 1)  # fail-safe zero from tick 8 on
     plant.tick(8, 8 * sc.dt)
     plant.tick(9, 9 * sc.dt)
