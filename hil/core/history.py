@@ -6,9 +6,8 @@ after it has run it:
 
 * a measurement of plant tick k_y that reached it after its tick k_y: the ticks since ran
   on the ybar before it;
-* a slip (hil.nodes.plant): the plant applied another command over the tick ending at
-  k_y than the observer assumed (an older one, known by its sequence number, or the
-  fail-safe zero).
+* a slip (hil.core.actuator): the plant applied another input over the tick ending at k_y
+  than the observer assumed (an older command, known by its sequence number, or zero).
 
 Both are known exactly once learned: the measurement is signed and carries its tick; the
 slip names the command the plant applied, which the controller sent itself. So instead of
@@ -18,107 +17,234 @@ first tick the new data changes, with the data it now has: an out-of-sequence me
 update, exact to round-off, and the detector's tests of those ticks decided again against
 the normal threshold.
 
-``BankHistory`` keeps the bank's whole state (observer, estimator, detector, switching law)
-before each of the last ``depth`` ticks, and the inputs of each: the ybar it used, the
-command it sent and the observer input it assumed. A re-run restores tick j's state and
-steps the same kernel (ControllerBank.step) over j..k with the corrected ybar and
-observer inputs; the commands it sends are fixed (they crossed the network already), so the
-u^n it hands the kernel is the one that reproduces the sent command: u^n = u + delta uahat.
-No I/O and no clock; the caller says which data is new.
+``BankHistory`` keeps, in rings of ``depth`` ticks, the bank's whole state (observer,
+estimator, detector, switching law) before each tick, the ybar each tick uses, the command
+it sent and the observer input it assumed. A re-run restores tick j's state and steps the
+bank's own kernel (hil.core.controller.controller_step) over j..k in one compiled loop, with
+the corrected ybar and observer inputs; the commands are fixed (they crossed the network
+already), so the u^n it hands the kernel is the one that reproduces the sent command:
+u^n = u + delta uahat. Before each step the detector is told which of its tests are final
+(every measurement up to ``settled_tick`` is in). No I/O and no clock.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from hil.core.controller import ControllerBank, ControlStep
+from hil.core.controller import ControllerBank, ControllerOut, ControlStep, controller_step, step_of
+from hil.core.jit import jit
 
 Array = np.ndarray
 
 
-@dataclass
-class TickRecord:
-    """One tick's state (before its step) and inputs."""
+class Rings(NamedTuple):
+    """Per tick (slot k % depth): the state before its step, its inputs and outputs."""
 
-    state: list[Array]
+    xhat: Array
+    u_prev: Array
+    uahat: Array
+    ticks: Array
+    streak: Array
+    stat_ring: Array
+    thr_ring: Array
+    filled: Array
+    kk: Array
+    pending: Array
+    decide: Array
+    settled: Array
+    voided: Array
+    alarm: Array
+    quiet: Array
     ybar: Array
-    #: the command sent at this tick (the kernel's u)
-    u: Array
-    #: the observer input after the step: what the observer assumes the plant applies over
-    #: the next tick (u^n = u + delta uahat), unless a slip said otherwise
-    obs_in: Array
+    u: Array  # the command sent
+    obs_in: Array  # the observer input after the step (what the next tick assumes)
+    #: a slip's observer input for the step: the tick whose obs_in the plant applied,
+    #: ZERO (it applied zero) or NONE (no slip: the bank's own)
+    u_obs_src: Array
 
 
-def state_arrays(bank: ControllerBank) -> list[Array]:
-    """Every array of the bank's state, as views (the kernels update them in place)."""
+#: ``Rings.u_obs_src`` codes besides a tick index.
+NONE, ZERO = -2, -1
+
+
+def _rings(bank: ControllerBank, depth: int) -> Rings:
     a = bank.kernel_args()
-    return [a.xhat, a.u_prev, a.uahat, *a.det_state, a.law_state.alarm, a.law_state.quiet]
+    d = a.det_state
+    z = lambda x: np.zeros((depth, *x.shape), dtype=x.dtype)  # noqa: E731
+    p = bank.p
+    return Rings(z(a.xhat), z(a.u_prev), z(a.uahat), z(d.ticks), z(d.streak), z(d.stat_ring),
+                 z(d.thr_ring), z(d.filled), z(d.kk), z(d.pending), z(d.decide), z(d.settled),
+                 z(d.voided), z(a.law_state.alarm), z(a.law_state.quiet),
+                 np.zeros((depth, 1, p)), np.zeros((depth, 1, p)), np.zeros((depth, 1, p)),
+                 np.full(depth, NONE, dtype=np.int64))
+
+
+@jit
+def _save(r, s, args):
+    d, law = args.det_state, args.law_state
+    r.xhat[s] = args.xhat
+    r.u_prev[s] = args.u_prev
+    r.uahat[s] = args.uahat
+    r.ticks[s] = d.ticks
+    r.streak[s] = d.streak
+    r.stat_ring[s] = d.stat_ring
+    r.thr_ring[s] = d.thr_ring
+    r.filled[s] = d.filled
+    r.kk[s] = d.kk
+    r.pending[s] = d.pending
+    r.decide[s] = d.decide
+    r.settled[s] = d.settled
+    r.voided[s] = d.voided
+    r.alarm[s] = law.alarm
+    r.quiet[s] = law.quiet
+
+
+@jit
+def _load(r, s, args):
+    d, law = args.det_state, args.law_state
+    args.xhat[:] = r.xhat[s]
+    args.u_prev[:] = r.u_prev[s]
+    args.uahat[:] = r.uahat[s]
+    d.ticks[:] = r.ticks[s]
+    d.streak[:] = r.streak[s]
+    d.stat_ring[:] = r.stat_ring[s]
+    d.thr_ring[:] = r.thr_ring[s]
+    d.filled[:] = r.filled[s]
+    d.kk[:] = r.kk[s]
+    d.pending[:] = r.pending[s]
+    d.decide[:] = r.decide[s]
+    d.settled[:] = r.settled[s]
+    d.voided[:] = r.voided[s]
+    law.alarm[:] = r.alarm[s]
+    law.quiet[:] = r.quiet[s]
+
+
+@jit
+def _step(r, s, j, depth, settled_tick, un, args, out):
+    """Tick j in slot s: the detector told what is final, a slip's input, the bank's step;
+    its command and the observer input it leaves."""
+    d = args.det_state
+    d.settled[0] = d.kk[0] - max(0, j - settled_tick)
+    src = r.u_obs_src[s]
+    if src == ZERO:
+        args.u_prev[:] = 0.0
+    elif src >= 0:
+        args.u_prev[:] = r.obs_in[src % depth]
+    controller_step(r.ybar[s], un, args, out)
+    r.u[s] = out.u
+    r.obs_in[s] = args.u_prev
+
+
+@jit
+def forward_step(r, k, depth, settled_tick, un, args, out):
+    """Tick k forward: keep its state, then step (its ybar and any slip input set)."""
+    s = k % depth
+    _save(r, s, args)
+    _step(r, s, k, depth, settled_tick, un, args, out)
+
+
+@jit
+def rerun_steps(r, first, newest, depth, settled_tick, args, out):
+    """Restore tick ``first``'s state and step every tick to ``newest`` again, each with
+    the u^n that reproduces the command it sent."""
+    _load(r, first % depth, args)
+    n, p = args.uahat.shape
+    un = np.empty((n, p))
+    for j in range(first, newest + 1):
+        s = j % depth
+        if j > first:
+            _save(r, s, args)
+        for k in range(n):
+            defense = args.law_state.alarm[k] and args.defense_enabled[k]
+            for c in range(p):
+                un[k, c] = r.u[s, k, c] + (args.uahat[k, c] if defense else 0.0)
+        _step(r, s, j, depth, settled_tick, un, args, out)
 
 
 class BankHistory:
-    """The state and inputs of a one-agent bank's last ``depth`` ticks, by tick index."""
+    """The state and inputs of a one-agent bank's last ``depth`` ticks (module docstring)."""
 
     def __init__(self, bank: ControllerBank, depth: int) -> None:
         if bank.n != 1:
             raise ValueError("a history is kept for one agent's bank")
         self.bank = bank
-        self.depth = max(1, int(depth))
-        self._arrays = state_arrays(bank)
-        self.ticks: dict[int, TickRecord] = {}
+        self.depth = max(2, int(depth))
+        self.rings = _rings(bank, self.depth)
+        self._out: ControllerOut = bank.new_out()
+        self.first: int | None = None  # the first tick stepped
+        self.newest: int | None = None
 
     def oldest(self) -> int | None:
-        return min(self.ticks) if self.ticks else None
-
-    def newest(self) -> int | None:
-        return max(self.ticks) if self.ticks else None
-
-    def step(self, k: int, ybar: Array, un: Array, u_obs: Array | None = None) -> ControlStep:
-        """Tick k forward: keep its state and inputs, then one bank step. ``u_obs``, when
-        given, replaces the observer input the bank holds for this tick (a slip's)."""
-        self.ticks[k] = TickRecord([a.copy() for a in self._arrays], ybar.copy(),
-                                   np.empty(0), np.empty(0))
-        self.ticks.pop(k - self.depth, None)
-        return self._step(k, ybar, un, u_obs)
-
-    def _step(self, k: int, ybar: Array, un: Array, u_obs: Array | None) -> ControlStep:
-        bank = self.bank
-        if u_obs is not None:
-            bank.observer.u_prev[0] = u_obs
-        step = bank.step(ybar.reshape(1, -1), np.reshape(un, (1, -1)))
-        rec = self.ticks[k]
-        rec.u, rec.obs_in = step.u[0].copy(), bank.observer.u_prev[0].copy()
-        return step
-
-    def rerun(self, first: int, ybar_of: Callable[[int], Array],
-              u_obs_of: Callable[[int], Array | None],
-              before_step: Callable[[int], None]) -> ControlStep | None:
-        """Restore tick ``first``'s state and step every kept tick from it to the newest
-        again, with the ybar and observer inputs the caller now knows (``ybar_of(j)``,
-        ``u_obs_of(j)``: None keeps the bank's own), the commands as sent. Returns the
-        newest tick's step (None if ``first`` is not kept). ``before_step(j)`` runs before
-        each step (the caller sets what the detector may decide)."""
-        newest = self.newest()
-        if newest is None or first not in self.ticks:
+        """The oldest tick still kept (None before the first step)."""
+        if self.newest is None or self.first is None:
             return None
-        for a, s in zip(self._arrays, self.ticks[first].state, strict=True):
-            a[...] = s
-        bank, step = self.bank, None
-        for j in range(first, newest + 1):
-            rec = self.ticks[j]
-            if j > first:
-                rec.state = [a.copy() for a in self._arrays]
-            rec.ybar = ybar_of(j).copy()
-            before_step(j)
-            defense = bool(bank.law.alarm[0] and bank.law.defense_enabled[0])
-            # the command of tick j was sent: hand the kernel the u^n that reproduces it
-            un = rec.u + (bank.estimator.uahat[0] if defense else 0.0)
-            step = self._step(j, rec.ybar, un, u_obs_of(j))
-        return step
+        return max(self.first, self.newest - self.depth + 1)
+
+    def full(self) -> bool:
+        return self.first is not None and self.newest is not None and \
+            self.newest - self.first + 1 >= self.depth
+
+    def kept(self, k: int) -> bool:
+        o = self.oldest()
+        return o is not None and self.newest is not None and o <= k <= self.newest
+
+    def set_ybar(self, first: int, last: int, ybar: Array) -> None:
+        """The ybar ticks first..last use (kept or to come, within one ring's length)."""
+        for j in range(first, last + 1):
+            self.rings.ybar[j % self.depth, 0] = ybar
+
+    def set_applied(self, k: int, src: int | None | bool) -> None:
+        """What the plant applied over the tick after k, when a slip said so: the command
+        of tick ``src`` (its observer input), zero (None), or the assumed one (False)."""
+        if src is False:
+            code = NONE
+        elif src is None or not self.kept(int(src)):
+            # zero, or a command this history lacks: one computed before its first tick,
+            # by a predecessor (a restart) whose commands it cannot know; zero is then the
+            # best it has (the plant's hold bounds it to the history, hil.core.actuator)
+            code = ZERO
+        else:
+            code = int(src)
+        self.rings.u_obs_src[k % self.depth] = code
+
+    def step(self, k: int, un: Array, settled_tick: int) -> ControlStep:
+        """Tick k forward (its ybar set with ``set_ybar``): keep its state, then step."""
+        if self.first is None:
+            self.first = k
+        self.newest = k
+        forward_step(self.rings, k, self.depth, settled_tick,
+                     np.ascontiguousarray(np.reshape(un, (1, -1)), dtype=float),
+                     self.bank.kernel_args(), self._out)
+        return step_of(self._copy_out(), self.bank.law.alarm)
+
+    def rerun(self, first: int, settled_tick: int) -> ControlStep | None:
+        """Step every kept tick from ``first`` to the newest again (module docstring);
+        None if ``first`` is not kept."""
+        if self.newest is None or not self.kept(first):
+            return None
+        rerun_steps(self.rings, first, self.newest, self.depth, settled_tick,
+                    self.bank.kernel_args(), self._out)
+        return step_of(self._copy_out(), self.bank.law.alarm)
+
+    def _copy_out(self) -> ControllerOut:
+        o = self._out
+        return ControllerOut(o.u.copy(), o.yhat.copy(), o.uahat_used.copy(), o.mode.copy(),
+                             type(o.terms)(*(x.copy() for x in o.terms)), o.raised.copy(),
+                             o.released.copy())
 
     def obs_in(self, k: int) -> Array | None:
         """The observer input assumed after tick k's step (None: not kept)."""
-        rec = self.ticks.get(k)
-        return None if rec is None else rec.obs_in
+        return self.rings.obs_in[k % self.depth, 0].copy() if self.kept(k) else None
+
+    def xhat_before(self, k: int) -> Array | None:
+        """The observer state before tick k's step (None: not kept)."""
+        return self.rings.xhat[k % self.depth, 0].copy() if self.kept(k) else None
+
+    def ybar_of(self, k: int) -> Array | None:
+        return self.rings.ybar[k % self.depth, 0].copy() if self.kept(k) else None
+
+    def u_of(self, k: int) -> Array | None:
+        """The command tick k sent (None: not kept)."""
+        return self.rings.u[k % self.depth, 0].copy() if self.kept(k) else None

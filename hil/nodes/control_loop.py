@@ -135,7 +135,7 @@ class ControlLoop:
         k_y = round(msg.t_sim * self.tick_hz)
         oldest = self.history.oldest()
         before = oldest is not None and k_y < oldest
-        if before and len(self.history.ticks) >= self.history.depth:
+        if before and self.history.full():
             self.refused += 1  # beyond the history: it cannot be put where it belongs
             self._refused_now = self._faulty = True
             self._sequence(msg.seq, k_y)  # it came: not a hole
@@ -207,22 +207,10 @@ class ControlLoop:
         i = bisect.bisect_right(self._ticks, j)
         return None if i == 0 else self.meas[self._ticks[i - 1]]
 
-    def _u_obs(self, j: int) -> Array | None:
-        """The observer input of tick j's step when a slip said the plant applied another
-        one (None: the one the bank holds)."""
-        if j not in self.applied:
-            return None
-        src = self.applied[j]
-        if src is None:
-            return np.zeros(self.bank.p)
-        obs = self.history.obs_in(src)
-        # the history holds every command the plant may still apply (horizon_ticks): one
-        # it lacks was computed before this controller's first step, i.e. by a predecessor
-        # (a restart) whose commands it cannot know; zero is then the best it has
-        return obs if obs is not None else np.zeros(self.bank.p)
-
-    def _settle(self, j: int) -> None:
-        self.bank.detector.settle(j - self.settled_tick)
+    def _applied(self, j: int) -> int | None | bool:
+        """What the plant applied over the tick after j when a slip said so (the tick whose
+        command, None: zero), False when no slip did (BankHistory.set_applied)."""
+        return self.applied.get(j, False)
 
     def _forget(self, k: int) -> None:
         """Drop what the history no longer reaches (keeping the measurement in force)."""
@@ -242,20 +230,28 @@ class ControlLoop:
         return self._consensus.apply(yhat_all)
 
     def _rerun(self) -> None:
+        """Put the data that came since into the kept ticks it changes, and step them again."""
         first, self.dirty = self.dirty, None
-        if first is None or self.k_last is None:
+        hist = self.history
+        if first is None or self.k_last is None or hist.newest is None:
             return
-        oldest = self.history.oldest()
+        oldest = hist.oldest()
         first = max(first, oldest if oldest is not None else first)
-        if self.history.rerun(first, self._ybar_or_held, self._u_obs, self._settle) is None:
+        # the ybar of every tick from the first changed one on (a walk over the
+        # measurements in force there, not one look-up a tick)
+        i = max(0, bisect.bisect_right(self._ticks, first) - 1)
+        ticks, j = self._ticks, first
+        while j <= hist.newest:
+            nxt = ticks[i + 1] if i + 1 < len(ticks) else hist.newest + 1
+            hist.set_ybar(j, min(nxt, hist.newest + 1) - 1, self.meas[ticks[i]])
+            j, i = nxt, i + 1
+        for a in self.applied:
+            if first <= a <= hist.newest:
+                hist.set_applied(a, self.applied[a])
+        if hist.rerun(first, self.settled_tick) is None:
             return
         self.reruns += 1
         self.rerun_ticks += self.k_last - first + 1
-
-    def _ybar_or_held(self, j: int) -> Array:
-        y = self.ybar_at(j)
-        assert y is not None  # ticks are run only from the first measurement on
-        return y
 
     def step(self, k: int) -> ControlStep | None:
         """Tick k: re-run the ticks whose data changed, then one control step; None while
@@ -268,9 +264,11 @@ class ControlLoop:
             return None
         self._rerun()
         self.ybar = ybar
-        self._settle(k)
         voided = int(self.bank.detector.state.voided[0])
-        step = self.history.step(k, ybar, self.consensus(self.yhat_all), self._u_obs(k))
+        hist = self.history
+        hist.set_ybar(k, k, ybar)
+        hist.set_applied(k, self._applied(k))
+        step = hist.step(k, self.consensus(self.yhat_all), self.settled_tick)
         self.k_last = k
         self._forget(k)
         self.alarms += int(step.raised[0])

@@ -266,8 +266,8 @@ def test_controller_takes_a_reordered_measurement_once_and_puts_it_at_its_tick(
     assert ctl.verifier.counts["ok"] == 3 and ctl.verifier.counts["replay"] == 1
     loop.step(8)
     assert loop.late_meas == 2 and loop.reruns == 1 and loop.rerun_ticks == 2  # ticks 6, 7
-    assert loop.history.ticks[6].ybar.tolist() == [6.0]
-    assert loop.history.ticks[7].ybar.tolist() == [7.0] and loop.ybar.tolist() == [7.0]
+    assert loop.history.ybar_of(6).tolist() == [6.0]
+    assert loop.history.ybar_of(7).tolist() == [7.0] and loop.ybar.tolist() == [7.0]
     assert loop.lost == 0 and loop.contig == 2
 
 

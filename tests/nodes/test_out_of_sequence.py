@@ -74,15 +74,17 @@ def _reference(sc, trace, sent: dict[int, np.ndarray], applied: dict[int, int]):
             continue
         defense = bool(bank.law.alarm[0] and bank.law.defense_enabled[0])
         un = sent[k] + (bank.estimator.uahat[0] if defense else 0.0)
-        hist.step(k, ybar, un, hist.obs_in(applied[k]) if k in applied else None)
+        hist.set_ybar(k, k, ybar)
+        hist.set_applied(k, applied.get(k, False))
+        hist.step(k, un, k)
         xhat[k + 1] = bank.observer.xhat[0].copy()
     return xhat
 
 
 def _state_of(loop: ControlLoop, k: int) -> np.ndarray:
     """The loop's xhat before its step k (its history's record), or now (k past its last)."""
-    rec = loop.history.ticks.get(k)
-    return (rec.state[0][0] if rec is not None else loop.bank.observer.xhat[0]).copy()
+    x = loop.history.xhat_before(k)
+    return loop.bank.observer.xhat[0].copy() if x is None else x
 
 
 def test_a_late_measurement_re_runs_the_observer_exactly(sc, trace) -> None:
