@@ -195,7 +195,7 @@ class BankHistory:
         for j in range(first, last + 1):
             self.rings.ybar[j % self.depth, 0] = ybar
 
-    def set_applied(self, k: int, src: int | None | bool) -> None:
+    def set_applied(self, k: int, src: int | bool | None) -> None:
         """What the plant applied over the tick after k, when a slip said so: the command
         of tick ``src`` (its observer input), zero (None), or the assumed one (False)."""
         if src is False:

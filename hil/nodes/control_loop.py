@@ -207,7 +207,7 @@ class ControlLoop:
         i = bisect.bisect_right(self._ticks, j)
         return None if i == 0 else self.meas[self._ticks[i - 1]]
 
-    def _applied(self, j: int) -> int | None | bool:
+    def _applied(self, j: int) -> int | bool | None:
         """What the plant applied over the tick after j when a slip said so (the tick whose
         command, None: zero), False when no slip did (BankHistory.set_applied)."""
         return self.applied.get(j, False)
