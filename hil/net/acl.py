@@ -8,8 +8,8 @@ deny``): each user may send (ingress) and receive (egress) exactly the messages 
 role, and nothing else, on any key:
 
 * plant i puts ``agent/i/y`` and ``truth/i/x``, reads ``agent/i/uc``;
-* gateway i puts ``agent/i/meas``, reads ``agent/i/y``;
-* controller i puts ``agent/i/{u,yhat,status}``, reads ``agent/i/{meas,jam}`` and every
+* gateway i puts ``agent/i/meas``, reads ``agent/i/{y,nack}``;
+* controller i puts ``agent/i/{u,yhat,status,nack}``, reads ``agent/i/{meas,jam}`` and every
   yhat;
 * the attacker hop puts ``agent/*/uc``, ``truth/*/ua`` and ``agent/*/jam`` (the jammer's
   state, hil.net.jam), reads meas, u and y, serves
@@ -94,8 +94,8 @@ def rights(n: int) -> dict[str, list[Right]]:
     for i in range(1, n + 1):
         a = partial(kx.agent_channel, i)
         out[f"plant-{i}"] = [*_sends("put", a("y"), kx.truth_channel(i, "x")), *_reads(a("uc"))]
-        out[f"gateway-{i}"] = [*_sends("put", a("meas")), *_reads(a("y"))]
-        out[f"controller-{i}"] = [*_sends("put", a("u"), a("yhat"), a("status")),
+        out[f"gateway-{i}"] = [*_sends("put", a("meas")), *_reads(a("y"), a("nack"))]
+        out[f"controller-{i}"] = [*_sends("put", a("u"), a("yhat"), a("status"), a("nack")),
                                   *_reads(a("meas"), a("jam"), kx.every("agent", "yhat"))]
     cmd = kx.singleton("attacker")
     out["attacker"] = [*_sends("put", kx.every("agent", "uc"), kx.every("truth", "ua"),

@@ -37,7 +37,9 @@ from hil.net.keys import KEY_BYTES
 from hil.net.replay import ReplayGuard
 
 DOMAIN = b"hil-meas-v2|"
-REASONS = ("ok", "malformed", "tag", "agent", "replay", "stale")
+#: ``again``: a copy the receiver asked for (hil.nodes.protocol.AGAIN) of one it had
+#: already taken: refused like a replay, but no attack (the first came after all).
+REASONS = ("ok", "malformed", "tag", "agent", "replay", "stale", "again")
 _MIN_LEN = HEADER_SIZE + TAG_SIZE
 _MAX_LEN = HEADER_SIZE + 8 * MAX_VALUES + TAG_SIZE  # never spend an HMAC on more than this
 
@@ -117,10 +119,13 @@ class Verifier:
         self.guard = ReplayGuard(freshness_s, clock)
         self.counts: dict[str, int] = dict.fromkeys(REASONS, 0)
 
-    def check(self, payload: bytes | bytearray | memoryview) -> tuple[Message | None, str]:
-        """Authenticate, decode and replay-check one payload."""
+    def check(self, payload: bytes | bytearray | memoryview,
+              again: bool = False) -> tuple[Message | None, str]:
+        """Authenticate, decode and replay-check one payload; ``again``: a copy asked for."""
         b = bytes(payload)
         msg, reason = self._check(b)
+        if again and reason == "replay":
+            reason = "again"
         self.counts[reason] += 1
         return msg, reason
 

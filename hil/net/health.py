@@ -77,6 +77,7 @@ class GatewayHealth(NodeHealth):
     kind: Literal["gateway"]
     events: int = Field(description="measurements sent (triggered events)")
     heartbeats: int = Field(0, description="measurements sent again unchanged (heartbeat)")
+    resent: int = Field(0, description="measurements put again on a controller's request")
     eta: float = Field(description="the trigger's internal variable eta")
     resyncs: int
 
@@ -93,6 +94,8 @@ class ControllerHealth(NodeHealth):
     rerun_ticks: int = Field(0, description="ticks those re-runs stepped again")
     refused: int = Field(0, description="measurements older than the history, refused")
     lost_meas: int = Field(0, description="measurements lost for good (sequence holes)")
+    recovered: int = Field(0, description="lost ones that came later (asked for again)")
+    copies: int = Field(0, description="measurements that came twice (asked again)")
     degraded: dict[str, int] = Field(
         {}, description="ticks the detector could not flag an attack in time, by reason "
         "(waiting, refused, lost, void) and in all (any)")

@@ -27,7 +27,7 @@ import re
 from typing import NamedTuple
 
 ROOT = "hil"
-AGENT_LEAVES = ("y", "meas", "yhat", "u", "uc", "status", "jam")
+AGENT_LEAVES = ("y", "meas", "yhat", "u", "uc", "status", "jam", "nack")
 TRUTH_LEAVES = ("x", "ua")
 NODE_LEAVES = ("health", "alive")
 #: Topics whose second level is fixed: topic -> its only leaf.

@@ -86,9 +86,12 @@ class Outlet:
     def __init__(self, pub: zenoh.Publisher, stats: NodeStats, label: str) -> None:
         self._pub, self._stats, self.label = pub, stats, label
 
-    def put(self, payload: bytes, count: int = 1) -> None:
+    def put(self, payload: bytes, count: int = 1, attachment: bytes | None = None) -> None:
         """Put one payload holding ``count`` messages (a pack, hil.nodes.packer)."""
-        self._pub.put(payload)
+        if attachment is None:
+            self._pub.put(payload)
+        else:
+            self._pub.put(payload, attachment=attachment)
         self._stats.sent(self.label, count)
 
 

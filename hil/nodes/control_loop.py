@@ -20,10 +20,13 @@ faults are corrected, never absorbed into the bound:
 * the detector decides a tick's test once every measurement up to that tick is in (the
   gateway's sequence has no hole up to one of that tick or later; heartbeats bound the
   silence), at the latest at the history's horizon, and then *void* (no evidence);
-* a hole in the gateway's sequence that stays open for ``settle_s`` past a later
-  measurement is a lost measurement: the tests of the ticks it covers are void, and the
-  observer carries an error of unknown size until it has decayed (the design's arming
-  time), a span in which the bound is not guaranteed;
+* a hole in the gateway's sequence is asked for again (``wanted``: the gateway puts the
+  same signed measurement again, hil.nodes.gateway), once per round trip of the sensor
+  link as the scenario states it; one that came is put back at its tick like a late one.
+  A hole that stays open for ``settle_s`` past a later measurement is a lost measurement:
+  the tests of the ticks it covers are void, and the observer carries an error of unknown
+  size until it has decayed (the design's arming time), a span in which the bound is not
+  guaranteed (if it comes later after all, within the history, it is put back too);
 * the controller is *degraded* at every tick where its detector could not flag an attack
   in time: tests waiting longer than ``settle_s`` for their data, a measurement refused
   as too old, a loss's unknown error still decaying, a test decided void. Reported by
@@ -45,7 +48,7 @@ from hil.core.history import BankHistory
 from hil.core.timing_alarm import TimingMonitor, timing_bound
 from hil.net.codec import Message, slip_lag
 from hil.nodes.link import spec_for
-from hil.nodes.protocol import command_hold_ticks
+from hil.nodes.protocol import NACK_MAX, command_hold_ticks
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
 
@@ -124,6 +127,11 @@ class ControlLoop:
         self.rerun_ticks = 0
         self.refused = 0
         self.lost = 0
+        self.recovered = 0  # lost ones that came after all
+        self.copies = 0  # measurements that came twice (asked again, or duplicated)
+        self._lost_seqs: set[int] = set()
+        self._asked: dict[int, int] = {}  # seq -> the tick it was last asked for
+        self.retry_ticks = self.stated_lag + 1
         self.degraded: Counter[str] = Counter()
         self.degraded_now: tuple[str, ...] = ()
         self.last: ControlStep | None = None
@@ -133,6 +141,12 @@ class ControlLoop:
         """An authenticated measurement: it is for the plant tick whose sample fired it (its
         t_sim); one of a tick already run re-runs the bank from that tick at the next step."""
         k_y = round(msg.t_sim * self.tick_hz)
+        if self._seen(msg.seq):
+            self.copies += 1  # asked for again and the first came too, or duplicated
+            return
+        if msg.seq in self._lost_seqs:
+            self._lost_seqs.discard(msg.seq)
+            self.recovered += 1
         oldest = self.history.oldest()
         before = oldest is not None and k_y < oldest
         if before and self.history.full():
@@ -158,6 +172,26 @@ class ControlLoop:
             self.applied[k_y - 1] = None if lag is None else k_y - 2 - lag
             if self.k_last is not None and k_y - 1 <= self.k_last:
                 self._changed(k_y - 1)
+
+    def _seen(self, seq: int) -> bool:
+        c = self.contig
+        return c is not None and (seq in self._beyond or (seq <= c and seq not in self._lost_seqs))
+
+    def wanted(self, k: int) -> list[int]:
+        """The sequence numbers to ask the gateway for again at tick k: the holes before
+        the newest measurement, each once per stated round trip (``retry_ticks``)."""
+        if not self._beyond or self.contig is None:
+            return []
+        out: list[int] = []
+        for s in range(self.contig + 1, max(self._beyond)):
+            if s in self._beyond or k - self._asked.get(s, k - self.retry_ticks) < \
+                    self.retry_ticks:
+                continue
+            self._asked[s] = k
+            out.append(s)
+            if len(out) >= NACK_MAX:
+                break
+        return out
 
     def _changed(self, j: int) -> None:
         self.dirty = j if self.dirty is None else min(self.dirty, j)
@@ -192,6 +226,10 @@ class ControlLoop:
             last_run = -1 if self.k_last is None else self.k_last
             self.bank.detector.withdraw(last_run - self._beyond[first] + 2,
                                         last_run - self.settled_tick)
+            self._lost_seqs.update(range(self.contig + 1, first))
+            if len(self._lost_seqs) > 4 * NACK_MAX:  # asking stops at the freshness window
+                self._lost_seqs = set(sorted(self._lost_seqs)[-2 * NACK_MAX:])
+            self._asked = {s: t for s, t in self._asked.items() if s >= first}
             self.contig = first - 1
             self._sequence(first, self._beyond.pop(first))
 

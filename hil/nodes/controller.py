@@ -36,6 +36,7 @@ import copy
 import time
 from collections import deque
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -47,7 +48,7 @@ from hil.net.jam import JamError, parse_state
 from hil.nodes.base import Node, NodeArgs
 from hil.nodes.control_loop import ControlLoop
 from hil.nodes.link import ImpairedLink, spec_for
-from hil.nodes.protocol import StartInfo
+from hil.nodes.protocol import AGAIN, StartInfo, encode_nack
 from hil.scenario.load import Scenario
 
 Array = np.ndarray
@@ -58,6 +59,12 @@ DRAIN_S = 0.2
 COUNTERS = {"accepted": "ok", "rejected_tag": "tag", "rejected_agent": "agent",
             "rejected_replay": "replay", "rejected_stale": "stale",
             "rejected_malformed": "malformed"}
+
+
+def _again(sample: zenoh.Sample) -> bool:
+    """Whether a measurement is one the gateway put again on request (hil.nodes.gateway)."""
+    a = sample.attachment
+    return a is not None and a.to_bytes() == AGAIN
 
 
 def status_vector(step: ControlStep, counts: dict[str, int],
@@ -82,7 +89,8 @@ class ControllerNode(Node):
         self.loop = ControlLoop(sc, self.i0, args.defense)
         self.verifier = Verifier(self.load_key(), self.run_id, self.agent,
                                  sc.cfg.network.freshness_s, n_values=sc.p)
-        self.meas_in: deque[tuple[bytes, int]] = deque()
+        #: (payload, receive time, and whether it is a copy asked for again: optional)
+        self.meas_in: deque[tuple] = deque()
         self.yhat_in: deque[tuple[int, bytes, int]] = deque()
         self.status_every = sc.cfg.record.status_every
         #: the receiving ends of the impaired links (hil.nodes.link), by link name
@@ -94,11 +102,15 @@ class ControllerNode(Node):
         self.pub_status = self.packed(self.key("status"), self.sc.cfg.tick_hz / self.status_every)
         meas_in, yhat_in = self.meas_in, self.yhat_in
         # the sensor link always has its receiving end: a jam (hil attack jam) may come
+        # items: (payload, asked again: the AGAIN attachment), hil.nodes.gateway
         sensor = self._link(f"sensor/{self.agent}", "sensor",
-                            lambda p, rx: meas_in.append((p, rx)), always=True)
+                            lambda item, rx: meas_in.append((item[0], rx, item[1])),
+                            always=True,
+                            sent_ns=lambda item: (peek(item[0]) or (0, 0))[1])
         assert sensor is not None
         self.subscribe(self.key("meas"), lambda s: sensor.arrive(
-            b := s.payload.to_bytes(), time.time_ns(), len(b)))
+            (b := s.payload.to_bytes(), _again(s)), time.time_ns(), len(b)))
+        self.pub_nack = self.publisher(self.key("nack"))
         self.subscribe(self.key("jam"), self._on_jam)
         for j in self.loop.neighbours:
             link = self._link(f"neighbour/{j + 1}->{self.agent}", "neighbour",
@@ -111,8 +123,9 @@ class ControllerNode(Node):
                            lambda s, j=j: yhat_in.append((j, s.payload.to_bytes(),
                                                           time.time_ns())))
 
-    def _link(self, name: str, kind: str, deliver: Callable[[bytes, int], None],
-              always: bool = False) -> ImpairedLink | None:
+    def _link(self, name: str, kind: str, deliver: Callable[[Any, int], None],
+              always: bool = False,
+              sent_ns: Callable[[Any], int] | None = None) -> ImpairedLink | None:
         """The receiving end of link ``name`` (None when its spec changes nothing and it
         need not exist: the callback then enqueues as it always did)."""
         spec = spec_for(self.sc, kind, self.agent)
@@ -120,7 +133,7 @@ class ControllerNode(Node):
             return None
         link = self.links[name] = ImpairedLink(
             name, spec, self.sc.seed, deliver,
-            sent_ns=lambda p: (peek(p) or (0, 0))[1],  # type: ignore[arg-type, misc]
+            sent_ns=sent_ns or (lambda p: (peek(p) or (0, 0))[1]),  # type: ignore[misc]
             # above the tick: a release is a deque append, and a late one is a late input
             rt_priority=self.rt_priority + 1 if self.args.realtime else None)
         return link
@@ -149,9 +162,9 @@ class ControllerNode(Node):
         """Verify what arrived; an accepted measurement goes to the loop, which uses it at
         the tick it was taken (ControlLoop.take), a rejected one is counted by reason."""
         while self.meas_in:
-            payload, rx = self.meas_in.popleft()
+            payload, rx, *again = self.meas_in.popleft()
             self.stats.msgs_in += 1
-            msg, _ = self.verifier.check(payload)
+            msg, _ = self.verifier.check(payload, bool(again and again[0]))
             if msg is None:
                 continue  # counted by the verifier (a wrong size too); never reaches the observer
             self.stats.received("meas", msg.t_send_ns, rx)
@@ -173,6 +186,9 @@ class ControllerNode(Node):
         self._receive_meas()
         self._take_yhat()
         step = self.loop.step(k)
+        wanted = self.loop.wanted(k)
+        if wanted:  # holes in the gateway's sequence: ask for them again
+            self.pub_nack.put(encode_nack(wanted))
         if step is None:
             return
         now = time.time_ns()
@@ -200,14 +216,15 @@ class ControllerNode(Node):
         last = loop.last
         counts = self.verifier.counts
         rejected = dict(self.stats.rejected)
-        rejected.update({r: c for r, c in counts.items() if r != "ok" and c})
+        rejected.update({r: c for r, c in counts.items() if r not in ("ok", "again") and c})
         timing = loop.timing
         doc: dict[str, object] = {"accepted": counts["ok"], "rejected": rejected,
                                   "steps": loop.steps, "waiting_ticks": loop.waiting_ticks,
                                   "alarms": loop.alarms, "late_meas": loop.late_meas,
                                   "slips_seen": loop.slips, "reruns": loop.reruns,
                                   "rerun_ticks": loop.rerun_ticks, "refused": loop.refused,
-                                  "lost_meas": loop.lost,
+                                  "lost_meas": loop.lost, "recovered": loop.recovered,
+                                  "copies": counts["again"] + loop.copies,
                                   "degraded": dict(loop.degraded),
                                   "degraded_now": list(loop.degraded_now),
                                   "timing_alarm": timing.alarm,

@@ -29,6 +29,15 @@ the report does not count it as an event), so that its detector decides the
 tests of a quiet stretch within settle_s, and knows within that bound when data is missing
 (lost, jammed, delayed): a silent gateway and a cut link would otherwise look the same.
 
+Requests again: a controller that finds a hole in this gateway's sequence (a measurement
+lost on the sensor link) asks for it on ``agent/i/nack`` (hil.nodes.protocol.encode_nack,
+repeated until it comes); the gateway keeps the measurements it sent within
+``network.freshness_s`` and puts the asked ones again, the same signed bytes, with the
+attachment AGAIN. They cross the same link as the first (its losses, its delay, the
+attacker's jam), and the controller puts a recovered one back at its tick
+(hil.core.history). A request is no authority: at most NACK_MAX numbers each, and a copy
+is never accepted twice (the replay guard), so a forged one costs bandwidth only.
+
 The work is a few microseconds, so it runs in the Zenoh callback: a thread hand-over would
 add latency to the sensor path for nothing. A y older than the last one seen (duplicate,
 reordered) is dropped: the trigger must see the plant's samples in order.
@@ -39,6 +48,7 @@ from __future__ import annotations
 import copy
 import threading
 import time
+from collections import OrderedDict
 
 import numpy as np
 import zenoh
@@ -49,7 +59,7 @@ from hil.net import keyexpr as kx
 from hil.net.auth import Signer
 from hil.net.codec import FLAG_HEARTBEAT, FLAG_SLIP, SLIP_BITS, CodecError, Kind, decode_expected
 from hil.nodes.base import Node, NodeArgs
-from hil.nodes.protocol import heartbeat_ticks
+from hil.nodes.protocol import AGAIN, decode_nack, heartbeat_ticks
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
 
@@ -71,11 +81,16 @@ class GatewayNode(Node):
         self.heartbeats = 0
         self.resyncs = 0
         self.beat = Heartbeat(heartbeat_ticks(sc.cfg.network.heartbeat_s, sc.cfg.tick_hz))
+        #: the measurements sent within the freshness window, by seq (asked for again)
+        self.sent_log: OrderedDict[int, bytes] = OrderedDict()
+        self.log_len = max(16, round(2 * sc.cfg.network.freshness_s * sc.cfg.tick_hz))
+        self.resent = 0
         self.lock = threading.Lock()
 
     def declare(self) -> None:
         self.pub_meas = self.publisher(self.key("meas"))
         self.subscribe(self.key("y"), self._on_y)
+        self.subscribe(self.key("nack"), self._on_nack)
         assert self.session is not None
         self._decls.append(self.session.liveliness().declare_subscriber(
             kx.node_key(self.run_id, f"controller-{self.agent}", "alive"),
@@ -122,11 +137,27 @@ class GatewayNode(Node):
                 return
             payload = self.signer.sign(self.seq, time.time_ns(), msg.t_sim, self.trigger.ybar[0],
                                        flags)
+            self.sent_log[self.seq] = payload
+            if len(self.sent_log) > self.log_len:
+                self.sent_log.popitem(last=False)
             self.seq += 1
             self.beat.sent = msg.seq
             self.pub_meas.put(payload)  # under the lock: sent in sequence order
 
+    def _on_nack(self, sample: zenoh.Sample) -> None:
+        """A controller asks for measurements again (module docstring)."""
+        try:
+            seqs = decode_nack(sample.payload.to_bytes())
+        except ValueError:
+            self.stats.reject("malformed_nack")
+            return
+        with self.lock:
+            again = [self.sent_log[s] for s in seqs if s in self.sent_log]
+            for payload in again:
+                self.pub_meas.put(payload, attachment=AGAIN)
+            self.resent += len(again)
+
     def health(self) -> dict[str, object]:
-        return {"events": self.events, "heartbeats": self.heartbeats,
+        return {"events": self.events, "heartbeats": self.heartbeats, "resent": self.resent,
                 "eta": float(self.trigger.eta[0]),
                 "resyncs": self.resyncs}

@@ -26,6 +26,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import struct
 from dataclasses import asdict, dataclass, field
 
 #: Process kinds in start order (the recorder first, so that it sees every message).
@@ -105,3 +106,28 @@ def command_hold_ticks(watchdog_s: float, tick_hz: float) -> int:
 def heartbeat_ticks(heartbeat_s: float, tick_hz: float) -> int:
     """A gateway's heartbeat period in plant samples (network.heartbeat_s), at least one."""
     return max(1, round(heartbeat_s * tick_hz))
+
+
+#: The attachment of a measurement a gateway puts again on a controller's request (a copy
+#: of one it sent: the controller takes it if the first never came, and counts it else).
+AGAIN = b"hil-again"
+#: Sequence numbers one request may ask for (a larger request is cut to its first ones).
+NACK_MAX = 16
+_NACK = struct.Struct("<H")
+
+
+def encode_nack(seqs: list[int]) -> bytes:
+    """A controller's request for the measurements ``seqs`` again (``agent/<i>/nack``):
+    a little-endian u16 count, then that many u64 sequence numbers."""
+    seqs = seqs[:NACK_MAX]
+    return _NACK.pack(len(seqs)) + struct.pack(f"<{len(seqs)}Q", *seqs)
+
+
+def decode_nack(payload: bytes) -> list[int]:
+    """The sequence numbers of a request; ValueError names what is wrong with it."""
+    if len(payload) < _NACK.size:
+        raise ValueError(f"a nack of {len(payload)} bytes has no count")
+    (n,) = _NACK.unpack_from(payload)
+    if n > NACK_MAX or len(payload) != _NACK.size + 8 * n:
+        raise ValueError(f"a nack of {len(payload)} bytes does not hold its {n} numbers")
+    return list(struct.unpack_from(f"<{n}Q", payload, _NACK.size))

@@ -18,7 +18,9 @@ delayed, jittered or lossy link has a deterministic reference. Each tick k (t = 
    exact re-run of late data) is handed the measurements released by then in release order
    and its neighbours' current yhat (no neighbour link: the reference's same-tick reading),
    and steps; before its first measurement it sends nothing;
-4. attacker: u^c = u + u^a(t_k) enters the actuator link at (k + 1/2) dt.
+4. attacker: u^c = u + u^a(t_k) enters the actuator link at (k + 1/2) dt;
+5. the holes a controller asks for again (ControlLoop.wanted) are sent again by their
+   gateway at once, into the same sensor link (the request itself crosses no modelled link).
 
 Each link's generator is seeded as in the networked run (hil.net.impair.link_rng with the
 link's name, ``sensor/i`` and ``actuator/i``), so the n-th message of a link meets the same
@@ -99,6 +101,9 @@ class NetworkedSimulation:
         self.sensor = [_link(sc, "sensor", i + 1) for i in everyone]
         self.actuator = [_link(sc, "actuator", i + 1) for i in everyone]
         self.meas_seq = [0] * n
+        #: each gateway's measurements within the freshness window, by seq (asked again)
+        self.sent_log: list[dict[int, Message]] = [{} for _ in everyone]
+        self.log_len = max(16, round(2 * net.freshness_s * hz))
 
     def run(self, duration: float | None = None) -> Trace:
         sc = self.sc
@@ -140,6 +145,9 @@ class NetworkedSimulation:
                 flags |= FLAG_HEARTBEAT
             beat.sent = k
             msg = Message(Kind.MEAS, i + 1, self.meas_seq[i], t_ns, t, trig.ybar[i].copy(), flags)
+            log = self.sent_log[i]
+            log[msg.seq] = msg
+            log.pop(msg.seq - self.log_len, None)
             self.meas_seq[i] += 1
             self.sensor[i].send(t_ns, msg)
 
@@ -151,6 +159,9 @@ class NetworkedSimulation:
             for j in loop.neighbours:
                 loop.neighbour(j, Message(Kind.YHAT, j + 1, k, t_ns, t, yhat_all[j], 0))
             step = loop.step(k)
+            for seq in loop.wanted(k):
+                if seq in self.sent_log[i]:
+                    self.sensor[i].send(t_ns, self.sent_log[i][seq])
             b["ua"][k, i] = ua[i]
             if step is None:
                 continue  # nothing is sent before the first measurement
@@ -171,5 +182,6 @@ class NetworkedSimulation:
             "timing_alarm": loop.timing.alarm, "timing_alarm_tick": loop.timing.raised_at,
             "timing_peak": loop.timing.peak, "timing_bound": loop.timing.bound.bound,
             "late_meas": loop.late_meas, "reruns": loop.reruns, "lost_meas": loop.lost,
+            "recovered": loop.recovered, "copies": loop.copies,
             "refused": loop.refused, "slips_seen": loop.slips}
             for i, loop in enumerate(self.loops)}

@@ -149,3 +149,30 @@ def test_a_measurement_older_than_the_history_is_refused_and_counted(sc, trace,
 
 def test_the_degraded_reasons_are_status_bits_in_their_order() -> None:
     assert DEGRADED == ("waiting", "refused", "lost", "void")
+
+
+def test_a_hole_is_asked_for_once_per_round_trip_and_put_back_when_it_comes(sc, trace) -> None:
+    events = _events(trace)
+    loop = ControlLoop(sc, 0)
+    for k in range(12):
+        for seq, e in enumerate(events[:12]):
+            if e == k and seq != 5:  # seq 5 is lost on the link
+                loop.measurement(_meas(sc, seq, e, trace.y[e, 0]))
+        _feed_neighbours(loop, trace, k)
+        loop.step(k)
+        asked = loop.wanted(k)
+        assert asked == ([5] if k >= events[6] else []), (k, asked)  # every tick: 1-tick trip
+    loop.measurement(_meas(sc, 5, events[5], trace.y[events[5], 0]))  # the copy comes
+    loop.measurement(_meas(sc, 5, events[5], trace.y[events[5], 0]))  # and a second one
+    assert loop.copies == 1 and loop.late_meas == 1 and loop.contig == 11
+    assert loop.wanted(12) == [] and loop.lost == 0
+
+
+def test_a_nack_names_at_most_its_maximum_and_a_bad_one_is_refused() -> None:
+    from hil.nodes.protocol import NACK_MAX, decode_nack, encode_nack
+
+    assert decode_nack(encode_nack([3, 7, 2**40])) == [3, 7, 2**40]
+    assert decode_nack(encode_nack(list(range(100)))) == list(range(NACK_MAX))
+    for bad in (b"", b"\x01", encode_nack([1])[:-1], b"\xff\xff" + bytes(8)):
+        with pytest.raises(ValueError):
+            decode_nack(bad)

@@ -56,3 +56,28 @@ def test_a_delayed_sensor_link_delays_detection_by_its_latency_and_raises_no_ala
         assert latency_ms / 1e3 - 1 / HZ <= extra <= latency_ms / 1e3 + 2 / HZ, (a["id"], extra)
     for name, h in got["detector_health"].items():
         assert h["degraded_s"] == 0.0 and not h["timing_alarm"], (name, h)
+
+
+def test_jitter_and_burst_loss_are_recovered_without_a_false_alarm(tmp_path) -> None:
+    """20 ms of latency, 10 ms of uniform jitter (it reorders at 100 Hz) and 5% Gilbert-
+    Elliott loss on every sensor link: holes are asked for again and put back, so every
+    attacked agent is flagged and none falsely."""
+    path = tmp_path / "lossy.toml"
+    path.write_text(scenario_path("paper_case_a").read_text() + (
+        "\n[network.links.sensor]\nlatency_ms = 20.0\n"
+        'jitter = { dist = "uniform", high_ms = 10.0 }\n'
+        "burst = { p = 0.02, r = 0.3, loss_bad = 0.8 }\n"))
+    sc = load_for_run(str(path), HZ)
+    sim = NetworkedSimulation(sc)
+    from hil.report.summary import build_summary
+    from hil.sim.record import to_series
+
+    tr = sim.run()
+    s = build_summary(sc, to_series(tr, sc), "sim", sc.duration, sc.attacks)
+    assert all(a["false_alarms"] == 0 for a in s["agents"])
+    assert all(a["detection_delay_s"] is not None for a in s["agents"] if a["attacked"])
+    lost = sum(loop.lost for loop in sim.loops)
+    asked = sum(loop.recovered + loop.late_meas for loop in sim.loops)
+    dropped = sum(link.model.dropped["burst"] for link in sim.sensor if link.model)
+    print(f"burst drops {dropped}, lost for good {lost}, late or recovered {asked}")
+    assert dropped > 20 and lost < dropped / 4
