@@ -68,11 +68,13 @@ def test_sensor_latency_and_jam(start_run) -> None:
     ctl = health[f"controller-{JAMMED}"]
     jam = ctl["links"][f"sensor/{JAMMED}"]
     rec = read_recording(run.out / "run.mcap")
-    # every measurement the gateway sent well inside the window (the recorder sees the
-    # medium before the jam) was dropped at the controller's end
-    sent = rec.series[f"agent/{JAMMED}/meas"].t_sim
-    assert jam["jammed"]["dropped"] >= np.sum((sent > JAM_START + 0.05)
-                                              & (sent < JAM_STOP - 0.05)) > 0
+    # every measurement the gateway put well inside the window (the recorder sees the
+    # medium before the jam), a first one or one asked for again, was dropped at the
+    # controller's end
+    meas = rec.series[f"agent/{JAMMED}/meas"]
+    put = (meas.log_time - summary["t0_ns"]) / 1e9
+    assert jam["jammed"]["dropped"] >= np.sum((put > JAM_START + 0.05)
+                                              & (put < JAM_STOP - 0.05)) > 0
     st = rec.series[f"agent/{JAMMED}/status"]
     accepted = st.values[:, STATUS_FIELDS.index("accepted")]
     t = st.t_sim
