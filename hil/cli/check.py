@@ -10,6 +10,7 @@ from rich.table import Table
 
 from hil.cli.console import console
 from hil.core.checks import Finding, design_constants
+from hil.nodes.control_loop import network_constants
 from hil.report.terminal import compact_table
 from hil.scenario.tick import load_for_run
 from hil.scenario.verdict import describe, findings
@@ -28,13 +29,25 @@ def check(scenario: str, as_json: bool, tick_hz: float | None) -> None:
     found = findings(sc)
     failed = [f for f in found if f.level == "fail"]
     consts = {str(i + 1): design_constants(d) for i, d in enumerate(sc.designs)}
+    net = network_constants(sc)
     if as_json:
         click.echo(json.dumps({"scenario": sc.name, "ok": not failed,
                                "findings": [f.__dict__ for f in found],
-                               "constants": consts}, indent=2))
+                               "constants": consts, "network": net}, indent=2))
     else:
         _print(sc, found, consts)
+        _print_network(net)
     sys.exit(1 if failed else 0)
+
+
+def _print_network(net: dict) -> None:
+    """The networked controller's constants, each with its derivation (note 16)."""
+    con = console()
+    con.print(f"networked controller: history {net['horizon_ticks']} ticks ({net['horizon']}); "
+              f"command hold {net['command_hold_ticks']} ticks ({net['command_hold']}); "
+              f"heartbeat every {net['heartbeat_ticks']} ticks ({net['heartbeat']}); tests "
+              f"wait at most {net['deadline_ticks']} ticks for data (settle_s) before the "
+              f"detector says degraded; {net['timing_alarm']}", highlight=False)
 
 
 def _print(sc, findings: list[Finding], consts: dict) -> None:

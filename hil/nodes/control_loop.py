@@ -48,7 +48,7 @@ from hil.core.history import BankHistory
 from hil.core.timing_alarm import TimingMonitor, timing_bound
 from hil.net.codec import Message, slip_lag
 from hil.nodes.link import spec_for
-from hil.nodes.protocol import NACK_MAX, command_hold_ticks
+from hil.nodes.protocol import NACK_MAX, command_hold_ticks, heartbeat_ticks
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
 
@@ -64,6 +64,14 @@ def horizon_ticks(sc: Scenario) -> int:
     ticks between a command and the y that names it (so a slip's command is always kept)."""
     net, hz = sc.cfg.network, sc.cfg.tick_hz
     return max(round(net.freshness_s * hz), command_hold_ticks(net.watchdog_s, hz) + 3)
+
+
+def stated_lag_ticks(sc: Scenario, i0: int) -> int:
+    """How many ticks after its own a measurement of agent i0 may be used when its sensor
+    link is as the scenario states (LinkSpec.stated_delay_ns; the controller's tick runs
+    half a period after the plant's, which leaves half a period)."""
+    stated = spec_for(sc, "sensor", i0 + 1).stated_delay_ns() / 1e9
+    return math.ceil(stated * sc.cfg.tick_hz - 0.5) if stated > 0 else 0
 
 
 class ControlLoop:
@@ -94,10 +102,8 @@ class ControlLoop:
         self.yhat_seq = [-1] * sc.n
         self.arm_ticks = sc.designs[i0].arm_ticks
         #: a measurement this many ticks after its own is as late as the scenario's sensor
-        #: link says it may be; only a later one is a timing fault (the phase-0.5 tick
-        #: leaves half a period)
-        stated = spec_for(sc, "sensor", i0 + 1).stated_delay_ns() / 1e9
-        self.stated_lag = math.ceil(stated * hz - 0.5) if stated > 0 else 0
+        #: link says it may be; only a later one is a timing fault
+        self.stated_lag = stated_lag_ticks(sc, i0)
         #: accepted measurements by plant tick, and their ticks in order
         self.meas: dict[int, Array] = {}
         self._ticks: list[int] = []
@@ -330,3 +336,25 @@ class ControlLoop:
     def degraded_bits(self) -> int:
         """The reasons of this tick as STATUS ``degraded`` bits (DEGRADED's order)."""
         return sum(1 << DEGRADED.index(r) for r in self.degraded_now)
+
+
+def network_constants(sc: Scenario) -> dict[str, object]:
+    """The networked controller's derived constants, each with its derivation (``hil
+    check`` prints them): history horizon, command hold, heartbeat, the tests' deadline,
+    the timing alarm's bound and each agent's stated sensor lag."""
+    net, hz = sc.cfg.network, sc.cfg.tick_hz
+    hold = command_hold_ticks(net.watchdog_s, hz)
+    bound = timing_bound(round(net.timing_window_s * hz), net.timing_fault_rate,
+                         net.timing_alarm_p, sc.ticks(None))
+    lags = {str(i + 1): stated_lag_ticks(sc, i) for i in range(sc.n)}
+    return {
+        "horizon_ticks": horizon_ticks(sc),
+        "horizon": f"max(freshness_s {net.freshness_s:g} s x {hz:g} Hz, command hold + 3)",
+        "command_hold_ticks": hold,
+        "command_hold": f"min(253, watchdog_s {net.watchdog_s:g} s x {hz:g} Hz)",
+        "heartbeat_ticks": heartbeat_ticks(net.heartbeat_s, hz),
+        "heartbeat": f"settle_s {net.settle_s:g} s / 2",
+        "deadline_ticks": max(1, round(net.settle_s * hz)),
+        "timing_alarm_bound": bound.bound, "timing_alarm": bound.describe(),
+        "stated_sensor_lag_ticks": lags,
+    }

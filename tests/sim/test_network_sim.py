@@ -3,6 +3,8 @@ change nothing, and a deterministic reference of detection through a delayed sen
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -81,3 +83,24 @@ def test_jitter_and_burst_loss_are_recovered_without_a_false_alarm(tmp_path) -> 
     dropped = sum(link.model.dropped["burst"] for link in sim.sensor if link.model)
     print(f"burst drops {dropped}, lost for good {lost}, late or recovered {asked}")
     assert dropped > 20 and lost < dropped / 4
+
+
+def test_the_latency_sweep_writes_one_row_per_latency_and_refuses_a_bad_list(tmp_path) -> None:
+    from click.testing import CliRunner
+
+    from hil.cli.main import cli
+
+    out = tmp_path / "sweep"
+    args = ["sim", str(scenario_path("paper_case_a")), "-o", str(out), "--tick-hz", "100",
+            "--duration", "3", "--seeds", "0", "--jobs", "1"]
+    r = CliRunner().invoke(cli, [*args, "--sensor-latency-ms", "0,20"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads((out / "latency.json").read_text())
+    assert [row["latency_ms"] for row in doc["rows"]] == [0.0, 20.0]
+    assert all(row["flagged"] == row["windows"] > 0 and row["false_alarms"] == 0
+               for row in doc["rows"]), doc["rows"]
+    assert "| 20 |" in (out / "latency.md").read_text()
+    bad = CliRunner().invoke(cli, [*args, "--sensor-latency-ms", "5,x"])
+    assert bad.exit_code == 2 and "--sensor-latency-ms" in bad.output
+    alone = CliRunner().invoke(cli, [*args[:-4], "--sensor-latency-ms", "5"])
+    assert alone.exit_code == 2 and "needs --seeds" in alone.output
