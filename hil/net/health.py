@@ -104,6 +104,8 @@ class ControllerHealth(NodeHealth):
     timing_alarm_tick: int | None = Field(None, description="the tick it was raised at")
     timing_peak: int = Field(0, description="the most faulty ticks seen in one window")
     timing_bound: int = Field(0, description="faulty ticks in a window that raise it")
+    timing_calibration: list[int] | None = Field(
+        None, description="faulty ticks and ticks of the calibration (the platform's rate)")
     links: dict[str, dict[str, Any]] | None = Field(
         None, description="per impaired link (sensor/i, neighbour/j->i): hil.nodes.link")
     mode: int | None = Field(None, description="0 normal, 1 defense")

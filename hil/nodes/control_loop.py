@@ -45,7 +45,7 @@ import numpy as np
 
 from hil.core.controller import Consensus, ControllerBank, ControlStep
 from hil.core.history import BankHistory
-from hil.core.timing_alarm import TimingMonitor, timing_bound
+from hil.core.timing_alarm import CAP, TimingMonitor, timing_bound
 from hil.net.codec import Message, slip_lag
 from hil.nodes.link import spec_for
 from hil.nodes.protocol import NACK_MAX, command_hold_ticks, heartbeat_ticks
@@ -118,9 +118,9 @@ class ControlLoop:
         self.dirty: int | None = None  # the first tick whose data changed since its step
         self.k_last: int | None = None
         self.ybar: Array | None = None
-        self.timing = TimingMonitor(timing_bound(
-            round(net.timing_window_s * hz), net.timing_fault_rate, net.timing_alarm_p,
-            sc.ticks(None)))
+        self.timing = TimingMonitor(round(net.timing_window_s * hz), net.timing_fault_rate,
+                                    net.timing_alarm_p, sc.ticks(None),
+                                    round(net.timing_calibrate_s * hz))
         self._faulty = False  # a timing fault learned since the last step
         self._refused_now = False
         self._lost_until = -1  # ticks up to this one carry a loss's unknown error
@@ -355,6 +355,9 @@ def network_constants(sc: Scenario) -> dict[str, object]:
         "heartbeat_ticks": heartbeat_ticks(net.heartbeat_s, hz),
         "heartbeat": f"settle_s {net.settle_s:g} s / 2",
         "deadline_ticks": max(1, round(net.settle_s * hz)),
-        "timing_alarm_bound": bound.bound, "timing_alarm": bound.describe(),
+        "timing_alarm_bound": bound.bound,
+        "timing_alarm": bound.describe() + f" before the platform's own rate is measured over "
+        f"its first {net.timing_calibrate_s:g} s (then p0 = max({net.timing_fault_rate:g}, "
+        f"its Clopper-Pearson upper bound), and at once if that is {CAP:g} or more",
         "stated_sensor_lag_ticks": lags,
     }

@@ -41,9 +41,19 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from hil.core.controller import ControlStep, consensus_input
+from hil.core.controller import ControlStep
 from hil.net.auth import Verifier
-from hil.net.codec import STATUS_STATE, CodecError, Kind, decode_expected, encode, peek, status_rows
+from hil.net.codec import (
+    STATUS_STATE,
+    CodecError,
+    Kind,
+    Message,
+    decode_expected,
+    encode,
+    peek,
+    slip_flags,
+    status_rows,
+)
 from hil.net.jam import JamError, parse_state
 from hil.nodes.base import Node, NodeArgs
 from hil.nodes.control_loop import ControlLoop
@@ -152,10 +162,20 @@ class ControllerNode(Node):
             link.t0_ns = start.t0_ns
 
     def warm_up(self) -> None:
-        loop = self.loop
-        bank = copy.deepcopy(loop.bank)
-        un = consensus_input(loop.K, loop.L, loop.yhat_all)
-        step = bank.step(np.zeros((1, self.sc.p)), un)
+        """Every kernel a run calls, on a copy of the loop: a forward step, a late
+        measurement's re-run and a slip's (a kernel loaded at a run's first re-run would
+        stall that tick by the load, ~0.2 s, in every controller at once)."""
+        loop = copy.deepcopy(self.loop)
+        p, dt = self.sc.p, self.sc.dt
+        meas = lambda seq, k, flags=0: Message(  # noqa: E731
+            Kind.MEAS, self.agent, seq, 0, k * dt, np.zeros(p), flags)
+        loop.measurement(meas(0, 0))
+        for k in range(3):
+            loop.step(k)
+        loop.measurement(meas(2, 2, slip_flags(1)))  # late, and a slip
+        step = loop.step(3)
+        loop.wanted(3)
+        assert step is not None and loop.reruns == 1
         encode(Kind.STATUS, self.agent, 0, 0, 0.0, status_vector(step, self.verifier.counts))
 
     def _receive_meas(self) -> None:
@@ -231,6 +251,7 @@ class ControllerNode(Node):
                                   "timing_alarm_tick": timing.raised_at,
                                   "timing_peak": timing.peak,
                                   "timing_bound": timing.bound.bound,
+                                  "timing_calibration": timing.measured,
                                   "links": {n: k.health() for n, k in self.links.items()}}
         if last is not None:
             doc.update(mode=int(last.mode[0]), alarm=bool(last.alarm[0]),

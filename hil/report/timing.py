@@ -111,7 +111,8 @@ def detector_health(nodes: dict[str, dict], tick_hz: float) -> dict[str, dict]:
                      "timing_alarm_s": (None if d.get("timing_alarm_tick") is None
                                         else int(d["timing_alarm_tick"]) / tick_hz),
                      "timing_peak": int(d.get("timing_peak", 0) or 0),
-                     "timing_bound": int(d.get("timing_bound", 0) or 0)}
+                     "timing_bound": int(d.get("timing_bound", 0) or 0),
+                     "timing_calibration": d.get("timing_calibration")}
     return out
 
 
@@ -124,8 +125,10 @@ def detector_health_lines(h: dict[str, dict]) -> list[str]:
             continue
         why = ", ".join(f"{r} {v:.2f} s" for r, v in sorted(d["degraded_by_reason_s"].items())
                         if v)
+        cal = d.get("timing_calibration") or [0, 0]
         alarm = (f"; TIMING ALARM at {d['timing_alarm_s']:.2f} s ({d['timing_peak']} faulty "
-                 f"ticks in a window, bound {d['timing_bound']})" if d["timing_alarm"] else "")
+                 f"ticks in a window, bound {d['timing_bound']}; {cal[0]} of {cal[1]} ticks "
+                 "faulty while it measured the platform)" if d["timing_alarm"] else "")
         lines.append(f"detector {name}: degraded {d['degraded_s']:.2f} s"
                      + (f" ({why})" if why else "") + alarm)
     if not lines and h:

@@ -226,11 +226,11 @@ class NetworkCfg(Strict):
     derived from it (half of it, ``heartbeat_s``), and the history's horizon is
     ``freshness_s`` (a measurement older than that is refused by the verifier anyway).
 
-    ``timing_fault_rate``: the platform's attack-free rate of ticks with a timing fault
-    (slip, late or lost measurement), per agent; ``timing_window_s`` and ``timing_alarm_p``
-    the timing alarm's window and its false-alarm probability over a run
-    (hil.core.timing_alarm derives the bound). The default rate is what the 2-core
-    development machine shows at 100 Hz with two busy loops beside the run (docs/design.md,
+    ``timing_fault_rate``: the least attack-free rate of ticks with a timing fault (slip,
+    late or lost measurement) the timing alarm assumes; each controller measures its
+    platform's own over its first ``timing_calibrate_s`` and takes the larger;
+    ``timing_window_s`` and ``timing_alarm_p`` are the alarm's window and its false-alarm
+    probability over a run (hil.core.timing_alarm derives the bound; docs/design.md,
     note 16).
     """
 
@@ -245,7 +245,8 @@ class NetworkCfg(Strict):
     lease_s: Annotated[float, Field(ge=0.2, le=3600)] = 10.0
     settle_s: Annotated[float, Field(ge=0, le=5)] = 0.25
     timing_fault_rate: Annotated[float, Field(gt=0, lt=1)] = 0.05
-    timing_window_s: Pos = 1.0
+    timing_calibrate_s: Pos = 1.0
+    timing_window_s: Pos = 5.0
     timing_alarm_p: Annotated[float, Field(gt=0, lt=1)] = 1e-3
     links: LinksCfg = LinksCfg()
 

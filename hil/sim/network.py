@@ -181,6 +181,7 @@ class NetworkedSimulation:
             "kind": "controller", "degraded": dict(loop.degraded),
             "timing_alarm": loop.timing.alarm, "timing_alarm_tick": loop.timing.raised_at,
             "timing_peak": loop.timing.peak, "timing_bound": loop.timing.bound.bound,
+            "timing_calibration": loop.timing.measured,
             "late_meas": loop.late_meas, "reruns": loop.reruns, "lost_meas": loop.lost,
             "recovered": loop.recovered, "copies": loop.copies,
             "refused": loop.refused, "slips_seen": loop.slips}
