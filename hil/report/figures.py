@@ -46,6 +46,8 @@ from hil.report.marks import (
 from hil.report.metrics import F, spread_series
 from hil.report.timing_figures import fig_jitter, fig_latency, fig_latency_cdf, fig_latency_time
 
+#: The span where a networked controller said its detector was degraded (note 16).
+DEGRADED_COLOR = "0.35"
 #: The sensor-link jam's hatching in the mode timeline.
 JAM_COLOR = "#6a3d9a"
 
@@ -318,6 +320,8 @@ def fig_modes(a: Analysis) -> Figure | None:
         _bars(panel, r["windows"], i, 0.8, end, color=ATTACK["color"], alpha=0.18)
         _bars(panel, r["defense_intervals"], i + 0.12, 0.36, end, color=DEFENSE_COLOR)
         _bars(panel, r["alarms"], i - 0.22, 0.14, end, color=ALARM_COLOR)
+        _bars(panel, r.get("degraded_intervals") or [], i + 0.34, 0.1, end,
+              color=DEGRADED_COLOR)
         if r["detected_at_s"] is not None:
             panel.plot(r["detected_at_s"], i - 0.36, marker="v", color="k", ms=4, ls="")
         for t in r["false_alarm_times_s"]:
@@ -343,6 +347,8 @@ def fig_modes(a: Analysis) -> Figure | None:
         Patch(color=DEFENSE_COLOR, label="defense mode"),
         Line2D([], [], marker="v", color="k", ls="", ms=4, label="true detection"),
         Line2D([], [], marker="x", color="#d62728", ls="", ms=5, label="false alarm"),
+        *([Patch(color=DEGRADED_COLOR, label="detector degraded")]
+          if any(r.get("degraded_intervals") for r in rows) else []),
         *([Patch(facecolor="none", edgecolor=JAM_COLOR, hatch="////",
                  label="sensor link jammed")] if jams else []),
     ], ncols=3 if jams else 5, loc="outside upper center", handlelength=1.4)

@@ -58,12 +58,17 @@ class AgentMetrics:
     detections: list[dict] = field(default_factory=list)
     #: RMS(u^a - uahat) / RMS(u^a) over the attack windows (uahat = 0 outside defense mode)
     estimate_rms_ratio: float | None = None
+    #: spans where the networked controller said its detector could not flag an attack in
+    #: time (STATUS ``degraded``, docs/design.md note 16), and their total length
+    degraded_intervals: list[tuple[float, float | None]] = field(default_factory=list)
+    degraded_s: float = 0.0
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)
         d["windows"] = [list(w) for w in self.windows]
         d["alarms"] = [list(a) for a in self.alarms]
         d["defense_intervals"] = [list(a) for a in self.defense_intervals]
+        d["degraded_intervals"] = [list(a) for a in self.degraded_intervals]
         d["missed_windows"] = [list(w) for w in self.missed_windows]
         return d
 
@@ -99,6 +104,11 @@ def _edges(t: Array, flag: Array) -> list[tuple[float, float | None]]:
     return out
 
 
+def _total(spans: list[tuple[float, float | None]], end: float) -> float:
+    """The total length of spans (an open one ends at ``end``)."""
+    return float(sum((end if b is None else b) - a for a, b in spans))
+
+
 def _inside(t: float, windows: list[tuple[float, float]]) -> tuple[float, float] | None:
     for w in windows:
         if w[0] <= t < w[1]:
@@ -114,10 +124,13 @@ def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25,
     status = ch.get(kx.agent_channel(i, "status"))
     alarms: list[tuple[float, float | None]] = []
     defense: list[tuple[float, float | None]] = []
+    degraded: list[tuple[float, float | None]] = []
     armed_at = None
     if status is not None and len(status):
         alarms = _edges(status.t_sim, status.values[:, F["alarm"]] > 0.5)
         defense = _edges(status.t_sim, status.values[:, F["mode"]] > 0.5)
+        if status.values.shape[1] > F["degraded"]:
+            degraded = _edges(status.t_sim, status.values[:, F["degraded"]] > 0.5)
         armed = np.flatnonzero(status.values[:, F["armed"]] > 0.5)
         armed_at = float(status.t_sim[armed[0]]) if armed.size else None
     onset = windows[0][0] if windows else None
@@ -147,7 +160,10 @@ def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25,
                         if not any(_inside(a, [c]) for a, _ in alarms)
                         and not any(a < w[0] and (b is None or b > w[0]) for a, b in alarms)],
         detections=_per_window(windows, credit, alarms, ch.get(kx.truth_channel(i, "ua"))),
-        estimate_rms_ratio=_rms_ratio(ch.get(kx.truth_channel(i, "ua")), status, windows))
+        estimate_rms_ratio=_rms_ratio(ch.get(kx.truth_channel(i, "ua")), status, windows),
+        degraded_intervals=degraded,
+        degraded_s=_total(degraded, float(status.t_sim[-1]) if status is not None
+                          and len(status) else 0.0))
 
 
 def _per_window(windows: list[tuple[float, float]], credit: list[tuple[float, float]],
