@@ -68,10 +68,12 @@ def horizon_ticks(sc: Scenario) -> int:
 
 def stated_lag_ticks(sc: Scenario, i0: int) -> int:
     """How many ticks after its own a measurement of agent i0 may be used when its sensor
-    link is as the scenario states (LinkSpec.stated_delay_ns; the controller's tick runs
-    half a period after the plant's, which leaves half a period)."""
+    link is as the scenario states (LinkSpec.stated_delay_ns), rounded up to whole ticks:
+    the controller's tick runs half a period after the plant's, and that half period is
+    left to the platform's own path (plant -> gateway -> controller; a stated 5 ms at
+    100 Hz plus the path's fraction of a millisecond lands just after the tick)."""
     stated = spec_for(sc, "sensor", i0 + 1).stated_delay_ns() / 1e9
-    return math.ceil(stated * sc.cfg.tick_hz - 0.5) if stated > 0 else 0
+    return math.ceil(stated * sc.cfg.tick_hz) if stated > 0 else 0
 
 
 class ControlLoop:

@@ -184,7 +184,11 @@ def test_hostile_payloads_on_every_key_are_counted_and_harmless(
             for k, b in plan[k0: k0 + BURST]:
                 pubs[k].put(b)
             time.sleep(0.02)
-        health = session.declare_publisher(kx.node_key(run.run_id, "plant-1", "health"))
+        # as the other puts: Zenoh's default (drop) let the router drop one of the four on
+        # its way to the supervisor under load (the recorder had all four; a run missed 1)
+        health = session.declare_publisher(kx.node_key(run.run_id, "plant-1", "health"),
+                                           congestion_control=zenoh.CongestionControl.BLOCK,
+                                           reliability=zenoh.Reliability.RELIABLE)
         for b in FOREIGN_HEALTH:  # the supervisor must not take these for plant-1's health
             health.put(b)
         puts_done = (time.time_ns() - t0) / 1e9
