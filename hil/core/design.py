@@ -315,7 +315,7 @@ class AgentDesign:
     r0: float
     envelope: Array
     #: sup_{j>=k} ||C F^j|| until negligible: the innovation share a unit estimation error
-    #: leaves k ticks later (model errors of the networked loop, hil.core.detector)
+    #: leaves k ticks later (``envelope`` is R0 times it)
     unit_envelope: Array
     arm_ticks: int
     release_level: float
