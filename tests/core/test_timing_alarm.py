@@ -50,3 +50,22 @@ def test_a_busy_platform_raises_its_own_bound() -> None:
     busy = rng.random(1000) < 0.25  # a loaded machine: a quarter of the ticks slip
     mon = TimingMonitor(500, 0.05, 1e-3, 1000, 100)
     assert _run(mon, busy) is None and mon.bound.p0 > 0.25
+
+
+def test_check_prints_the_networked_constants_with_their_derivations() -> None:
+    """``hil check --json`` carries them, derived from the scenario at the tick it uses."""
+    import json
+
+    from click.testing import CliRunner
+
+    from hil.cli.main import cli
+    from tests.conftest import scenario_path
+
+    r = CliRunner().invoke(cli, ["check", str(scenario_path("paper_case_a")), "--json",
+                                 "--tick-hz", "100"])
+    net = json.loads(r.output)["network"]
+    assert (net["horizon_ticks"], net["command_hold_ticks"], net["heartbeat_ticks"],
+            net["deadline_ticks"]) == (100, 50, 12, 25)  # 1 s, 0.5 s, 0.25 s / 2, 0.25 s
+    bound = timing_bound(500, 0.05, 1e-3, 1000)
+    assert net["timing_alarm_bound"] == bound.bound and "Clopper-Pearson" in net["timing_alarm"]
+    assert net["stated_sensor_lag_ticks"] == {str(i): 0 for i in range(1, 6)}
