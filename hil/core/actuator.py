@@ -21,6 +21,14 @@ from __future__ import annotations
 import numpy as np
 
 Array = np.ndarray
+#: Commands held for a later tick, at most this many seconds' worth: a plant that lags its
+#: controller by a tick or two holds one or two; one that lags by a second is broken anyway.
+PENDING_S = 1.0
+
+
+def pending_ticks(tick_hz: float) -> int:
+    """How many commands of later ticks a plant holds (PENDING_S, at least 8)."""
+    return max(8, round(PENDING_S * tick_hz))
 
 
 class ActuatorPolicy:

@@ -59,7 +59,7 @@ from hil.net import keyexpr as kx
 from hil.net.auth import Signer
 from hil.net.codec import FLAG_HEARTBEAT, FLAG_SLIP, SLIP_BITS, CodecError, Kind, decode_expected
 from hil.nodes.base import Node, NodeArgs
-from hil.nodes.protocol import AGAIN, decode_nack, heartbeat_ticks
+from hil.nodes.protocol import AGAIN, decode_nack, heartbeat_ticks, sent_log_len
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
 
@@ -83,7 +83,7 @@ class GatewayNode(Node):
         self.beat = Heartbeat(heartbeat_ticks(sc.cfg.network.heartbeat_s, sc.cfg.tick_hz))
         #: the measurements sent within the freshness window, by seq (asked for again)
         self.sent_log: OrderedDict[int, bytes] = OrderedDict()
-        self.log_len = max(16, round(2 * sc.cfg.network.freshness_s * sc.cfg.tick_hz))
+        self.log_len = sent_log_len(sc.cfg.network.freshness_s, sc.cfg.tick_hz)
         self.resent = 0
         self.lock = threading.Lock()
 

@@ -49,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.core.actuator import ActuatorPolicy
+from hil.core.actuator import ActuatorPolicy, pending_ticks
 from hil.core.plant import propagate
 from hil.files import write_atomic
 from hil.net import keyexpr as kx
@@ -61,9 +61,6 @@ from hil.scenario import assemble
 from hil.scenario.load import Scenario
 
 Array = np.ndarray
-#: Commands held for a later tick, at most this many seconds' worth: a plant that lags its
-#: controller by a tick or two holds one or two; one that lags by a second is broken anyway.
-PENDING_S = 1.0
 
 
 class PlantNode(Node):
@@ -79,7 +76,7 @@ class PlantNode(Node):
         net = sc.cfg.network
         #: which command applies at each tick, and the slips it reports (hil.core.actuator)
         self.policy = ActuatorPolicy(sc.p, command_hold_ticks(net.watchdog_s, sc.cfg.tick_hz),
-                                     max(8, round(PENDING_S * sc.cfg.tick_hz)))
+                                     pending_ticks(sc.cfg.tick_hz))
         self.uc = self.policy.uc.reshape(1, -1)  # a view: the policy updates it in place
         self.inbox: deque[tuple[bytes, int]] = deque()
         self.watchdog_ns = round(net.watchdog_s * 1e9)

@@ -108,6 +108,12 @@ def heartbeat_ticks(heartbeat_s: float, tick_hz: float) -> int:
     return max(1, round(heartbeat_s * tick_hz))
 
 
+def sent_log_len(freshness_s: float, tick_hz: float) -> int:
+    """How many of its measurements a gateway keeps to put again on request: twice a
+    freshness window's ticks (at most one a tick; older ones the verifier refuses anyway)."""
+    return max(16, round(2 * freshness_s * tick_hz))
+
+
 #: The attachment of a measurement a gateway puts again on a controller's request (a copy
 #: of one it sent: the controller takes it if the first never came, and counts it else).
 AGAIN = b"hil-again"

@@ -35,20 +35,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hil.core.actuator import ActuatorPolicy
+from hil.core.actuator import ActuatorPolicy, pending_ticks
 from hil.core.trigger import Heartbeat
 from hil.net.codec import FLAG_HEARTBEAT, Kind, Message, slip_flags
 from hil.net.impair import LinkModel, LinkSpec, link_rng
 from hil.nodes.control_loop import ControlLoop
 from hil.nodes.link import spec_for
-from hil.nodes.protocol import command_hold_ticks, heartbeat_ticks
+from hil.nodes.protocol import command_hold_ticks, heartbeat_ticks, sent_log_len
 from hil.scenario import assemble
 from hil.scenario.load import Scenario
 from hil.sim.engine import Trace, _alloc
 
 Array = np.ndarray
-#: Commands a plant holds for later ticks (hil.nodes.plant's PENDING_S, in seconds).
-PENDING_S = 1.0
 
 
 def has_links(sc: Scenario) -> bool:
@@ -96,14 +94,14 @@ class NetworkedSimulation:
         self.loops = [ControlLoop(sc, i, defense) for i in everyone]
         self.schedule = assemble.schedule(sc, None if attacks else [])
         hold = command_hold_ticks(net.watchdog_s, hz)
-        self.policies = [ActuatorPolicy(p, hold, max(8, round(PENDING_S * hz))) for _ in everyone]
+        self.policies = [ActuatorPolicy(p, hold, pending_ticks(hz)) for _ in everyone]
         self.beats = [Heartbeat(heartbeat_ticks(net.heartbeat_s, hz)) for _ in everyone]
         self.sensor = [_link(sc, "sensor", i + 1) for i in everyone]
         self.actuator = [_link(sc, "actuator", i + 1) for i in everyone]
         self.meas_seq = [0] * n
         #: each gateway's measurements within the freshness window, by seq (asked again)
         self.sent_log: list[dict[int, Message]] = [{} for _ in everyone]
-        self.log_len = max(16, round(2 * net.freshness_s * hz))
+        self.log_len = sent_log_len(net.freshness_s, hz)
 
     def run(self, duration: float | None = None) -> Trace:
         sc = self.sc
