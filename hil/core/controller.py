@@ -6,8 +6,11 @@ delta is the part the paper leaves open; two policies:
 * ``latched``: once an attack is detected the agent stays in defense mode;
 * ``hysteresis``: back to normal once, for ``release`` ticks in a row, the detector has been
   silent and ||uahat|| <= release_level (the agent's derived level, hil.core.design: removing
-  that much compensation is never itself flagged); the estimator is then switched off. The
-  detector stays armed: its threshold does not depend on the mode.
+  that much compensation is never itself flagged); the paper's estimator is then switched
+  off (the ESO of hil.core.eso runs on: its estimate is what says the attack is gone). The
+  detector stays armed; its bound carries the derived allowance for a compensation error of
+  at most the release level in defense mode and while it decays after it
+  (hil.core.detector).
 
 ``ControllerBank`` composes the observer, the estimator, the detector and the switching law
 of N agents; a network node runs the same class with N = 1.
@@ -27,6 +30,8 @@ from hil.core.detector import (
     PassivityDetector,
     detector_step,
 )
+from hil.core.detector import NEVER
+from hil.core.eso import eso_step
 from hil.core.estimator import AttackEstimator, estimator_reset, estimator_step
 from hil.core.jit import jit, mv, norm_rows
 from hil.core.observer import Observer, ObserverParams, observer_step
@@ -176,6 +181,15 @@ class LawState(NamedTuple):
     level: Array
 
 
+class EsoParams(NamedTuple):
+    """The agents' ESOs, padded (hil.core.eso.padded)."""
+
+    Aa: Array
+    Ba: Array
+    La: Array
+    Ca: Array
+
+
 class ControllerArgs(NamedTuple):
     """What controller_step reads and updates besides (ybar, u^n): the bank's parts."""
 
@@ -185,6 +199,12 @@ class ControllerArgs(NamedTuple):
     u_prev: Array
     G: Array
     uahat: Array
+    eso: EsoParams
+    #: the ESO's state and input (the command sent at the previous tick)
+    z: Array
+    c_prev: Array
+    #: per agent: the ESO is its estimator (else the paper's, G)
+    separate: Array
     det_params: DetectorParams
     det_state: DetectorState
     law_params: LawParams
@@ -205,42 +225,65 @@ class ControllerOut(NamedTuple):
 
 
 @jit
-def controller_step(ybar, un, args, out):
+def controller_step(ybar, un, args, out, fixed=False):
     """One controller tick of every agent (the order of ControllerBank.step), in place.
 
-    args: ControllerArgs; out: ControllerOut (records read by field name).
+    args: ControllerArgs; out: ControllerOut (records read by field name). With ``fixed``,
+    ``un`` holds the command the tick sent (a re-run of a tick whose command crossed the
+    network already, hil.core.history): the kernel reproduces it, with u^n = u + the
+    compensation of this run.
     """
     Ad, Bd, Hd, C = args.obs.Ad, args.obs.Bd, args.obs.Hd, args.obs.C
     xhat, u_prev, G, uahat = args.xhat, args.u_prev, args.G, args.uahat
+    z, c_prev, separate = args.z, args.c_prev, args.separate
     alarm, quiet, level = args.law_state.alarm, args.law_state.quiet, args.law_state.level
     defense_enabled = args.defense_enabled
+    since = args.det_state.since
     u, yhat, uahat_used, mode = out.u, out.yhat, out.uahat_used, out.mode
     terms, raised, released = out.terms, out.raised, out.released
     flag, viol = terms.flag, terms.violation
     n, p = un.shape
+    off = z.shape[1] - p
     mv(C, xhat, yhat)
     innovation = ybar - yhat
+    eso_step(args.eso.Aa, args.eso.Ba, args.eso.La, args.eso.Ca, z, c_prev, ybar)
     defense = np.empty(n, dtype=np.bool_)
+    paper = np.empty(n, dtype=np.bool_)
+    un_eff = np.empty((n, p))
     for k in range(n):
         defense[k] = alarm[k] and defense_enabled[k]
+        paper[k] = defense[k] and not separate[k]
         for j in range(p):
+            if separate[k]:
+                uahat[k, j] = z[k, off + j]  # the ESO's estimate after this tick's update
+            c = uahat[k, j] if defense[k] else 0.0
             uahat_used[k, j] = uahat[k, j]
-            u[k, j] = un[k, j] - uahat[k, j] if defense[k] else un[k, j]
+            if fixed:
+                u[k, j] = un[k, j]
+                un_eff[k, j] = un[k, j] + c
+            else:
+                un_eff[k, j] = un[k, j]
+                u[k, j] = un[k, j] - c
     detector_step(u_prev, yhat, xhat, innovation, args.det_params, args.det_state, terms)
-    estimator_step(G, uahat, innovation, defense)
+    estimator_step(G, uahat, innovation, paper)
     nrm = np.empty(n)
     norm_rows(uahat, nrm)
     law_update(flag, viol, nrm, alarm, quiet, args.law_params, level, raised, released)
     changed = np.empty(n, dtype=np.bool_)
     for k in range(n):
-        changed[k] = raised[k] or released[k]
+        changed[k] = (raised[k] or released[k]) and not separate[k]
     estimator_reset(uahat, changed)
     for k in range(n):
         mode[k] = DEFENSE if (alarm[k] and defense_enabled[k]) else NORMAL
+        if mode[k] == DEFENSE:
+            since[k] = 0
+        elif since[k] < NEVER:
+            since[k] += 1
     observer_step(Ad, Bd, Hd, xhat, u_prev, innovation)
     for k in range(n):
         for j in range(p):
-            u_prev[k, j] = un[k, j]
+            u_prev[k, j] = un_eff[k, j]
+            c_prev[k, j] = u[k, j]
 
 
 class ControllerBank:
@@ -265,8 +308,10 @@ class ControllerBank:
 
     def _make_args(self) -> ControllerArgs:
         law = self.law
+        e = self.estimator
         return ControllerArgs(self.observer.params(), self.observer.xhat, self.observer.u_prev,
-                              self.estimator.G, self.estimator.uahat, self.detector.params,
+                              e.G, e.uahat, EsoParams(e.Aa, e.Ba, e.La, e.Ca), e.z, e.c_prev,
+                              e.separate, self.detector.params,
                               self.detector.state, law.params,
                               LawState(law.alarm, law.quiet, law.level), law.defense_enabled)
 

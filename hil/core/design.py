@@ -34,7 +34,15 @@ run's tick ``dt``, and every derivation is returned so that ``hil check`` can pr
 * **Release level** of the switching law: the compensation that may still be in place when
   the agent returns to normal; removing it leaves at most half the noise bound of
   innovation (release_level = e_max (1 + l1) / (2 * peak step innovation)), so the return is
-  never itself flagged.
+  never itself flagged. With the ESO (below) the level is twice the ESO's noise bound, and
+  the detector carries the allowance for it (hil.core.detector).
+* **Estimator** of defense mode (``estimator``): ``eso`` (the default wherever a constant
+  injection is observable, hil.core.eso): an extended-state observer beside the detector's
+  observer, designed after it from its constants; the detector's H is then designed for
+  detection alone. ``paper``: the paper's estimator G = B^+ H on the detector's innovation,
+  designed jointly with H (the search above); the fallback for a zero at s = 0.
+* **Drift test** (hil.core.drift): the low-passed innovation against its own bound, its
+  time constant derived from a ramp of slope min_attack per second.
 """
 
 from __future__ import annotations
@@ -45,7 +53,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
-from hil.core.loop import LoopResponses, SampledLoop
+from hil.core.drift import DriftDesign, design_drift, echo_tail
+from hil.core.eso import EsoDesign, design_eso
+from hil.core.loop import LoopResponses, SampledLoop, radius
 from hil.core.model import AgentModel, observable, spectral_abscissa, zoh_gramian
 from hil.core.storage import Storage
 
@@ -53,7 +63,7 @@ Array = np.ndarray
 
 METHODS = ("place", "paper-search", "eso", "given")
 #: Bump when a change to the design code changes its results (keys the on-disk cache).
-DESIGN_VERSION = 10
+DESIGN_VERSION = 11
 
 
 @dataclass(frozen=True)
@@ -329,7 +339,20 @@ class AgentDesign:
     bandwidth: float
     #: the estimate's event-noise bound e_max * noise_gain over the release level
     noise_ratio: float
+    #: the estimator of defense mode: "eso" (hil.core.eso), "paper" (G = B^+ H)
+    estimator: str = "paper"
+    eso: EsoDesign | None = None
+    drift: DriftDesign | None = None
+    #: sum_{j>=s} ||C F^j Bd||: the passivity bound's allowance per unit of level
+    echo: Array = field(default_factory=lambda: np.zeros(1))
     notes: list[str] = field(default_factory=list)
+
+    @property
+    def defense_available(self) -> bool:
+        """Whether the agent has a stable estimator for defense mode."""
+        if self.estimator == "eso":
+            return self.eso is not None and self.eso.available
+        return self.gains.defense
 
     @property
     def dt(self) -> float:
@@ -398,10 +421,12 @@ def initial_error_bound(x_low: float, x_high: float, m: int, x0: Array | None = 
 
 
 def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: TriggerSpec,
-                 res: Resolution, r0: float, k_lii: float) -> AgentDesign:
+                 res: Resolution, r0: float, k_lii: float,
+                 estimator: str = "paper") -> AgentDesign:
     """Derive the trigger, detector and switching constants of one agent (module docstring).
 
-    ``k_lii`` = K L_s[i, i] (the agent's own consensus feedback, for the defense radius).
+    ``k_lii`` = K L_s[i, i] (the agent's own consensus feedback, for the defense radius);
+    ``estimator`` "eso" designs the ESO of defense mode after the detector (hil.core.eso).
     """
     dt = gains.dt
     notes: list[str] = []
@@ -435,14 +460,34 @@ def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: Trigge
     envelope = envelope[: int(cut[0]) + 1] if cut.size else envelope
     peak = resp.step_peak()
     release = noise / (2.0 * peak) if peak > 0 and np.isfinite(noise) else 0.0
+    powers = loop.powers() if stable else np.zeros((1, model.p, model.m))
+    echo = echo_tail(powers, loop.Bd)
+    drift = design_drift(powers, loop.Hd, loop.Bd, dt, e_max, r0, res.min_attack, arm_ticks,
+                         noise) if stable and e_max > 0 else None
+    eso = None
+    est_radius, defense_radius = loop.estimation_radius(), loop.defense_radius(k_lii)
+    noise_ratio = loop.noise_ratio() if loop.estimation_radius() < 1 else float("inf")
+    if estimator == "eso":
+        eso = design_eso(loop.Ad, loop.Bd, loop.C, dt, e_max, res.min_attack, noise,
+                         float(echo[0])) if stable else None
+        if eso is not None and eso.available:
+            release = eso.level
+            est_radius = eso.radius
+            defense_radius = max(loop.consensus_radius(k_lii), loop.observer_radius(),
+                                 eso.radius)
+            noise_ratio = eso.noise / eso.level
+        else:
+            est_radius = defense_radius = float("inf")
     return AgentDesign(
         gains=gains, loop=loop, storage=storage, trigger=trig, resolution=res, P_o=P_o, Q=Q,
         alpha=alpha, beta=beta, gamma=gamma, Phi=Phi, epsilon=epsilon, epsilon_derived=derived,
         Omega=float(Omega), e_max=float(e_max), e_threshold=e_thr, l1=float(l1),
         footprint=footprint, noise_bound=float(noise), r0=r0, envelope=envelope,
         unit_envelope=unit, arm_ticks=arm_ticks, release_level=float(release), step_peak=peak,
-        observer_radius=loop.observer_radius(), estimation_radius=loop.estimation_radius(),
-        defense_radius=loop.defense_radius(k_lii), estimate_ise=loop.estimate_ise(),
-        bandwidth=loop.bandwidth() if loop.estimation_radius() < 1 else 0.0,
-        noise_ratio=loop.noise_ratio() if loop.estimation_radius() < 1 else float("inf"),
+        observer_radius=loop.observer_radius(), estimation_radius=est_radius,
+        defense_radius=defense_radius,
+        estimate_ise=loop.estimate_ise() if estimator != "eso" else float("nan"),
+        bandwidth=(loop.bandwidth() if loop.estimation_radius() < 1 else 0.0)
+        if estimator != "eso" else (eso.omega if eso is not None else 0.0),
+        noise_ratio=noise_ratio, estimator=estimator, eso=eso, drift=drift, echo=echo,
         notes=notes)

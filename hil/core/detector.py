@@ -32,14 +32,23 @@ hil.core.design and printed by ``hil check``:
   held ybar that the gateway had already replaced.
 
 Two forms: ``instantaneous`` (the test at every tick) and ``windowed`` (dissipation form: the
-statistic and its threshold integrated over the last W ticks). A detection is ``confirm``
+statistic and its threshold integrated over the last W ticks). Beside it runs the drift test
+of hil.core.drift (the innovation low-passed, against its own derived bound), so that slowly
+growing attacks are flagged while they grow. A tick violates when either test does
+(``tests``: bit 1 passivity, bit 2 drift, of the ticks decided); a detection is ``confirm``
 consecutive violating ticks.
+
+In defense mode and after it both bounds carry an allowance for a compensation error of at
+most the release level (``level`` times the innovation it can leave: the full sum in defense
+mode, its tail since the return to normal after it; hil.core.eso): the switching law returns
+to normal only once the estimate is below that level, so removing it is never itself an
+alarm. The widening is finite and derived, and none before the first alarm.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -64,6 +73,20 @@ class DetectorTerms(NamedTuple):
     violation: Array
     flag: Array
     armed: Array
+    #: the drift test's statistic ||z_k|| and bound z_bar_k (hil.core.drift)
+    drift: Array
+    drift_threshold: Array
+    #: which tests violated at the ticks decided (bit 1 passivity, bit 2 drift)
+    tests: Array
+
+
+#: ``DetectorTerms.tests`` bits.
+PASSIVITY, DRIFT = 1, 2
+
+
+def test_names(bits: int) -> list[str]:
+    """The names of the tests in a ``tests`` bit mask."""
+    return [n for b, n in ((PASSIVITY, "passivity"), (DRIFT, "drift")) if int(bits) & b]
 
 
 class DetectorParams(NamedTuple):
@@ -84,6 +107,15 @@ class DetectorParams(NamedTuple):
     arm_ticks: Array
     res: Array  # the storage solver's residual
     delay: int  # decision delay, ticks (all agents)
+    lam: Array  # the drift filter's pole
+    d_noise: Array  # the drift bound's noise share
+    d_env: Array  # its initial error share, per tick
+    d_env_len: Array
+    d_tail: Array  # its compensation allowance per unit of level, per tick since defense
+    d_tail_len: Array
+    echo: Array  # the passivity bound's compensation allowance per unit of level
+    echo_len: Array
+    level: Array  # the release level (the compensation error the allowances are for)
 
 
 class DetectorState(NamedTuple):
@@ -99,6 +131,9 @@ class DetectorState(NamedTuple):
     decide: Array
     settled: Array  # one value: the last tick whose test is final
     voided: Array  # per agent: tests decided at the deadline without their data
+    zf: Array  # the drift filter's state (n, p)
+    #: ticks since the agent was last in defense mode (0: in it; huge: never)
+    since: Array
 
 
 @jit
@@ -121,6 +156,7 @@ def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
         state.thr_ring
     filled, kk, pending = state.filled, state.kk, state.pending
     decide, settled, voided = state.decide, state.settled, state.voided
+    zf, since = state.zf, state.since
     S, dS, supply, stat, thr = out.S, out.dS, out.supply, out.statistic, out.threshold
     violation, flag, armed = out.violation, out.flag, out.armed
     n, m = xhat.shape
@@ -160,7 +196,9 @@ def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
             g += v * v
         g = np.sqrt(g)
         t = ticks[k]
-        r_bar = noise[k] + (env[k, t] if t < env_len[k] else 0.0)
+        back = since[k]
+        r_bar = noise[k] + (env[k, t] if t < env_len[k] else 0.0) + \
+            (params.level[k] * params.echo[k, back] if back < params.echo_len[k] else 0.0)
         th = g * r_bar + res[k] * (xx + uu) + 1e-9 * (abs(w) + abs(ds)) + 1e-300
         st = w - ds
         S[k], dS[k], supply[k] = 0.5 * s, ds, w
@@ -176,22 +214,42 @@ def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
                 st += stat_ring[q, k]
                 th += thr_ring[q, k]
         stat[k], thr[k] = st, th
+        # the drift test (hil.core.drift)
+        lam = params.lam[k]
+        zz = 0.0
+        for j in range(p):
+            zf[k, j] = lam * zf[k, j] + (1.0 - lam) * innovation[k, j]
+            zz += zf[k, j] * zf[k, j]
+        zz = np.sqrt(zz)
+        z_bar = params.d_noise[k] + \
+            (params.d_env[k, t] if t < params.d_env_len[k] else 0.0) + \
+            (params.level[k] * params.d_tail[k, back] if back < params.d_tail_len[k] else 0.0)
+        z_bar += 1e-9 * zz + 1e-300
+        out.drift[k], out.drift_threshold[k] = zz, z_bar
         arm = t >= arm_ticks[k]
         armed[k] = arm
-        pending[now % (delay + 1), k] = arm and full and st < -th
+        bits = 0
+        if arm and full and st < -th:
+            bits |= 1
+        if arm and zz > z_bar:
+            bits |= 2
+        pending[now % (delay + 1), k] = bits
         last = max(now - delay, min(settled[0], now))
-        v_any, f_any = False, False
+        v_any, f_any, tests = False, False, 0
         while decide[k] <= last:
-            v = pending[decide[k] % (delay + 1), k]
+            b = pending[decide[k] % (delay + 1), k]
             if delay > 0 and decide[k] > settled[0]:
                 voided[k] += 1  # its data never came: no evidence either way
-                v = False
+                b = 0
+            v = b != 0
             streak[k] = streak[k] + 1 if v else 0
             v_any = v_any or v
+            tests |= b
             f_any = f_any or streak[k] >= confirm
             decide[k] += 1
         violation[k] = v_any
         flag[k] = f_any
+        out.tests[k] = tests
         ticks[k] = t + 1
 
 
@@ -208,6 +266,28 @@ class DetectorConstants:
     envelope: Array
     arm_ticks: int
     residual: float
+    #: the drift test (hil.core.drift): its pole, noise share, envelope and allowance tail
+    lam: float = 0.0
+    drift_noise: float = float("inf")
+    drift_envelope: Array = field(default_factory=lambda: np.zeros(1))
+    drift_tail: Array = field(default_factory=lambda: np.zeros(1))
+    #: the passivity bound's allowance per unit of level (hil.core.drift.echo_tail)
+    echo: Array = field(default_factory=lambda: np.zeros(1))
+    #: the release level the allowances are for
+    level: float = 0.0
+
+
+#: ``DetectorState.since`` before any defense: no allowance
+NEVER = 1 << 62
+
+
+def _rows(arrays: Sequence[Array]) -> tuple[Array, Array]:
+    """Ragged 1-d arrays as zero-padded rows, and their lengths."""
+    lens = np.array([len(a) for a in arrays], dtype=np.int64)
+    out = np.zeros((len(arrays), max(1, int(lens.max()))))
+    for k, a in enumerate(arrays):
+        out[k, : len(a)] = a
+    return out, lens
 
 
 class PassivityDetector:
@@ -224,24 +304,27 @@ class PassivityDetector:
         p = agents[0].B.shape[1]
         W = max(1, int(window_ticks)) if form == "windowed" else 1
         f = lambda v: np.ascontiguousarray(v, dtype=float)  # noqa: E731
-        env_len = np.array([len(a.envelope) for a in agents], dtype=np.int64)
-        env = np.zeros((n, int(env_len.max())))
-        for k, a in enumerate(agents):
-            env[k, : len(a.envelope)] = a.envelope
+        env, env_len = _rows([a.envelope for a in agents])
+        d_env, d_env_len = _rows([a.drift_envelope for a in agents])
+        d_tail, d_tail_len = _rows([a.drift_tail for a in agents])
+        echo, echo_len = _rows([a.echo for a in agents])
         self.params = DetectorParams(
             FORMS.index(form), W, float(dt), max(1, int(confirm_ticks)),
             pad_stack([a.A for a in agents], M, M), pad_stack([a.B for a in agents], M, p),
             pad_stack([a.H for a in agents], M, p), pad_stack([a.P for a in agents], M, M),
             f([a.nu for a in agents]), f([a.noise for a in agents]), env, env_len,
             np.array([a.arm_ticks for a in agents], dtype=np.int64),
-            f([max(0.0, a.residual) for a in agents]), max(0, int(delay_ticks)))
+            f([max(0.0, a.residual) for a in agents]), max(0, int(delay_ticks)),
+            f([a.lam for a in agents]), f([a.drift_noise for a in agents]), d_env, d_env_len,
+            d_tail, d_tail_len, echo, echo_len, f([a.level for a in agents]))
         self.state = DetectorState(
                       np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
                       np.zeros((W, n)), np.zeros((W, n)), np.zeros(n, dtype=np.int64),
                       np.zeros(1, dtype=np.int64),
-                      np.zeros((max(0, int(delay_ticks)) + 1, n), dtype=np.bool_),
+                      np.zeros((max(0, int(delay_ticks)) + 1, n), dtype=np.int64),
                       np.zeros(n, dtype=np.int64), np.full(1, -1, dtype=np.int64),
-                      np.zeros(n, dtype=np.int64))
+                      np.zeros(n, dtype=np.int64), np.zeros((n, p)),
+                      np.full(n, NEVER, dtype=np.int64))
 
     def settle(self, back: int) -> None:
         """The tests of the ticks up to ``back`` ticks before this one (0: this one too) are
@@ -260,7 +343,7 @@ class PassivityDetector:
             i = now - back
             for k in range(self.n):
                 if i >= decide[k] and pending[i % (delay + 1), k]:
-                    pending[i % (delay + 1), k] = False
+                    pending[i % (delay + 1), k] = 0
                     voided[k] += 1
 
     @property
@@ -270,9 +353,10 @@ class PassivityDetector:
 
     def new_out(self) -> DetectorTerms:
         n = self.n
+        b = lambda: np.empty(n, dtype=np.bool_)  # noqa: E731
         return DetectorTerms(np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
-                             np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_),
-                             np.empty(n, dtype=np.bool_))
+                             b(), b(), b(), np.empty(n), np.empty(n),
+                             np.empty(n, dtype=np.int64))
 
     def step(self, u_obs: Array, yhat: Array, xhat: Array, innovation: Array) -> DetectorTerms:
         """Evaluate the passivity inequality for one tick."""

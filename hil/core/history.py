@@ -22,8 +22,7 @@ estimator, detector, switching law) before each tick, the ybar each tick uses, t
 it sent and the observer input it assumed. A re-run restores tick j's state and steps the
 bank's own kernel (hil.core.controller.controller_step) over j..k in one compiled loop, with
 the corrected ybar and observer inputs; the commands are fixed (they crossed the network
-already), so the u^n it hands the kernel is the one that reproduces the sent command:
-u^n = u + delta uahat. Before each step the detector is told which of its tests are final
+already): the kernel's fixed mode reproduces each sent command, with u^n = u + delta uahat. Before each step the detector is told which of its tests are final
 (every measurement up to ``settled_tick`` is in). No I/O and no clock.
 """
 
@@ -55,6 +54,10 @@ class Rings(NamedTuple):
     decide: Array
     settled: Array
     voided: Array
+    zf: Array
+    since: Array
+    z: Array
+    c_prev: Array
     alarm: Array
     quiet: Array
     ybar: Array
@@ -76,7 +79,8 @@ def _rings(bank: ControllerBank, depth: int) -> Rings:
     p = bank.p
     return Rings(z(a.xhat), z(a.u_prev), z(a.uahat), z(d.ticks), z(d.streak), z(d.stat_ring),
                  z(d.thr_ring), z(d.filled), z(d.kk), z(d.pending), z(d.decide), z(d.settled),
-                 z(d.voided), z(a.law_state.alarm), z(a.law_state.quiet),
+                 z(d.voided), z(d.zf), z(d.since), z(a.z), z(a.c_prev),
+                 z(a.law_state.alarm), z(a.law_state.quiet),
                  np.zeros((depth, 1, p)), np.zeros((depth, 1, p)), np.zeros((depth, 1, p)),
                  np.full(depth, NONE, dtype=np.int64))
 
@@ -97,6 +101,10 @@ def _save(r, s, args):
     r.decide[s] = d.decide
     r.settled[s] = d.settled
     r.voided[s] = d.voided
+    r.zf[s] = d.zf
+    r.since[s] = d.since
+    r.z[s] = args.z
+    r.c_prev[s] = args.c_prev
     r.alarm[s] = law.alarm
     r.quiet[s] = law.quiet
 
@@ -117,22 +125,31 @@ def _load(r, s, args):
     d.decide[:] = r.decide[s]
     d.settled[:] = r.settled[s]
     d.voided[:] = r.voided[s]
+    d.zf[:] = r.zf[s]
+    d.since[:] = r.since[s]
+    args.z[:] = r.z[s]
+    args.c_prev[:] = r.c_prev[s]
     law.alarm[:] = r.alarm[s]
     law.quiet[:] = r.quiet[s]
 
 
 @jit
-def _step(r, s, j, depth, settled_tick, un, args, out):
+def _step(r, s, j, depth, settled_tick, un, args, out, fixed):
     """Tick j in slot s: the detector told what is final, a slip's input, the bank's step;
-    its command and the observer input it leaves."""
+    its command and the observer input it leaves. A slip's input reaches both observers:
+    the detector's (the u^n of the command applied) and the ESO's (the command itself, or,
+    for zero, what cancels its estimate: no command, no injection)."""
     d = args.det_state
     d.settled[0] = d.kk[0] - max(0, j - settled_tick)
     src = r.u_obs_src[s]
+    off = args.z.shape[1] - args.c_prev.shape[1]
     if src == ZERO:
         args.u_prev[:] = 0.0
+        args.c_prev[:] = -args.z[:, off:]
     elif src >= 0:
         args.u_prev[:] = r.obs_in[src % depth]
-    controller_step(r.ybar[s], un, args, out)
+        args.c_prev[:] = r.u[src % depth]
+    controller_step(r.ybar[s], un, args, out, fixed)
     r.u[s] = out.u
     r.obs_in[s] = args.u_prev
 
@@ -142,25 +159,20 @@ def forward_step(r, k, depth, settled_tick, un, args, out):
     """Tick k forward: keep its state, then step (its ybar and any slip input set)."""
     s = k % depth
     _save(r, s, args)
-    _step(r, s, k, depth, settled_tick, un, args, out)
+    _step(r, s, k, depth, settled_tick, un, args, out, False)
 
 
 @jit
 def rerun_steps(r, first, newest, depth, settled_tick, args, out):
     """Restore tick ``first``'s state and step every tick to ``newest`` again, each with
-    the u^n that reproduces the command it sent."""
+    the command it sent (the kernel's fixed mode: u^n = that command + this run's
+    compensation)."""
     _load(r, first % depth, args)
-    n, p = args.uahat.shape
-    un = np.empty((n, p))
     for j in range(first, newest + 1):
         s = j % depth
         if j > first:
             _save(r, s, args)
-        for k in range(n):
-            defense = args.law_state.alarm[k] and args.defense_enabled[k]
-            for c in range(p):
-                un[k, c] = r.u[s, k, c] + (args.uahat[k, c] if defense else 0.0)
-        _step(r, s, j, depth, settled_tick, un, args, out)
+        _step(r, s, j, depth, settled_tick, r.u[s].copy(), args, out, True)
 
 
 class BankHistory:

@@ -353,7 +353,8 @@ class SampledLoop:
             return float(w[-1])
         return 0.0 if bad[0] == 0 else float(w[bad[0] - 1])
 
-    def _powers(self) -> Array:
+    @cached_property
+    def _power_stack(self) -> Array:
         """C F^k for k = 0.. until negligible (or MAX_TICKS), stacked (n, p, m)."""
         out, CFk = [], self.C.copy()
         peak = 0.0
@@ -366,9 +367,13 @@ class SampledLoop:
             CFk = CFk @ self.F
         return np.stack(out)
 
+    def powers(self) -> Array:
+        """C F^k for k = 0.. until negligible, stacked (K, p, m)."""
+        return self._power_stack
+
     def responses(self) -> LoopResponses:
         """The summed responses the detector's bounds are made of (computed once)."""
-        powers = self._powers()
+        powers = self._power_stack
         cf = _norms(powers)
         l1 = float(_norms(powers @ self.Hd).sum())
         steps = np.cumsum(powers @ self.Bd, axis=0)
@@ -415,7 +420,8 @@ class LoopResponses:
 
 
 def simulate_agent(loop: SampledLoop, model: AgentModel, x0: Array, u_ext: Array, ua: Array,
-                   events: Array, defense: Array, k_lii: float) -> dict[str, Array]:
+                   events: Array, defense: Array, k_lii: float,
+                   eso_gain: Array | None = None) -> dict[str, Array]:
     """The exact model of one agent's loop over T ticks, from its exogenous inputs.
 
     ``u_ext[k]`` is the neighbours' share of u^n_k (-K sum_{j != i} L_ij yhat_j), ``ua[k]``
@@ -423,7 +429,9 @@ def simulate_agent(loop: SampledLoop, model: AgentModel, x0: Array, u_ext: Array
     gateway fired at tick k and ``defense[k]`` whether the agent was in defense mode at
     tick k (the switching law's output). Written as the recursion of the module docstring,
     independently of the core's kernels, so that a test can hold it against the simulator's
-    trajectory (to round-off).
+    trajectory (to round-off). With ``eso_gain`` (L of hil.core.eso) the estimate is the
+    ESO's, which runs in both modes on the command sent: z_{k+1} = Aa z_k + Ba u_{k-1} +
+    L (ybar_k - Ca z_k), uahat_k = d_{k+1}, u_k = u^n_k - uahat_k in defense mode.
     """
     T = len(ua)
     m, p = model.m, model.p
@@ -435,6 +443,8 @@ def simulate_agent(loop: SampledLoop, model: AgentModel, x0: Array, u_ext: Array
     u_obs_prev = np.zeros(p)
     out = {k: np.zeros((T, p)) for k in ("y", "yhat", "u", "uahat")}
     was_defense = False
+    z = np.zeros(m + p)
+    sent_prev = np.zeros(p)
     for k in range(T):
         y = model.C @ x
         if events[k]:
@@ -442,11 +452,16 @@ def simulate_agent(loop: SampledLoop, model: AgentModel, x0: Array, u_ext: Array
         yhat = model.C @ xhat
         r = ybar - yhat
         un = -k_lii * yhat + u_ext[k]
-        if not defense[k] or not was_defense:
+        if eso_gain is not None:
+            z = np.concatenate([loop.Ad @ z[:m] + loop.Bd @ (sent_prev + z[m:]), z[m:]]) + \
+                eso_gain @ (ybar - model.C @ z[:m])
+            uahat = z[m:].copy()
+        elif not defense[k] or not was_defense:
             uahat = np.zeros(p)  # off in normal mode; started from zero at each alarm
         u = un - uahat if defense[k] else un
+        sent_prev = u
         out["y"][k], out["yhat"][k], out["u"][k], out["uahat"][k] = y, yhat, u, uahat
-        if defense[k]:
+        if defense[k] and eso_gain is None:
             uahat = uahat + loop.G @ r
         xhat = loop.Ad @ xhat + loop.Bd @ u_obs_prev + loop.Hd @ r
         u_obs_prev = un

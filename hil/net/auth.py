@@ -4,7 +4,7 @@
 
 ``message_without_tag`` is the codec's header and values, so the tag covers kind, agent,
 flags, seq, t_send, t_sim and every value. The domain prefix binds a tag to this message
-format (codec version 2) and to one run: a measurement recorded in one run does not verify in
+format (codec version 3) and to one run: a measurement recorded in one run does not verify in
 another even with the same key files. ``key_i`` is agent i's own key (hil.net.keys).
 
 Verification checks the tag, in constant time, before any field of the message is trusted;

@@ -55,7 +55,7 @@ Array = np.ndarray
 
 #: The CDR encapsulation header (representation CDR_LE, options 0): the message's magic.
 MAGIC = b"\x00\x01\x00\x00"
-VERSION = 2
+VERSION = 3
 #: The fields every message starts with, up to the kind's named fields.
 COMMON = struct.Struct("<4sQqdHHBBxx")
 #: A value sequence's length and the padding that aligns its float64s.
@@ -117,7 +117,7 @@ _VALUES_STRUCTS = [struct.Struct(f"<{n}d") for n in range(_SMALL_N + 1)]
 #: the detector's terms (the names of hil.core.detector.DetectorTerms and of the
 #: simulator's Trace).
 STATUS_STATE = ("mode", "alarm", "flag", "armed", "violation", "S", "dS", "supply",
-                "statistic", "threshold")
+                "statistic", "threshold", "drift", "drift_threshold", "tests")
 #: The measurement authentication counters in a STATUS message (0 in a simulated run).
 STATUS_COUNTERS = ("accepted", "rejected_tag", "rejected_agent", "rejected_replay",
                    "rejected_stale", "rejected_malformed")

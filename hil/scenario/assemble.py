@@ -45,9 +45,13 @@ def triggers(sc: Scenario, agents: Sequence[int]) -> EventTrigger:
 def detector_constants(sc: Scenario, i: int) -> DetectorConstants:
     """Agent i's detector constants (0-based), from its design."""
     m, d = sc.models[i], sc.designs[i]
+    dr = d.drift
+    drift = {} if dr is None else dict(lam=dr.lam, drift_noise=dr.noise,
+                                       drift_envelope=dr.envelope, drift_tail=dr.tail)
     return DetectorConstants(A=m.A, B=m.B, H=d.gains.H, P=d.storage.P, nu=d.storage.nu,
                              noise=d.noise_bound, envelope=d.envelope, arm_ticks=d.arm_ticks,
-                             residual=d.storage.residual)
+                             residual=d.storage.residual, echo=d.echo,
+                             level=float(release_levels(sc, [i])[0]), **drift)
 
 
 def release_levels(sc: Scenario, agents: Sequence[int]) -> np.ndarray:
@@ -63,14 +67,17 @@ def controllers(sc: Scenario, agents: Sequence[int], defense: bool = True,
     cfg = sc.cfg
     ds = [sc.designs[i] for i in agents]
     observer = Observer([sc.models[i] for i in agents], [d.gains.H for d in ds], sc.dt)
-    estimator = AttackEstimator([d.gains.G for d in ds])
+    eso = [(d.loop.Ad, d.loop.Bd, d.loop.C, d.eso.L)
+           if d.eso is not None and d.eso.available else None for d in ds]
+    estimator = AttackEstimator([np.zeros_like(d.gains.G) if e is not None else d.gains.G
+                                 for d, e in zip(ds, eso, strict=True)], eso, observer.M)
     det = cfg.detector
     detector = PassivityDetector([detector_constants(sc, i) for i in agents], sc.dt, det.form,
                                  _ticks(det.window_s, sc.dt), 1 + round(det.confirm_s / sc.dt),
                                  delay_ticks)
     law = SwitchingLaw(len(agents), cfg.control.policy, _ticks(cfg.control.release_s, sc.dt),
                        release_levels(sc, agents),
-                       np.array([defense and cfg.control.defense and d.gains.defense
+                       np.array([defense and cfg.control.defense and d.defense_available
                                  for d in ds]))
     return ControllerBank(observer, estimator, detector, law)
 

@@ -20,8 +20,9 @@ from hil.core.design import (
     design_agent,
     initial_error_bound,
 )
+from hil.core.eso import constant_rank
 from hil.core.graph import Graph
-from hil.core.model import AgentModel
+from hil.core.model import AgentModel, zoh_gramian
 from hil.core.storage import Storage
 from hil.net.jam import JamWindow
 from hil.scenario import shipped
@@ -79,11 +80,24 @@ class Scenario:
         t = self.cfg.agents[i].trigger or self.cfg.trigger
         return TriggerSpec(**t.model_dump())
 
+    def estimator(self, i: int) -> str:
+        """Agent i's estimator of defense mode, "eso" or "paper" (ObserverCfg.estimator;
+        ``auto``: the ESO wherever a constant injection is observable, hil.core.eso)."""
+        o = self.observer_cfg(i)
+        if o.method == "eso" or o.estimator == "paper":
+            return "paper"  # the shared-observer ESO of method "eso" is the paper's form
+        if o.estimator == "eso":
+            return "eso"
+        m = self.models[i]
+        Ad, Gd = zoh_gramian(m.A, self.dt)
+        return "eso" if constant_rank(Ad, Gd @ m.B, m.C) == m.m + m.p else "paper"
+
     def gain_spec(self, i: int) -> GainSpec:
         o = self.observer_cfg(i)
         return GainSpec(method=o.method, kappa=o.kappa, poles=tuple(o.poles),
                         H=None if o.H is None else np.asarray(o.H, dtype=float),
-                        starts=o.starts, seed=0, estimator=self.cfg.control.defense,
+                        starts=o.starts, seed=0,
+                        estimator=self.cfg.control.defense and self.estimator(i) == "paper",
                         arm_weight=arm_weight(self.models[i], self.initial_error(i),
                                               self.resolution(), self.dt),
                         arm_within_s=self.cfg.detector.arm_within_s, r0=self.initial_error(i),
@@ -119,7 +133,8 @@ class Scenario:
             raise ScenarioError(self.path, f"agents[{i + 1}].observer", str(exc)) from None
         k_lii = self.cfg.control.K * self.graph.laplacian[i, i]
         return design_agent(m, gains, self.storage(i), self.trigger_spec(i),
-                            self.resolution(), self.initial_error(i), k_lii)
+                            self.resolution(), self.initial_error(i), k_lii,
+                            self.estimator(i))
 
     @cached_property
     def designs(self) -> list[AgentDesign]:

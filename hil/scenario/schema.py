@@ -34,9 +34,13 @@ class ObserverCfg(Strict):
     """Observer and estimator design (hil.core.design). ``t_d`` is the estimator's reaction
     time of (attack_estimate); the estimator steps at the tick, so a t_d other than the tick
     period is replaced by it (``hil check`` says so). ``kappa`` bounds one tick's output
-    correction: ||C|| ||Gd H|| <= kappa."""
+    correction: ||C|| ||Gd H|| <= kappa. ``estimator``: defense mode's estimator of u^a,
+    ``eso`` (an extended-state observer beside the detector's, hil.core.eso), ``paper`` (the
+    paper's G = B^+ H, designed with H), ``auto`` (the ESO wherever a constant injection is
+    observable, else the paper's)."""
 
     method: Literal["place", "paper-search", "eso", "given"] = "paper-search"
+    estimator: Literal["auto", "eso", "paper"] = "auto"
     t_d: Pos | None = None
     kappa: Pos = 1.0
     poles: list[float] = []

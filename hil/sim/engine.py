@@ -69,6 +69,10 @@ class Trace:
     supply: Array
     statistic: Array
     threshold: Array
+    #: the drift test's statistic and bound, and which tests violated (hil.core.detector)
+    drift: Array
+    drift_threshold: Array
+    tests: Array
     meta: dict = field(default_factory=dict)
 
 
@@ -122,6 +126,9 @@ def run_ticks(k0, ua, plant, uc_held, trig, trig_state, cons, ctrl, ctrl_out, bu
             buf.supply[r, :] = tm.supply
             buf.statistic[r, :] = tm.statistic
             buf.threshold[r, :] = tm.threshold
+            buf.drift[r, :] = tm.drift
+            buf.drift_threshold[r, :] = tm.drift_threshold
+            buf.tests[r, :] = tm.tests
             buf.event[r, :] = fired
             buf.alarm[r, :] = alarm
             buf.flag[r, :] = tm.flag
@@ -195,11 +202,13 @@ class Simulation:
 def _alloc(T: int, n: int, p: int, M: int) -> dict[str, Array]:
     shapes = {"y": (T, n, p), "x": (T, n, M), "yhat": (T, n, p), "u": (T, n, p),
               "uc": (T, n, p), "ua": (T, n, p), "uahat": (T, n, p), "S": (T, n),
-              "dS": (T, n), "supply": (T, n), "statistic": (T, n), "threshold": (T, n)}
+              "dS": (T, n), "supply": (T, n), "statistic": (T, n), "threshold": (T, n),
+              "drift": (T, n), "drift_threshold": (T, n)}
     b: dict[str, Array] = {k: np.zeros(s) for k, s in shapes.items()}
     for k in BOOLS:
         b[k] = np.zeros((T, n), dtype=np.bool_)
     b["mode"] = np.zeros((T, n), dtype=np.int64)
+    b["tests"] = np.zeros((T, n), dtype=np.int64)
     return b
 
 
@@ -216,3 +225,5 @@ def _store(b: dict[str, Array], k: int, y: Array, x: Array, step, uc: Array, ua:
     b["flag"][k], b["armed"][k], b["violation"][k] = tm.flag, tm.armed, tm.violation
     b["S"][k], b["dS"][k], b["supply"][k], b["statistic"][k] = tm.S, tm.dS, tm.supply, tm.statistic
     b["threshold"][k] = tm.threshold
+    b["drift"][k], b["drift_threshold"][k], b["tests"][k] = tm.drift, tm.drift_threshold, \
+        tm.tests

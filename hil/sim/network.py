@@ -37,7 +37,7 @@ import numpy as np
 
 from hil.core.actuator import ActuatorPolicy, pending_ticks
 from hil.core.trigger import Heartbeat
-from hil.net.codec import FLAG_HEARTBEAT, Kind, Message, slip_flags
+from hil.net.codec import STATUS_STATE, FLAG_HEARTBEAT, Kind, Message, slip_flags
 from hil.net.impair import LinkModel, LinkSpec, link_rng
 from hil.nodes.control_loop import ControlLoop
 from hil.nodes.link import spec_for
@@ -167,8 +167,7 @@ class NetworkedSimulation:
             b["u"][k, i], b["uc"][k, i], b["yhat"][k, i] = u, u + ua[i], step.yhat[0]
             b["uahat"][k, i], b["mode"][k, i], b["alarm"][k, i] = \
                 step.uahat[0], step.mode[0], step.alarm[0]
-            for f in ("flag", "armed", "violation", "S", "dS", "supply", "statistic",
-                      "threshold"):
+            for f in STATUS_STATE[2:]:  # the detector's terms
                 b[f][k, i] = getattr(step.terms, f)[0]
             self.actuator[i].send(t_ns, (k, u + ua[i]))
 

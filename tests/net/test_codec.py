@@ -48,12 +48,14 @@ def test_layout_is_the_documented_one() -> None:
     b = _encode(Kind.MEAS, [2.0])
     assert b[:4] == b"\x00\x01\x00\x00"  # CDR, little-endian
     assert struct.unpack_from("<QqdHHBBxxI4x", b, 4) == (42, 1_700_000_000_123_456_789, 1.25,
-                                                          3, 0, 2, 2, 1)
+                                                          3, 0, 2, 3, 1)
     assert struct.unpack_from("<d", b, HEADER_SIZE) == (2.0,)
     assert b[-TAG_SIZE:] == TAG
-    status = _encode(Kind.STATUS, np.arange(20.0))
-    assert struct.unpack_from("<18dI4x2d", status, 36) == (*np.arange(20.0)[:18], 2, 18.0, 19.0)
-    assert len(status) == HEADER_SIZE + 8 * 20
+    n = len(codec.STATUS_FIELDS)
+    status = _encode(Kind.STATUS, np.arange(n + 2.0))
+    assert struct.unpack_from(f"<{n}dI4x2d", status, 36) == (*np.arange(n + 2.0)[:n], 2,
+                                                            float(n), n + 1.0)
+    assert len(status) == HEADER_SIZE + 8 * (n + 2)
 
 
 @pytest.mark.parametrize("kind", list(Kind))
@@ -111,7 +113,7 @@ MALFORMED = {
     "kind zero": _with_byte(GOOD, 32, 0),
     "meas without tag": _encode(Kind.MEAS, [1.0])[:-TAG_SIZE],
     "too many values": GOOD[:36] + struct.pack("<I4x", codec.MAX_VALUES + 1),
-    "status cut in its named fields": _encode(Kind.STATUS, np.zeros(19))[:80],
+    "status cut in its named fields": _encode(Kind.STATUS, np.zeros(len(codec.STATUS_FIELDS) + 1))[:80],
     "nan value": _encode(Kind.U, [1.0, float("nan")]),
     "inf value": _encode(Kind.U, [float("-inf")]),
     "nan in large vector": _encode(Kind.TRUTH_X, [0.0] * 100 + [float("nan")]),
@@ -142,7 +144,8 @@ def test_slip_flags_carry_the_lag_of_the_applied_command() -> None:
 
 
 def test_a_pack_splits_into_the_messages_put_in_it() -> None:
-    msgs = [encode(Kind.STATUS, 2, s, 10 * s, 0.01 * s, np.arange(19.0 + s)) for s in range(4)]
+    n = len(codec.STATUS_FIELDS) + 1.0
+    msgs = [encode(Kind.STATUS, 2, s, 10 * s, 0.01 * s, np.arange(n + s)) for s in range(4)]
     msgs.append(encode(Kind.MEAS, 1, 9, 0, 0.0, [1.0], tag=b"t" * TAG_SIZE))
     assert codec.split(codec.pack(msgs)) == msgs
     assert codec.split(msgs[0]) == [msgs[0]]  # a single message is a pack of one

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from hil.core.attacks import AttackSpec
+from hil.net.codec import STATUS_FIELDS
 from hil.nodes.commands import AttackBook
 from hil.nodes.controller import status_vector
 from hil.nodes.options import NodeArgs
@@ -331,7 +332,8 @@ def test_recorder_stores_each_message_of_a_pack_as_its_own(sc, tmp_path) -> None
 
     out = tmp_path / "r.mcap"
     rec = node_class("recorder")(NodeArgs("recorder", SCENARIO, "r", None, out=str(out)), sc)
-    msgs = [encode(Kind.STATUS, 2, s, 1000 + s, s * sc.dt, np.zeros(18)) for s in range(5)]
+    n = len(STATUS_FIELDS) + 1
+    msgs = [encode(Kind.STATUS, 2, s, 1000 + s, s * sc.dt, np.zeros(n)) for s in range(5)]
     rec._write("hil/r/agent/2/status", pack(msgs[:3]), 7)
     rec._write("hil/r/agent/2/status", pack(msgs[3:]), 8)
     rec._write("hil/r/truth/1/x", b"HL-not-a-pack", 9)

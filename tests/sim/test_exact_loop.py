@@ -31,7 +31,8 @@ def test_exact_model_reproduces_the_simulator_to_round_off(tick_hz):
         mode_before = np.concatenate([[0], tr.mode[:-1, i]]) > 0
         defended += int(mode_before.any())
         model = simulate_agent(d.loop, sc.models[i], sc.x0[i], u_ext, tr.ua[:, i],
-                               tr.event[:, i], mode_before, K * L[i, i])
+                               tr.event[:, i], mode_before, K * L[i, i],
+                               d.eso.L if d.estimator == "eso" else None)
         for key in ("y", "yhat", "u", "uahat"):
             got, want = model[key], getattr(tr, key)[:, i]
             scale = max(1.0, float(np.abs(want).max()))
@@ -40,20 +41,24 @@ def test_exact_model_reproduces_the_simulator_to_round_off(tick_hz):
 
 
 def test_the_loop_the_checks_pass_stays_bounded_and_one_they_fail_diverges():
-    """A gain whose exact estimation loop has radius > 1 makes the simulator's defense
+    """An ESO gain whose exact error loop has radius > 1 makes the simulator's defense
     diverge, the design's does not (the check's verdict is the simulator's)."""
+    from hil.core.eso import augmented
+    from hil.core.loop import radius
+
     sc = load_for_run(str(scenario_path("paper_case_a")), 200.0, 1)
     good = Simulation(sc).run(5.0)
     assert good is not None and np.isfinite(good.y).all() and np.abs(good.y).max() < 50
     d = sc.designs[4]
-    assert d.estimation_radius < 1
+    assert d.estimator == "eso" and d.estimation_radius < 1
+    assert (good.mode[:, 4] > 0).any()  # agent 5 is attacked and defends
     bad = Simulation(sc)
-    bank = bad.bank
-    bank.estimator.G[4] *= 40.0  # a gain the exact model calls unstable
-    from hil.core.loop import SampledLoop
-
-    worse = SampledLoop.of(sc.models[4], d.gains.H, bank.estimator.G[4], sc.dt)
-    assert worse.estimation_radius() > 1
+    est = bad.bank.estimator
+    est.La[4] *= 8.0  # a gain the exact model calls unstable
+    Aa, _, Ca = augmented(d.loop.Ad, d.loop.Bd, d.loop.C)
+    m = d.loop.m
+    idx = np.r_[np.arange(m), est.M + np.arange(sc.p)]
+    assert radius(Aa - est.La[4][idx] @ Ca) > 1
     tr = bad.run(5.0)
     assert tr is not None
     assert not np.isfinite(tr.y).all() or np.abs(tr.y[:, 4]).max() > 1e3
