@@ -24,13 +24,13 @@ from typing import NamedTuple
 import numpy as np
 
 from hil.core.detector import (
+    NEVER,
     DetectorParams,
     DetectorState,
     DetectorTerms,
     PassivityDetector,
     detector_step,
 )
-from hil.core.detector import NEVER
 from hil.core.eso import eso_step
 from hil.core.estimator import AttackEstimator, estimator_reset, estimator_step
 from hil.core.jit import jit, mv, norm_rows

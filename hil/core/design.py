@@ -55,7 +55,7 @@ import scipy.linalg as sla
 
 from hil.core.drift import DriftDesign, design_drift, echo_tail
 from hil.core.eso import EsoDesign, design_eso
-from hil.core.loop import LoopResponses, SampledLoop, radius
+from hil.core.loop import LoopResponses, SampledLoop
 from hil.core.model import AgentModel, observable, spectral_abscissa, zoh_gramian
 from hil.core.storage import Storage
 

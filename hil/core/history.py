@@ -22,7 +22,8 @@ estimator, detector, switching law) before each tick, the ybar each tick uses, t
 it sent and the observer input it assumed. A re-run restores tick j's state and steps the
 bank's own kernel (hil.core.controller.controller_step) over j..k in one compiled loop, with
 the corrected ybar and observer inputs; the commands are fixed (they crossed the network
-already): the kernel's fixed mode reproduces each sent command, with u^n = u + delta uahat. Before each step the detector is told which of its tests are final
+already): the kernel's fixed mode reproduces each sent command, with u^n = u + delta uahat.
+Before each step the detector is told which of its tests are final
 (every measurement up to ``settled_tick`` is in). No I/O and no clock.
 """
 

@@ -37,7 +37,7 @@ import numpy as np
 
 from hil.core.actuator import ActuatorPolicy, pending_ticks
 from hil.core.trigger import Heartbeat
-from hil.net.codec import STATUS_STATE, FLAG_HEARTBEAT, Kind, Message, slip_flags
+from hil.net.codec import FLAG_HEARTBEAT, STATUS_STATE, Kind, Message, slip_flags
 from hil.net.impair import LinkModel, LinkSpec, link_rng
 from hil.nodes.control_loop import ControlLoop
 from hil.nodes.link import spec_for

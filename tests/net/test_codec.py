@@ -113,7 +113,8 @@ MALFORMED = {
     "kind zero": _with_byte(GOOD, 32, 0),
     "meas without tag": _encode(Kind.MEAS, [1.0])[:-TAG_SIZE],
     "too many values": GOOD[:36] + struct.pack("<I4x", codec.MAX_VALUES + 1),
-    "status cut in its named fields": _encode(Kind.STATUS, np.zeros(len(codec.STATUS_FIELDS) + 1))[:80],
+    "status cut in its named fields":
+        _encode(Kind.STATUS, np.zeros(len(codec.STATUS_FIELDS) + 1))[:80],
     "nan value": _encode(Kind.U, [1.0, float("nan")]),
     "inf value": _encode(Kind.U, [float("-inf")]),
     "nan in large vector": _encode(Kind.TRUTH_X, [0.0] * 100 + [float("nan")]),
