@@ -468,8 +468,8 @@ def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: Trigge
     est_radius, defense_radius = loop.estimation_radius(), loop.defense_radius(k_lii)
     noise_ratio = loop.noise_ratio() if loop.estimation_radius() < 1 else float("inf")
     if estimator == "eso":
-        eso = design_eso(loop.Ad, loop.Bd, loop.C, dt, e_max, res.min_attack, noise,
-                         float(echo[0])) if stable else None
+        eso = design_eso(loop.Ad, loop.Bd, loop.C, dt, e_max, res.min_attack) \
+            if stable and e_max > 0 else None
         if eso is not None and eso.available:
             release = eso.level
             est_radius = eso.radius

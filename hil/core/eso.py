@@ -30,17 +30,13 @@ rank as its proof.
 
 Gain: the eigenvalues of E are placed at exp(-w dt [1 .. 1.5]) (m + p of them, spread so
 that placement is well posed for p > 1), and w is the largest of a geometric ladder up to
-0.2 / dt that meets, derived from the detector's own constants:
-
-* the estimate's noise bound n_d = e_max sum_k ||[0 I] E^k L|| is at most a quarter of the
-  resolution ``min_attack`` (the release level, 2 n_d, then at most half of it: a
-  compensated attack of the resolution size is never taken for noise), and
-* the release level times sum_k ||C F^k Bd|| (the innovation a compensation error of that
-  size leaves in the detector, hil.core.detector's allowance in defense mode) is at most
-  the detector's noise bound: defense mode at most doubles the detector's bound.
-
-The faster the ESO, the noisier its estimate (n_d grows like w^(relative degree + 1)); both
-rules bind from above, so the largest w that meets them is the design.
+0.2 / dt (then refined by bisection) whose estimate noise bound n_d = e_max sum_k
+||[0 I] E^k L|| is at most a quarter of the resolution ``min_attack``: the release level,
+2 n_d, is then at most half of it, so a compensated attack of the resolution size is never
+taken for noise. The faster the ESO, the noisier its estimate (n_d grows like
+w^(relative degree + 1)), so the rule binds from above. What that noise costs the detector
+in defense mode (the allowance of hil.core.detector, level sum_k ||C F^k Bd||) is printed
+by ``hil check`` beside the detector's own bound.
 """
 
 from __future__ import annotations
@@ -77,7 +73,7 @@ class EsoDesign:
     noise: float = float("inf")
     #: the switching law's release level, 2 noise
     level: float = 0.0
-    #: which rule bound the bandwidth ("resolution", "detector", "ladder")
+    #: what bound the bandwidth ("resolution": the noise rule; "ladder": its top, 0.2 / dt)
     bound_by: str = ""
     rank: int = 0
 
@@ -117,10 +113,9 @@ def noise_gain(Ad: Array, Bd: Array, C: Array, L: Array, limit: float = np.inf) 
     return float(estimate_noise_gain(E, np.ascontiguousarray(-L), m, MAX_TICKS, limit))
 
 
-def design_eso(Ad: Array, Bd: Array, C: Array, dt: float, e_max: float, min_attack: float,
-               detector_noise: float, echo_l1: float) -> EsoDesign:
-    """The ESO of the module docstring; ``echo_l1`` = sum_k ||C F^k Bd|| of the detector's
-    observer, ``detector_noise`` its noise bound e_max (1 + l1)."""
+def design_eso(Ad: Array, Bd: Array, C: Array, dt: float, e_max: float,
+               min_attack: float) -> EsoDesign:
+    """The ESO of the module docstring (e_max: the event trigger's error bound)."""
     m, p = Bd.shape
     rank = constant_rank(Ad, Bd, C)
     if rank < m + p:
@@ -128,9 +123,7 @@ def design_eso(Ad: Array, Bd: Array, C: Array, dt: float, e_max: float, min_atta
                          "a transmission zero at s = 0, so a constant injection with its "
                          "steady state leaves y unchanged and no observer can estimate it",
                          rank=rank)
-    cap_res = NOISE_SHARE * min_attack
-    cap_det = detector_noise / (2.0 * echo_l1) if echo_l1 > 0 else np.inf
-    cap = min(cap_res, cap_det)
+    cap = NOISE_SHARE * min_attack
 
     def trial(w: float) -> tuple[Array, float, float] | None:
         try:
@@ -155,8 +148,8 @@ def design_eso(Ad: Array, Bd: Array, C: Array, dt: float, e_max: float, min_atta
         best = (float(w), L, rho, g)
     if best is None:
         return EsoDesign(False, f"even the slowest ESO of the ladder (w = {ladder[0]:g} rad/s) "
-                         f"has an estimate noise above {cap:.3g} (a quarter of min_attack, or "
-                         "the detector's share)", rank=rank)
+                         f"has an estimate noise above {cap:.3g} (a quarter of min_attack)",
+                         rank=rank)
     w, L, rho, g = best
     if w < ladder[-1]:  # bisect between the last admissible rung and the next
         hi = float(ladder[min(np.searchsorted(ladder, w) + 1, LADDER - 1)])
@@ -169,7 +162,7 @@ def design_eso(Ad: Array, Bd: Array, C: Array, dt: float, e_max: float, min_atta
             else:
                 hi = mid
         w, L, rho, g = best
-        bound = "resolution" if cap_res <= cap_det else "detector"
+        bound = "resolution"
     else:
         bound = "ladder"
     noise = g * e_max
