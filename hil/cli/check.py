@@ -61,14 +61,19 @@ def _print(sc, findings: list[Finding], consts: dict) -> None:
                   f"[{STYLE[f.level]}]{f.level}[/]", f.message)
     con.print(t)
     c = compact_table("derived constants (exact sampled loop at this tick)")
-    for col in ("agent", "||H||", "rho F", "rho M", "rho def", "ISE ms", "e_max", "noise",
-                "arm s", "release"):
+    for col in ("agent", "||H||", "rho F", "estimator", "rho est", "rho def", "e_max",
+                "noise", "arm s", "drift tau ms", "ramp s", "release"):
         c.add_column(col, justify="right", overflow="fold")
     for i, k in consts.items():
-        c.add_row(i, f"{k['H_norm']:.4g}", f"{k['observer_radius']:.5f}",
+        est = k["estimator"] if k["defense_available"] else f"{k['estimator']} (none)"
+        if k["estimator"] == "eso" and k["defense_available"]:
+            est = f"eso {k['eso']['omega']:.3g} rad/s"
+        dr = k["drift"] or {"tau_s": float("nan"), "ramp_delay_s": float("nan")}
+        c.add_row(i, f"{k['H_norm']:.4g}", f"{k['observer_radius']:.5f}", est,
                   f"{k['estimation_radius']:.5f}", f"{k['defense_radius']:.5f}",
-                  f"{k['estimate_ise_s'] * 1e3:.3g}", f"{k['e_max']:.3g}",
-                  f"{k['noise_bound']:.3g}", f"{k['arm_s']:.3f}", f"{k['release_level']:.3g}")
+                  f"{k['e_max']:.3g}", f"{k['noise_bound']:.3g}", f"{k['arm_s']:.3f}",
+                  f"{dr['tau_s'] * 1e3:.3g}", f"{dr['ramp_delay_s']:.3g}",
+                  f"{k['release_level']:.3g}")
     con.print(c)
     failed = [f for f in findings if f.level == "fail"]
     if failed:

@@ -69,7 +69,6 @@ def agent_findings(i: int, m: AgentModel, d: AgentDesign, t_d: float | None = No
         add("warn", "t_d", f"the scenario's t_d = {t_d * 1e3:g} ms is not the tick "
             f"({dt * 1e3:g} ms): the estimator steps at the tick, so it is designed and run "
             f"with t_d = {dt * 1e3:g} ms")
-    lp = d.loop
     h = float(np.linalg.norm(d.gains.H, 2))
     bound = "" if not np.isfinite(d.gains.h_bound) else f" (bound {d.gains.h_bound:.4g})"
     if d.observer_radius < 1:
@@ -78,6 +77,82 @@ def agent_findings(i: int, m: AgentModel, d: AgentDesign, t_d: float | None = No
     else:
         add("fail", "observer", f"normal-mode error loop F = Ad - Hd C: radius "
             f"{d.observer_radius:.6f} >= 1: the observer diverges at this tick")
+    if d.estimator == "eso":
+        defense = _eso_findings(add, d, defense, attack_w)
+    else:
+        defense = _paper_findings(add, d, defense, attack_w)
+    tc = d.trigger
+    lam_q = float(np.linalg.eigvalsh(d.Q).min())
+    if not 0 < tc.c < lam_q / 2:
+        add("fail", "c", f"c = {tc.c} not in (0, lambda_min(Q)/2 = {lam_q / 2:g})")
+    how = (f"derived: epsilon = gamma e_max^2 + beta Phi^2 = {d.epsilon:.4g}"
+           if d.epsilon_derived else f"epsilon = {d.epsilon:g} from the scenario")
+    if d.Omega > 0:
+        add("ok", "Omega", f"Omega = epsilon - beta Phi^2 = {d.Omega:.4g} > 0 ({how})")
+    else:
+        add("fail", "Omega", f"Omega = epsilon - beta Phi^2 = {d.Omega:.4g} <= 0: the event "
+            "condition fires at every tick (raise epsilon or lower psi)")
+    res = d.resolution
+    add("ok", "resolution", f"an actuator step of {res.min_attack:g} leaves at least "
+        f"{d.footprint:.3g} x {res.min_attack:g} of innovation within "
+        f"{res.within_s * 1e3:g} ms; the trigger keeps |e| < e_max = {d.e_max:.3g}, the "
+        f"attack-free innovation bound is e_max (1 + l1) = {d.noise_bound:.3g} (l1 = "
+        f"{d.l1:.3g})" if d.epsilon_derived else
+        f"the trigger keeps |e| < e_max = {d.e_max:.3g}; attack-free innovation bound "
+        f"{d.noise_bound:.3g}; a step of {res.min_attack:g} leaves "
+        f"{d.footprint * res.min_attack:.3g} within {res.within_s * 1e3:g} ms")
+    arm = d.arm_s
+    late = first_onset is not None and arm >= first_onset
+    msg = (f"armed at t = {arm:.3f} s: the initial error's share of the innovation bound "
+           f"(R0 = {d.r0:.3g}) has decayed below its noise share")
+    if late:
+        add("warn", "arming", msg + f", after the attack on this agent at {first_onset:g} s: "
+            "Assumption assum_obs fails, that attack cannot be flagged at its onset")
+    elif arm > 1.5:
+        add("warn", "arming", msg + " (later than 1.5 s)")
+    else:
+        add("ok", "arming", msg)
+    if d.drift is not None:
+        dr = d.drift
+        add("ok", "drift", f"drift test: the innovation low-passed with tau = "
+            f"{dr.tau * 1e3:.3g} ms against its derived bound (noise share {dr.noise:.3g}, "
+            f"{dr.ratio:.3g} x the passivity test's); a ramp of slope {res.min_attack:g}/s from "
+            f"the arming tick is flagged within {dr.ramp_delay:.3g} s (tau derived: the "
+            "soonest of a ladder of 12 from 2 ticks to 1 s)")
+    return out
+
+
+def _eso_findings(add, d: AgentDesign, defense: bool, attack_w: float | None) -> bool:
+    """The ESO of defense mode (hil.core.eso): its design, or the proof that none exists."""
+    e = d.eso
+    if e is None or not e.available:
+        why = e.reason if e is not None else "the detector's observer is not stable"
+        add("warn" if defense else "ok", "defense", "defense mode unavailable for this agent: "
+            f"{why}; its alarms are raised, its control stays normal")
+        return False
+    allowance = e.level * float(d.echo[0])
+    add("ok", "estimator", f"ESO extension (not in the paper) beside the detector's "
+        f"observer: bandwidth {e.omega:.3g} rad/s (the fastest whose estimate noise "
+        f"{e.noise:.3g} is at most a quarter of min_attack; bound by {e.bound_by}), error "
+        f"loop radius {e.radius:.6f}, rank [[Ad - I, Bd], [C, 0]] = {e.rank} (full: a "
+        "constant injection is observable)")
+    add("ok", "defense", f"defense loop radius {d.defense_radius:.6f} = max(own consensus "
+        f"feedback, observer F, ESO error loop), exact at this tick; sine attacks well "
+        f"below {e.omega:.3g} rad/s are partly removed")
+    if defense and attack_w is not None and attack_w > e.omega:
+        add("warn", "defense", f"this scenario attacks the agent at up to {attack_w:.3g} rad/s, "
+            f"above the ESO's bandwidth {e.omega:.3g} rad/s: there the estimate lags the "
+            "attack and can add to its error instead of removing it")
+    add("ok", "release", f"back to normal once ||uahat|| <= {d.release_level:.3g} (twice the "
+        "ESO's noise bound) with the detector silent; in defense mode and while it decays "
+        f"after it the detector's bound carries the allowance for that much compensation "
+        f"error ({allowance:.3g}, {allowance / d.noise_bound:.3g} x its noise bound)")
+    return defense
+
+
+def _paper_findings(add, d: AgentDesign, defense: bool, attack_w: float | None) -> bool:
+    """The paper's estimator (or the shared-observer ESO of method "eso")."""
+    lp = d.loop
     kind = "paper (attack_estimate)" if d.gains.paper_form else "ESO extension"
     est = d.estimation_radius
     if defense and not d.gains.defense:
@@ -111,37 +186,6 @@ def agent_findings(i: int, m: AgentModel, d: AgentDesign, t_d: float | None = No
     else:
         add(bad, "defense", f"defense loop radius {d.defense_radius:.6f} >= 1: defense "
             "mode diverges at this tick" + off)
-    tc = d.trigger
-    lam_q = float(np.linalg.eigvalsh(d.Q).min())
-    if not 0 < tc.c < lam_q / 2:
-        add("fail", "c", f"c = {tc.c} not in (0, lambda_min(Q)/2 = {lam_q / 2:g})")
-    how = (f"derived: epsilon = gamma e_max^2 + beta Phi^2 = {d.epsilon:.4g}"
-           if d.epsilon_derived else f"epsilon = {d.epsilon:g} from the scenario")
-    if d.Omega > 0:
-        add("ok", "Omega", f"Omega = epsilon - beta Phi^2 = {d.Omega:.4g} > 0 ({how})")
-    else:
-        add("fail", "Omega", f"Omega = epsilon - beta Phi^2 = {d.Omega:.4g} <= 0: the event "
-            "condition fires at every tick (raise epsilon or lower psi)")
-    res = d.resolution
-    add("ok", "resolution", f"an actuator step of {res.min_attack:g} leaves at least "
-        f"{d.footprint:.3g} x {res.min_attack:g} of innovation within "
-        f"{res.within_s * 1e3:g} ms; the trigger keeps |e| < e_max = {d.e_max:.3g}, the "
-        f"attack-free innovation bound is e_max (1 + l1) = {d.noise_bound:.3g} (l1 = "
-        f"{d.l1:.3g})" if d.epsilon_derived else
-        f"the trigger keeps |e| < e_max = {d.e_max:.3g}; attack-free innovation bound "
-        f"{d.noise_bound:.3g}; a step of {res.min_attack:g} leaves "
-        f"{d.footprint * res.min_attack:.3g} within {res.within_s * 1e3:g} ms")
-    arm = d.arm_s
-    late = first_onset is not None and arm >= first_onset
-    msg = (f"armed at t = {arm:.3f} s: the initial error's share of the innovation bound "
-           f"(R0 = {d.r0:.3g}) has decayed below its noise share")
-    if late:
-        add("warn", "arming", msg + f", after the attack on this agent at {first_onset:g} s: "
-            "Assumption assum_obs fails, that attack cannot be flagged at its onset")
-    elif arm > 1.5:
-        add("warn", "arming", msg + " (later than 1.5 s)")
-    else:
-        add("ok", "arming", msg)
     add("ok", "release", f"back to normal once ||uahat|| <= {d.release_level:.3g} with the "
         "detector silent (removing that much compensation leaves at most half the noise "
         "bound of innovation)")
@@ -150,7 +194,7 @@ def agent_findings(i: int, m: AgentModel, d: AgentDesign, t_d: float | None = No
             f"{d.noise_ratio:.3g} x the release level (bound e_max x its l1 gain of e): once "
             "attacked, the agent may stay in defense mode, its compensation drifting with the "
             "quantisation of the measurements")
-    return out
+    return defense
 
 
 def _storage_findings(i: int, d: AgentDesign, error: str | None) -> list[Finding]:
@@ -236,5 +280,13 @@ def design_constants(d: AgentDesign) -> dict[str, object]:
         "e_max": d.e_max, "e_threshold": d.e_threshold, "tau_times_sigma": d.e_threshold / 2.0,
         "l1": d.l1, "footprint": d.footprint, "noise_bound": d.noise_bound, "R0": d.r0,
         "arm_s": d.arm_s, "release_level": d.release_level,
+        "estimator": d.estimator, "defense_available": d.defense_available,
+        "eso": None if d.eso is None else {
+            "available": d.eso.available, "reason": d.eso.reason, "omega": d.eso.omega,
+            "radius": d.eso.radius, "noise": d.eso.noise, "rank": d.eso.rank,
+            "L": None if d.eso.L is None else d.eso.L.tolist()},
+        "drift": None if d.drift is None else {
+            "tau_s": d.drift.tau, "noise": d.drift.noise, "ramp_delay_s": d.drift.ramp_delay,
+            "ratio_to_passivity": d.drift.ratio},
         "trigger": trig,
     }
