@@ -13,6 +13,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from hil.core.design import AgentDesign
+from hil.core.eso import constant_rank
 from hil.core.graph import Graph
 from hil.core.model import (
     AgentModel,
@@ -153,6 +154,12 @@ def _eso_findings(add, d: AgentDesign, defense: bool, attack_w: float | None) ->
 def _paper_findings(add, d: AgentDesign, defense: bool, attack_w: float | None) -> bool:
     """The paper's estimator (or the shared-observer ESO of method "eso")."""
     lp = d.loop
+    rank = constant_rank(lp.Ad, lp.Bd, lp.C)
+    if rank < lp.m + lp.p:
+        add("ok", "estimator", f"no ESO: rank [[Ad - I, Bd], [C, 0]] = {rank} < m + p = "
+            f"{lp.m + lp.p}, a transmission zero at s = 0: a constant injection with its "
+            "steady state leaves y unchanged, so no observer can estimate it; the paper's "
+            "estimator is the fallback")
     kind = "paper (attack_estimate)" if d.gains.paper_form else "ESO extension"
     est = d.estimation_radius
     if defense and not d.gains.defense:

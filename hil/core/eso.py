@@ -97,12 +97,18 @@ def constant_rank(Ad: Array, Bd: Array, C: Array, tol: float = 1e-9) -> int:
 
 def place_gain(Ad: Array, Bd: Array, C: Array, omega: float, dt: float) -> Array:
     """L with eig(Aa - L Ca) = exp(-omega dt [1 .. 1.5])."""
+    import warnings
+
     import scipy.signal as ssig  # imported here: most runs load designs from the cache
 
     m, p = Bd.shape
     Aa, _, Ca = augmented(Ad, Bd, C)
     z = np.exp(-omega * dt * np.linspace(1.0, 1.5, m + p))
-    return ssig.place_poles(Aa.T, Ca.T, z).gain_matrix.T
+    with warnings.catch_warnings():
+        # for p > 1 the robust (YT) placement may stop short of its own optimum of the
+        # conditioning; the poles are still placed, and design_eso checks the radius it gets
+        warnings.simplefilter("ignore", UserWarning)
+        return ssig.place_poles(Aa.T, Ca.T, z).gain_matrix.T
 
 
 def noise_gain(Ad: Array, Bd: Array, C: Array, L: Array, limit: float = np.inf) -> float:
