@@ -41,7 +41,8 @@ def _table(suite: str, rows: list, seconds: float, load: float) -> Table:
 
 @click.command()
 @click.argument("suite", default="all",
-                type=click.Choice(["all", "sim", "crypto", "record", "bus", "capacity", "soak"]))
+                type=click.Choice(["all", "sim", "crypto", "record", "bus", "capacity", "soak",
+                                   "drawn"]))
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None,
               help="Also write every row, with the machine and the date, to FILE.")
 @click.option("--markdown", "md_path", type=click.Path(dir_okay=False), default=None,
@@ -62,6 +63,9 @@ def bench(suite: str, json_path: str | None, md_path: str | None, quick: bool,
     con = console()
     if suite == "soak":
         _soak(minutes, tick_hz, Path(out_dir))
+        return
+    if suite == "drawn":
+        _drawn(quick, json_path, md_path)
         return
     info = machine()
     con.print(f"hil bench {suite}{' --quick' if quick else ''} on {info['nproc']} x "
@@ -84,6 +88,67 @@ def bench(suite: str, json_path: str | None, md_path: str | None, quick: bool,
             Path(json_path).write_text(json.dumps(out, indent=2, default=str) + "\n")
     if md_path:
         Path(md_path).write_text(to_markdown(out), encoding="utf-8")
+    for path in (p for p in (json_path, md_path) if p):
+        con.print(f"wrote {path}")
+
+
+DRAWN_COLUMNS = ("scenario", "Hz", "n/p", "graph", "flagged", "missed", "false",
+                 "delay p50/max ms", "by p/d/both", "defense", "spread def/none",
+                 "ramp max s", "back max s")
+
+
+def _drawn_cells(r: dict) -> list[str]:
+    ms = lambda v: "-" if v is None else f"{v * 1e3:.0f}"  # noqa: E731
+    sp = "-" if r["spread_ratio_median"] is None else \
+        f"{r['spread_ratio_median']:.2f} ({r['seeds_lower']}/{r['seeds']})"
+    by = r["flagged_by"]
+    back = "-" if r["back_max_s"] is None else f"{r['back_max_s']:.2f}"
+    if r["never_returned"]:
+        back += f" ({r['never_returned']} never)"
+    ramp = "-" if not r["ramp_delays_s"] else f"{max(r['ramp_delays_s']):.2f}"
+    return [str(r["scenario"]), f"{r['tick_hz']:g}", f"{r['n']}/{r['p']}",
+            "balanced" if r["balanced"] else "directed",
+            f"{r['flagged']}/{r['windows'] - r['covered']}", str(r["missed_after_arming"]),
+            str(r["false_alarms"]), f"{ms(r['delay_p50_s'])}/{ms(r['delay_max_s'])}",
+            f"{by['passivity']}/{by['drift']}/{by['both']}",
+            f"{r['defense_available']}/{r['attacked']}", sp, ramp, back]
+
+
+def _drawn(quick: bool, json_path: str | None, md_path: str | None) -> None:
+    """20 drawn scenarios x 10 seeds at 1 kHz and 200 Hz (--quick: 4 x 3 at 1 kHz)."""
+    from hil.bench.common import machine
+    from hil.bench.drawn import sweep_drawn
+
+    con = console()
+    scen, seeds = (list(range(4)), list(range(3))) if quick else (list(range(20)),
+                                                                  list(range(10)))
+    ticks = [1000.0] if quick else [1000.0, 200.0]
+    info = machine()
+    con.print(f"hil bench drawn: {len(scen)} drawn scenarios x {len(seeds)} seeds at "
+              f"{', '.join(f'{t:g}' for t in ticks)} Hz on {info['nproc']} x {info['cpu']}")
+    t = Table(title="drawn scenarios (hil scenarios gen --seed N), hil sim --seeds",
+              header_style="bold")
+    for c in DRAWN_COLUMNS:
+        t.add_column(c, justify="right")
+    rows: list[dict] = []
+    t0 = time.perf_counter()
+    with con.status("sweeping ...") as status:
+        def progress(r: dict) -> None:
+            rows.append(r)
+            status.update(f"swept drawn {r['scenario']} at {r['tick_hz']:g} Hz "
+                          f"({len(rows)}/{len(scen) * len(ticks)}, "
+                          f"{time.perf_counter() - t0:.0f} s)")
+            if json_path:  # a long sweep interrupted keeps what it did
+                Path(json_path).write_text(json.dumps({"machine": info, "rows": rows},
+                                                      indent=2, default=str) + "\n")
+        sweep_drawn(scen, seeds, ticks, progress)
+    for r in rows:
+        t.add_row(*_drawn_cells(r))
+    con.print(t)
+    if md_path:
+        lines = ["| " + " | ".join(DRAWN_COLUMNS) + " |", "|" + "---|" * len(DRAWN_COLUMNS)]
+        lines += ["| " + " | ".join(_drawn_cells(r)) + " |" for r in rows]
+        Path(md_path).write_text("\n".join(lines) + "\n", encoding="utf-8")
     for path in (p for p in (json_path, md_path) if p):
         con.print(f"wrote {path}")
 

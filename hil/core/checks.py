@@ -133,13 +133,14 @@ def _eso_findings(add, d: AgentDesign, defense: bool, attack_w: float | None) ->
         return False
     allowance = e.level * float(d.echo[0])
     add("ok", "estimator", f"ESO extension (not in the paper) beside the detector's "
-        f"observer: bandwidth {e.omega:.3g} rad/s (the fastest whose estimate noise "
-        f"{e.noise:.3g} is at most a quarter of min_attack; bound by {e.bound_by}), error "
-        f"loop radius {e.radius:.6f}, rank [[Ad - I, Bd], [C, 0]] = {e.rank} (full: a "
-        "constant injection is observable)")
+        f"observer: Kalman gain with the injection a random walk of q = {e.q:.3g}, the "
+        f"largest whose estimate noise {e.noise:.3g} is at most a quarter of min_attack "
+        f"(bound by {e.bound_by}); error loop radius {e.radius:.6f}; rank [[Ad - I, Bd], "
+        f"[C, 0]] = {e.rank} (full: a constant injection is observable)")
     add("ok", "defense", f"defense loop radius {d.defense_radius:.6f} = max(own consensus "
-        f"feedback, observer F, ESO error loop), exact at this tick; sine attacks well "
-        f"below {e.omega:.3g} rad/s are partly removed")
+        f"feedback, observer F, ESO error loop), exact at this tick; sine attacks below "
+        f"{e.omega:.3g} rad/s are reduced to at most 0.71 of their size, faster ones "
+        f"amplified at most {e.peak:.3g} x")
     if defense and attack_w is not None and attack_w > e.omega:
         add("warn", "defense", f"this scenario attacks the agent at up to {attack_w:.3g} rad/s, "
             f"above the ESO's bandwidth {e.omega:.3g} rad/s: there the estimate lags the "

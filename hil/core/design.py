@@ -48,6 +48,7 @@ run's tick ``dt``, and every derivation is returned so that ``hil check`` can pr
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -422,11 +423,13 @@ def initial_error_bound(x_low: float, x_high: float, m: int, x0: Array | None = 
 
 def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: TriggerSpec,
                  res: Resolution, r0: float, k_lii: float,
-                 estimator: str = "paper") -> AgentDesign:
+                 estimator: str = "paper", eso_fn: Callable[..., EsoDesign] = design_eso
+                 ) -> AgentDesign:
     """Derive the trigger, detector and switching constants of one agent (module docstring).
 
     ``k_lii`` = K L_s[i, i] (the agent's own consensus feedback, for the defense radius);
-    ``estimator`` "eso" designs the ESO of defense mode after the detector (hil.core.eso).
+    ``estimator`` "eso" designs the ESO of defense mode after the detector (hil.core.eso),
+    with ``eso_fn`` (design_eso's signature: a caller may cache it).
     """
     dt = gains.dt
     notes: list[str] = []
@@ -468,7 +471,7 @@ def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: Trigge
     est_radius, defense_radius = loop.estimation_radius(), loop.defense_radius(k_lii)
     noise_ratio = loop.noise_ratio() if loop.estimation_radius() < 1 else float("inf")
     if estimator == "eso":
-        eso = design_eso(loop.Ad, loop.Bd, loop.C, dt, e_max, res.min_attack) \
+        eso = eso_fn(loop.Ad, loop.Bd, loop.C, dt, e_max, res.min_attack) \
             if stable and e_max > 0 else None
         if eso is not None and eso.available:
             release = eso.level

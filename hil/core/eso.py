@@ -28,15 +28,20 @@ estimable iff (Aa, Ca) has no unobservable mode at z = 1, i.e. rank [[Ad - I, Bd
 = m + p: a transmission zero at s = 0 (velocity outputs) fails it, and the check prints that
 rank as its proof.
 
-Gain: the eigenvalues of E are placed at exp(-w dt [1 .. 1.5]) (m + p of them, spread so
-that placement is well posed for p > 1), and w is the largest of a geometric ladder up to
-0.2 / dt (then refined by bisection) whose estimate noise bound n_d = e_max sum_k
-||[0 I] E^k L|| is at most a quarter of the resolution ``min_attack``: the release level,
-2 n_d, is then at most half of it, so a compensated attack of the resolution size is never
-taken for noise. The faster the ESO, the noisier its estimate (n_d grows like
-w^(relative degree + 1)), so the rule binds from above. What that noise costs the detector
-in defense mode (the allowance of hil.core.detector, level sum_k ||C F^k Bd||) is printed
-by ``hil check`` beside the detector's own bound.
+Gain: the steady-state Kalman gain of the augmented model with the injection a random walk,
+L = Aa P Ca' (Ca P Ca' + I)^-1, P from the discrete Riccati equation with process noise
+q I on d only and unit measurement noise (the plant's own modes stay where they are: only
+the injection is learnt). Unlike placing all m + p eigenvalues at one speed (an earlier
+design: its error gain for sines peaked at 2-4x above a third of its bandwidth, so the
+compensation amplified attacks there), this keeps the error gain's peak near 1. q is the
+largest of a geometric ladder (then refined by bisection) whose estimate noise bound
+n_d = e_max sum_k ||[0 I] E^k L|| is at most a quarter of the resolution ``min_attack``:
+the release level, 2 n_d, is then at most half of it, so a compensated attack of the
+resolution size is never taken for noise. The larger q, the faster and the noisier the
+estimate, so the rule binds from above. ``hil check`` prints the bandwidth (the lowest
+frequency at which the error gain for sines reaches 1/sqrt(2)), the peak of that gain,
+and what the noise costs the detector in defense mode (the allowance of
+hil.core.detector, level sum_k ||C F^k Bd||) beside the detector's own bound.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 
 from hil.core.jit import jit
 from hil.core.loop import MAX_TICKS, estimate_noise_gain, radius
@@ -52,9 +58,8 @@ Array = np.ndarray
 
 #: the estimate's noise bound at most this fraction of the resolution min_attack
 NOISE_SHARE = 0.25
-#: the ladder of ESO bandwidths (rad/s) runs up to this over dt
-W_MAX_DT = 0.2
-LADDER = 48
+#: the ladder of process noise intensities q of the injection's random walk
+Q_LADDER = np.geomspace(1e-8, 1e12, 41)
 
 
 @dataclass(frozen=True)
@@ -63,7 +68,8 @@ class EsoDesign:
 
     available: bool
     reason: str = ""
-    #: the bandwidth (rad/s) and the placed eigenvalues' radius rho(E)
+    #: the bandwidth (rad/s: the error gain for sines reaches 1/sqrt 2) and the error loop's
+    #: radius rho(E)
     omega: float = 0.0
     radius: float = float("nan")
     L: Array | None = None
@@ -73,9 +79,12 @@ class EsoDesign:
     noise: float = float("inf")
     #: the switching law's release level, 2 noise
     level: float = 0.0
-    #: what bound the bandwidth ("resolution": the noise rule; "ladder": its top, 0.2 / dt)
+    #: what bound q ("resolution": the noise rule; "ladder": its top)
     bound_by: str = ""
     rank: int = 0
+    #: the Riccati design's q, and the error gain's peak over frequency
+    q: float = 0.0
+    peak: float = float("nan")
 
 
 def augmented(Ad: Array, Bd: Array, C: Array) -> tuple[Array, Array, Array]:
@@ -95,20 +104,29 @@ def constant_rank(Ad: Array, Bd: Array, C: Array, tol: float = 1e-9) -> int:
     return int(np.linalg.matrix_rank(R, tol=tol * scale))
 
 
-def place_gain(Ad: Array, Bd: Array, C: Array, omega: float, dt: float) -> Array:
-    """L with eig(Aa - L Ca) = exp(-omega dt [1 .. 1.5])."""
-    import warnings
-
-    import scipy.signal as ssig  # imported here: most runs load designs from the cache
-
+def kalman_gain(Ad: Array, Bd: Array, C: Array, q: float) -> Array:
+    """L of the module docstring: the injection a random walk of intensity q."""
     m, p = Bd.shape
     Aa, _, Ca = augmented(Ad, Bd, C)
-    z = np.exp(-omega * dt * np.linspace(1.0, 1.5, m + p))
-    with warnings.catch_warnings():
-        # for p > 1 the robust (YT) placement may stop short of its own optimum of the
-        # conditioning; the poles are still placed, and design_eso checks the radius it gets
-        warnings.simplefilter("ignore", UserWarning)
-        return ssig.place_poles(Aa.T, Ca.T, z).gain_matrix.T
+    Q = np.zeros((m + p, m + p))
+    Q[m:, m:] = q * np.eye(p)
+    P = sla.solve_discrete_are(Aa.T, Ca.T, Q, np.eye(p))
+    return Aa @ P @ Ca.T @ np.linalg.inv(Ca @ P @ Ca.T + np.eye(p))
+
+
+def error_gain(Ad: Array, Bd: Array, C: Array, L: Array, w: Array, dt: float) -> Array:
+    """sigma_max of the transfer from u^a to the estimate's error u^a - d at each w (rad/s):
+    below 1 the compensation removes part of a sine attack, above 1 it adds to it."""
+    m, p = Bd.shape
+    Aa, _, Ca = augmented(Ad, Bd, C)
+    E = Aa - L @ Ca
+    N = np.vstack([np.zeros((m, p)), np.eye(p)])
+    out = np.empty(len(w))
+    for k, wk in enumerate(w):
+        z = np.exp(1j * wk * dt)
+        G = np.linalg.solve(z * np.eye(m + p) - E, N)[m:] * (z - 1)
+        out[k] = np.linalg.svd(G, compute_uv=False).max()
+    return out
 
 
 def noise_gain(Ad: Array, Bd: Array, C: Array, L: Array, limit: float = np.inf) -> float:
@@ -131,9 +149,9 @@ def design_eso(Ad: Array, Bd: Array, C: Array, dt: float, e_max: float,
                          rank=rank)
     cap = NOISE_SHARE * min_attack
 
-    def trial(w: float) -> tuple[Array, float, float] | None:
+    def trial(q: float) -> tuple[Array, float, float] | None:
         try:
-            L = place_gain(Ad, Bd, C, w, dt)
+            L = kalman_gain(Ad, Bd, C, q)
         except (ValueError, np.linalg.LinAlgError):
             return None
         Aa, _, Ca = augmented(Ad, Bd, C)
@@ -143,36 +161,38 @@ def design_eso(Ad: Array, Bd: Array, C: Array, dt: float, e_max: float,
         return L, rho, noise_gain(Ad, Bd, C, L, limit=4.0 * cap / max(e_max, 1e-300))
 
     best: tuple[float, Array, float, float] | None = None
-    ladder = np.geomspace(0.05, W_MAX_DT / dt, LADDER)
-    for w in ladder:
-        t = trial(float(w))
+    nxt = None
+    for q in Q_LADDER:
+        t = trial(float(q))
         if t is None:
             continue
-        L, rho, g = t
-        if g * e_max > cap:
+        if t[2] * e_max > cap:
+            nxt = float(q)
             break
-        best = (float(w), L, rho, g)
+        best = (float(q), *t)
     if best is None:
-        return EsoDesign(False, f"even the slowest ESO of the ladder (w = {ladder[0]:g} rad/s) "
-                         f"has an estimate noise above {cap:.3g} (a quarter of min_attack)",
+        return EsoDesign(False, f"even the slowest ESO of the ladder (q = {Q_LADDER[0]:g}) has "
+                         f"an estimate noise above {cap:.3g} (a quarter of min_attack)",
                          rank=rank)
-    w, L, rho, g = best
-    if w < ladder[-1]:  # bisect between the last admissible rung and the next
-        hi = float(ladder[min(np.searchsorted(ladder, w) + 1, LADDER - 1)])
-        lo = w
+    bound = "ladder"
+    if nxt is not None:  # bisect between the last admissible rung and the next
+        lo, hi = best[0], nxt
         for _ in range(12):
             mid = float(np.sqrt(lo * hi))
             t = trial(mid)
             if t is not None and t[2] * e_max <= cap:
-                lo, best = mid, (mid, t[0], t[1], t[2])
+                lo, best = mid, (mid, *t)
             else:
                 hi = mid
-        w, L, rho, g = best
         bound = "resolution"
-    else:
-        bound = "ladder"
+    q, L, rho, g = best
+    w = np.geomspace(0.01, np.pi / dt, 400)
+    gain = error_gain(Ad, Bd, C, L, w, dt)
+    above = np.flatnonzero(gain >= 1.0 / np.sqrt(2.0))
+    omega = float(w[above[0]]) if above.size else float(w[-1])
     noise = g * e_max
-    return EsoDesign(True, "", w, rho, L, g, noise, 2.0 * noise, bound, rank)
+    return EsoDesign(True, "", omega, rho, L, g, noise, 2.0 * noise, bound, rank, q,
+                     float(gain.max()))
 
 
 @jit

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hil.core.detector import test_names
 from hil.net import keyexpr as kx
 from hil.net.codec import FLAG_HEARTBEAT, STATUS_FIELDS
 from hil.recording.reader import Series
@@ -56,7 +57,8 @@ class AgentMetrics:
     #: norm when flagged: a slow-starting attack is read fairly), returned_after_s (from the
     #: window's end to the end of the defense interval the flag opened)
     detections: list[dict] = field(default_factory=list)
-    #: RMS(u^a - uahat) / RMS(u^a) over the attack windows (uahat = 0 outside defense mode)
+    #: RMS(u^a - uahat) / RMS(u^a) over the attack windows, uahat as applied (0 outside
+    #: defense mode)
     estimate_rms_ratio: float | None = None
     #: spans where the networked controller said its detector could not flag an attack in
     #: time (STATUS ``degraded``, docs/design.md note 16), and their total length
@@ -159,15 +161,29 @@ def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25,
         missed_windows=[w for w, c in zip(windows, credit, strict=True)
                         if not any(_inside(a, [c]) for a, _ in alarms)
                         and not any(a < w[0] and (b is None or b > w[0]) for a, b in alarms)],
-        detections=_per_window(windows, credit, alarms, ch.get(kx.truth_channel(i, "ua"))),
+        detections=_per_window(windows, credit, alarms, ch.get(kx.truth_channel(i, "ua")),
+                               status),
         estimate_rms_ratio=_rms_ratio(ch.get(kx.truth_channel(i, "ua")), status, windows),
         degraded_intervals=degraded,
         degraded_s=_total(degraded, float(status.t_sim[-1]) if status is not None
                           and len(status) else 0.0))
 
 
+def _tests_at(status: Series | None, t: float) -> list[str]:
+    """Which tests' violations raised the alarm at ``t`` (STATUS ``tests``, hil.core.detector):
+    the bits of the raising tick, or of the ticks just before it (a confirmed detection)."""
+    if status is None or not len(status) or status.values.shape[1] <= F["tests"]:
+        return []
+    k = int(np.searchsorted(status.t_sim, t))
+    bits = 0
+    for j in range(max(0, k - 3), min(k + 1, len(status))):
+        bits |= int(status.values[j, F["tests"]])
+    return test_names(bits)
+
+
 def _per_window(windows: list[tuple[float, float]], credit: list[tuple[float, float]],
-                alarms: list[tuple[float, float | None]], ua: Series | None) -> list[dict]:
+                alarms: list[tuple[float, float | None]], ua: Series | None,
+                status: Series | None = None) -> list[dict]:
     rows = []
     for w, c in zip(windows, credit, strict=True):
         flag = next((a for a, _ in alarms if _inside(a, [c])), None)
@@ -176,7 +192,8 @@ def _per_window(windows: list[tuple[float, float]], credit: list[tuple[float, fl
         covered = flag is None and any(a < w[0] and (b is None or b > w[0]) for a, b in alarms)
         row: dict = {"onset": w[0], "end": w[1], "flagged_at": flag,
                      "delay_s": None if flag is None else flag - w[0], "ua_at_flag": None,
-                     "returned_after_s": None, "covered": covered}
+                     "returned_after_s": None, "covered": covered,
+                     "tests": [] if flag is None else _tests_at(status, flag)}
         if flag is not None and ua is not None and len(ua):
             k = min(int(np.searchsorted(ua.t_sim, min(flag, w[1] - 1e-12))), len(ua) - 1)
             row["ua_at_flag"] = float(np.linalg.norm(ua.values[k]))
@@ -200,7 +217,10 @@ def _rms_ratio(ua: Series | None, status: Series | None,
         return None
     true = np.stack([np.interp(t, ua.t_sim, ua.values[:, c]) for c in range(ua.values.shape[1])],
                     axis=1)[inside]
-    err = true - status.values[inside, nf:]
+    # the compensation applied: the estimate where the agent was in defense mode (the ESO's
+    # estimate runs in both modes, hil.core.eso; the paper's is 0 outside defense)
+    applied = status.values[inside, nf:] * (status.values[inside, F["mode"]] > 0.5)[:, None]
+    err = true - applied
     den = float(np.sqrt(np.mean(np.sum(true * true, axis=1))))
     return None if den == 0 else float(np.sqrt(np.mean(np.sum(err * err, axis=1)))) / den
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from hil.core.design import DESIGN_VERSION, Gains, GainSpec, design_gains
+from hil.core.eso import EsoDesign, design_eso
 from hil.core.model import AgentModel
 from hil.core.storage import Storage, find_storage
 from hil.files import write_atomic
@@ -88,3 +89,26 @@ def cached_storage(model: AgentModel, mode: str) -> Storage:
         lambda: find_storage(model, mode),
         lambda s: {"P": s.P, "nu": s.nu, "nu_max": s.nu_max, "mode": s.mode,
                    "identity_ok": s.identity_ok, "residual": s.residual})
+
+
+def cached_eso(Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, dt: float, e_max: float,
+               min_attack: float) -> EsoDesign:
+    """design_eso with a disk cache (its q search takes ~0.4 s an agent)."""
+    model = AgentModel(Ad, Bd, C)  # the key's matrices: the sampled ones
+    key = _key("eso", model, dt=dt, e_max=float(e_max).hex(), min_attack=min_attack)
+
+    def load(z: dict) -> EsoDesign:
+        L = z["L"] if z["L"].size else None
+        return EsoDesign(bool(z["available"]), str(z["reason"]), float(z["omega"]),
+                         float(z["radius"]), L, float(z["noise_gain"]), float(z["noise"]),
+                         float(z["level"]), str(z["bound_by"]), int(z["rank"]), float(z["q"]),
+                         float(z["peak"]))
+
+    def dump(e: EsoDesign) -> dict:
+        return {"available": e.available, "reason": e.reason, "omega": e.omega,
+                "radius": e.radius, "L": np.zeros(0) if e.L is None else e.L,
+                "noise_gain": e.noise_gain, "noise": e.noise, "level": e.level,
+                "bound_by": e.bound_by, "rank": e.rank, "q": e.q, "peak": e.peak}
+
+    return _cached(key, load, lambda: design_eso(Ad, Bd, C, dt, e_max, min_attack),  # type: ignore[return-value]
+                   dump)

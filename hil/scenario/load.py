@@ -26,7 +26,7 @@ from hil.core.model import AgentModel, zoh_gramian
 from hil.core.storage import Storage
 from hil.net.jam import JamWindow
 from hil.scenario import shipped
-from hil.scenario.cache import cached_gains, cached_storage
+from hil.scenario.cache import cached_eso, cached_gains, cached_storage
 from hil.scenario.errors import ScenarioError
 from hil.scenario.schema import AttackCfg, ObserverCfg, ScenarioCfg
 
@@ -134,7 +134,7 @@ class Scenario:
         k_lii = self.cfg.control.K * self.graph.laplacian[i, i]
         return design_agent(m, gains, self.storage(i), self.trigger_spec(i),
                             self.resolution(), self.initial_error(i), k_lii,
-                            self.estimator(i))
+                            self.estimator(i), cached_eso)
 
     @cached_property
     def designs(self) -> list[AgentDesign]:

@@ -131,8 +131,21 @@ def _agent_row(i: int, runs: list[SeedRun]) -> dict:
         "never_returned": sum(1 for _s, w, _a in windows
                               if w["flagged_at"] is not None and w["returned_after_s"] is None),
         "event_rate_after_hz_max": max((ra for ra, _ in rate_after), default=None),
+        #: which tests raised the alarms of the flagged windows (hil.core.detector)
+        "flagged_by": _flagged_by([w for _s, w, _a in windows]),
         "event_rate_attack_free_hz_max": max((rf for _, rf in rate_after), default=None),
     }
+
+
+def _flagged_by(windows: list[dict]) -> dict[str, int]:
+    out = {"passivity": 0, "drift": 0, "both": 0}
+    for w in windows:
+        t = set(w.get("tests") or [])
+        if t == {"passivity", "drift"}:
+            out["both"] += 1
+        elif t:
+            out[t.pop()] += 1
+    return out
 
 
 def _seed_row(r: SeedRun) -> dict:
