@@ -90,15 +90,26 @@ def test_velocity_outputs_are_flagged_but_slowly_when_the_attack_starts_small(na
     assert doc["verdict"]["delay_max_s"] <= 3.0
 
 
-#: scenarios that run the defense (for velocity outputs the paper's estimator loop has no
-#: stabilising gain with a usable observer once the tick of command delay is in the loop,
-#: so their scenarios run detection only: hil check says why, docs/design.md note 14)
+#: scenarios that run the defense: their agents have no zero at s = 0, so defense mode's ESO
+#: exists for each (hil.core.eso); for velocity outputs it cannot (a constant injection is
+#: unobservable: hil check prints the rank as the proof) and the paper's estimator loop has
+#: no stabilising gain with a usable observer, so those scenarios run detection only
 DEFENDED = ("paper_case_a", "large_hetero_24", "exact_passive")
 
 
-@pytest.mark.parametrize(("name", "hz"), [
-    *cases(("paper_case_a", "exact_passive")),
-    pytest.param("large_hetero_24", 1000.0, id="large_hetero_24-1000Hz")])
+@pytest.mark.parametrize(("name", "hz"), cases(DEFENDED))
+def test_defense_is_available_for_every_agent(name, hz):
+    """Target: defense for every agent where the assumptions hold (large_hetero_24: at least
+    22 of 24), with its loop's radius below 1 on the exact sampled model."""
+    from hil.scenario.tick import load_for_run
+
+    sc = load_for_run(str(scenario_path(name)), hz)
+    for d in sc.designs:
+        assert d.estimator == "eso" and d.defense_available
+        assert d.defense_radius < 1
+
+
+@pytest.mark.parametrize(("name", "hz"), cases(DEFENDED))
 def test_defense_stays_bounded(name, hz):
     """The paper's 'bounded under attack': the spread during the attack never exceeds the
     initial spread (claim bounded_under_attack), with defense on, in every seed."""
@@ -109,78 +120,38 @@ def test_defense_stays_bounded(name, hz):
         assert "bounded_under_attack" not in s["claims_failed"], s
 
 
-@pytest.mark.parametrize(("name", "hz"), [
-    pytest.param("paper_case_a", 1000.0, id="paper_case_a-1000Hz"),
-    pytest.param("exact_passive", 1000.0, id="exact_passive-1000Hz"),
-    pytest.param("exact_passive", 200.0, id="exact_passive-200Hz")])
+@pytest.mark.parametrize(("name", "hz"), cases(DEFENDED))
 def test_defense_lowers_the_spread_in_every_seed(name, hz):
     assert sweep(name, hz)["verdict"]["defense_lower_spread_every_seed"]
 
 
-@pytest.mark.parametrize(("name", "hz"), cases(("paper_case_a", "exact_passive")))
-def test_every_defended_agent_returns_to_normal(name, hz):
+@pytest.mark.parametrize(("name", "hz"), cases(DEFENDED))
+def test_every_defended_agent_returns_to_normal_within_1_s(name, hz):
+    """Target: back to normal within 1 s of an attack's end: release_s (0.5 s) of silence
+    once the ESO's estimate is below its release level and the detector's observer has
+    forgotten the attack."""
     for a in sweep(name, hz)["agents"]:
         if a["windows"]:
             assert a["never_returned"] == 0, a
+            assert a["returned_after_max_s"] <= 1.0, a
 
 
-@pytest.mark.parametrize("hz", TICKS)
-def test_large_hetero_defense_is_limited_by_the_paper_estimator(hz):
-    """Measured, not the target. With the tick of command delay, 14 of the 24 agents have no
-    gain that keeps the paper's estimation loop stable with the detector armed within 1.5 s:
-    they run without defense (hil check warns for each). Where it runs, the estimate is
-    limited by the agents' slow transmission zeros (docs/design.md note 14): the spread with
-    defense stays within 10% of the spread without it, in every seed."""
-    from hil.scenario.tick import load_for_run
-
-    sc = load_for_run(str(scenario_path("large_hetero_24")), hz)
-    assert sum(not d.gains.defense for d in sc.designs) >= 10
-    for s in sweep("large_hetero_24", hz)["seeds_detail"]:
-        assert abs(s["spread_mean_defense"] - s["spread_mean_no_defense"]) <= 0.1 * s[
-            "spread_mean_no_defense"], s
-
-
-def test_at_200_hz_the_defense_cannot_track_the_fastest_sines():
-    """Measured, not the target: at 5 ms ticks, with the tick of command delay, the
-    estimate's bandwidth (printed by hil check) is below the paper's fastest sines (up to
-    31 rad/s). Case A: the spread with defense is lower in 9 seeds of 10 and within 1% in
-    the tenth. large_hetero_24: an agent whose estimate's event noise exceeds the release
-    level stays in defense mode after the attack; hil check warns for each such agent."""
-    a = sweep("paper_case_a", 200.0)
-    worse = [s for s in a["seeds_detail"]
-             if s["spread_mean_defense"] >= s["spread_mean_no_defense"]]
-    assert len(worse) <= 1
-    assert all(s["spread_mean_defense"] <= 1.01 * s["spread_mean_no_defense"] for s in worse)
-    big = sweep("large_hetero_24", 200.0)
-    assert any(r["never_returned"] for r in big["agents"])
-    # and hil check warned: the estimate's event noise exceeds the release level there
+@pytest.mark.parametrize(("name", "hz"), cases(DEFENDED))
+def test_the_compensation_error_is_smaller_than_the_attack(name, hz):
+    """RMS(u^a - uahat) < RMS(u^a) over the attack windows of every seed: the compensation
+    removes part of every attack, except where the scenario's sines (up to 31 rad/s) run
+    above an agent's ESO bandwidth (case A's agent 1 at 200 Hz): hil check warns for that
+    agent, and its error stays below the error gain's peak that check prints."""
     from hil.scenario.tick import load_for_run
     from hil.scenario.verdict import findings
 
-    sc = load_for_run(str(scenario_path("large_hetero_24")), 200.0)
-    warned = {f.agent for f in findings(sc) if f.check == "release" and f.level == "warn"}
-    stuck = {r["agent"] for r in big["agents"] if r["never_returned"]}
-    assert stuck <= warned
-
-
-def test_case_a_returns_to_normal_within_about_1_s_at_1_khz():
-    """Target (1 s) met at 1 kHz by agents 2, 4 and 5; agent 1, whose estimate is the
-    slowest (relative degree 2, the weakest output), takes up to 1.09 s. At 200 Hz its
-    estimate settles more slowly still and it returns up to about 2.2 s after the attack."""
-    back = {a["agent"]: a["returned_after_max_s"] for a in sweep("paper_case_a", 1000.0)[
-        "agents"] if a["windows"]}
-    assert all(back[i] <= 1.0 for i in (2, 4, 5)), back
-    assert back[1] <= 1.1, back
-
-
-def test_case_a_estimate_beats_no_estimate_where_its_bandwidth_allows():
-    """RMS(u^a - uahat) < RMS(u^a) for the agents whose estimator is fast (4, 5 at 1 kHz);
-    agents 1 and 2 track the paper's sines only up to about 11 and 19 rad/s (the defense
-    bandwidth hil check prints), so in the seeds with faster sines their ratio exceeds 1."""
-    doc = sweep("paper_case_a", 1000.0)
-    ratio = {a["agent"]: a["rms_ratio_max"] for a in doc["agents"] if a["windows"]}
-    assert ratio[4] < 1 and ratio[5] < 1
-    assert ratio[1] > 1
+    sc = load_for_run(str(scenario_path(name)), hz)
+    warned = {f.agent for f in findings(sc) if f.check == "defense" and f.level == "warn"}
+    for a in sweep(name, hz)["agents"]:
+        if a["windows"]:
+            d = sc.designs[a["agent"] - 1]
+            assert a["rms_ratio_max"] < 1 or (a["agent"] in warned
+                                              and a["rms_ratio_max"] < d.eso.peak), a
 
 
 def test_case_a_summary_claims_agree_with_the_sweep():
