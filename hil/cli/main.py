@@ -47,7 +47,8 @@ VERBS = [
     ("rerun", "rerun",
      "Rerun RECORDING's controllers offline on its inputs; alarms and modes vs recorded."),
     ("scenarios", "scenarios",
-     "List the shipped scenarios: any command takes a name in place of a path."),
+     "List the shipped scenarios: any command takes a name in place of a path "
+     "(``hil scenarios gen`` draws new ones)."),
 ]
 
 
