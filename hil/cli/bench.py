@@ -92,32 +92,12 @@ def bench(suite: str, json_path: str | None, md_path: str | None, quick: bool,
         con.print(f"wrote {path}")
 
 
-DRAWN_COLUMNS = ("scenario", "Hz", "n/p", "graph", "flagged", "missed", "false",
-                 "delay p50/max ms", "by p/d/both", "defense", "spread def/none",
-                 "ramp max s", "back max s")
-
-
-def _drawn_cells(r: dict) -> list[str]:
-    ms = lambda v: "-" if v is None else f"{v * 1e3:.0f}"  # noqa: E731
-    sp = "-" if r["spread_ratio_median"] is None else \
-        f"{r['spread_ratio_median']:.2f} ({r['seeds_lower']}/{r['seeds']})"
-    by = r["flagged_by"]
-    back = "-" if r["back_max_s"] is None else f"{r['back_max_s']:.2f}"
-    if r["never_returned"]:
-        back += f" ({r['never_returned']} never)"
-    ramp = "-" if not r["ramp_delays_s"] else f"{max(r['ramp_delays_s']):.2f}"
-    return [str(r["scenario"]), f"{r['tick_hz']:g}", f"{r['n']}/{r['p']}",
-            "balanced" if r["balanced"] else "directed",
-            f"{r['flagged']}/{r['windows'] - r['covered']}", str(r["missed_after_arming"]),
-            str(r["false_alarms"]), f"{ms(r['delay_p50_s'])}/{ms(r['delay_max_s'])}",
-            f"{by['passivity']}/{by['drift']}/{by['both']}",
-            f"{r['defense_available']}/{r['attacked']}", sp, ramp, back]
-
-
 def _drawn(quick: bool, json_path: str | None, md_path: str | None) -> None:
     """20 drawn scenarios x 10 seeds at 1 kHz and 200 Hz (--quick: 4 x 3 at 1 kHz)."""
     from hil.bench.common import machine
     from hil.bench.drawn import sweep_drawn
+    from hil.cli.tables import overview_table
+    from hil.sim.sweep import overview_markdown
 
     con = console()
     scen, seeds = (list(range(4)), list(range(3))) if quick else (list(range(20)),
@@ -126,10 +106,6 @@ def _drawn(quick: bool, json_path: str | None, md_path: str | None) -> None:
     info = machine()
     con.print(f"hil bench drawn: {len(scen)} drawn scenarios x {len(seeds)} seeds at "
               f"{', '.join(f'{t:g}' for t in ticks)} Hz on {info['nproc']} x {info['cpu']}")
-    t = Table(title="drawn scenarios (hil scenarios gen --seed N), hil sim --seeds",
-              header_style="bold")
-    for c in DRAWN_COLUMNS:
-        t.add_column(c, justify="right")
     rows: list[dict] = []
     t0 = time.perf_counter()
     with con.status("sweeping ...") as status:
@@ -142,13 +118,10 @@ def _drawn(quick: bool, json_path: str | None, md_path: str | None) -> None:
                 Path(json_path).write_text(json.dumps({"machine": info, "rows": rows},
                                                       indent=2, default=str) + "\n")
         sweep_drawn(scen, seeds, ticks, progress)
-    for r in rows:
-        t.add_row(*_drawn_cells(r))
-    con.print(t)
+    con.print(overview_table(rows, "drawn scenarios (hil scenarios gen --seed N), "
+                                   "hil sim --seeds"))
     if md_path:
-        lines = ["| " + " | ".join(DRAWN_COLUMNS) + " |", "|" + "---|" * len(DRAWN_COLUMNS)]
-        lines += ["| " + " | ".join(_drawn_cells(r)) + " |" for r in rows]
-        Path(md_path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+        Path(md_path).write_text(overview_markdown(rows), encoding="utf-8")
     for path in (p for p in (json_path, md_path) if p):
         con.print(f"wrote {path}")
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from hil.cli.console import console
-from hil.cli.tables import detection_table, sweep_tables
+from hil.cli.tables import detection_table, overview_table, sweep_tables
 from hil.scenario.tick import load_for_run
 from hil.scenario.verdict import refuse_failing
 from hil.sim.run import simulate
@@ -97,7 +97,7 @@ def _seed_sweep(scenario: str, seeds: list[int], duration: float | None,
     """The aggregated seed sweep of one scenario file, with a progress bar."""
     from rich.progress import Progress
 
-    from hil.sim.sweep import aggregate, run_sweep
+    from hil.sim.sweep import aggregate, overview, run_sweep
 
     sc = load_for_run(scenario, tick_hz)
     con = console()
@@ -108,7 +108,9 @@ def _seed_sweep(scenario: str, seeds: list[int], duration: float | None,
                             f"{len(seeds)} seeds", total=len(seeds))
         runs = run_sweep(scenario, seeds, tick_hz, duration, force, jobs,
                          lambda k: bar.advance(task, k))
-    return aggregate(runs)
+    doc = aggregate(runs)
+    doc["overview"] = overview(doc, sc)
+    return doc
 
 
 def _latency_sweep(scenario: str, out_dir: str, seeds_text: str, latencies_text: str,
@@ -159,5 +161,6 @@ def _sweep(scenario: str, out_dir: str, seeds_text: str, duration: float | None,
     (out / "sweep.md").write_text(markdown(doc))
     for t in sweep_tables(doc):
         con.print(t)
+    con.print(overview_table([doc["overview"]], "overview"))
     con.print(f"wrote {out / 'sweep.json'} and {out / 'sweep.md'} in "
               f"{time.perf_counter() - t0:.1f} s")

@@ -82,3 +82,20 @@ def sweep_tables(doc: dict) -> list[Table]:
                   ", ".join(r["claims_failed"] + [f"free:{c}" for c in
                                                   r["attack_free_claims_failed"]]) or "-")
     return [a, s]
+
+
+def overview_table(rows: list[dict], title: str) -> Table:
+    """Sweeps' overview rows (hil.sim.sweep.overview), one per scenario and tick."""
+    from hil.sim.sweep import OVERVIEW_COLUMNS, overview_cells
+
+    t = compact_table(title)
+    for c in OVERVIEW_COLUMNS:
+        t.add_column(c, justify="right", overflow="fold")
+    for r in rows:
+        t.add_row(*overview_cells(r))
+    t.caption = ("flagged: windows with a new alarm, of those not covered by an earlier one; "
+                 "by p/d/both: flagged by the passivity test, the drift test, both; defense: "
+                 "attacked agents with an estimator for defense mode; spread def/none: "
+                 "median over the seeds (seeds lower); back: longest from an attack's end to "
+                 "normal mode")
+    return t

@@ -9,12 +9,14 @@ Seeds run in parallel processes, one per core.
 from __future__ import annotations
 
 import os
+import statistics
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
+from hil.scenario.load import Scenario
 from hil.scenario.tick import load_for_run
 from hil.sim.run import simulate
 
@@ -245,6 +247,8 @@ def markdown(doc: dict) -> str:
         lines.append(f"| {s['seed']} | {f(s['spread_mean_defense'])} / "
                      f"{f(s['spread_mean_no_defense'])} | {f(s['spread_max_defense'])} / "
                      f"{f(s['spread_max_no_defense'])} | {bad} |")
+    if "overview" in doc:
+        lines += ["", overview_markdown([doc["overview"]]).rstrip()]
     v = doc["verdict"]
     lines += ["", f"missed after arming: {v['missed_after_arming']}; false alarms: "
               f"{v['false_alarms']}; delay p50 {ms(v['delay_p50_s'])} ms, max "
@@ -287,4 +291,72 @@ def latency_markdown(doc: dict) -> str:
                      f"{r['missed_after_arming']} | {ms(r['delay_p50_s'])} / "
                      f"{ms(r['delay_max_s'])} | {r['false_alarms']} | {deg} | "
                      f"{r['timing_alarms']} |")
+    return "\n".join(lines) + "\n"
+
+
+#: The columns of the overview (one row per scenario and tick), as ``overview_cells`` fills them.
+OVERVIEW_COLUMNS = ("scenario", "Hz", "n/p", "graph", "flagged", "missed", "false",
+                    "delay p50/max ms", "by p/d/both", "defense", "spread def/none",
+                    "ramp max s", "back max s")
+
+
+def overview(doc: dict, sc: Scenario) -> dict:
+    """One row for a whole sweep (``doc`` from ``aggregate``, ``sc`` the scenario at the
+    sweep's tick): attack windows flagged (of those not covered by an earlier alarm),
+    missed after arming, false alarms, delays, which test flagged, attacked agents whose
+    defense is available, the spread with over without defense (median over the seeds,
+    and in how many it was lower), the longest ramp detection, the longest return to
+    normal, and whether defense stayed bounded."""
+    attacked = sorted({a.agent for a in sc.attacks})
+    agents = doc["agents"]
+    per_seed = [s for s in doc["seeds_detail"] if s["spread_mean_no_defense"]]
+    ratios = [s["spread_mean_defense"] / s["spread_mean_no_defense"] for s in per_seed]
+    by = {k: sum(a["flagged_by"][k] for a in agents) for k in ("passivity", "drift", "both")}
+    backs = [a["returned_after_max_s"] for a in agents if a["returned_after_max_s"] is not None]
+    ramps = {a.agent + 1 for a in sc.attacks if a.kind == "ramp"}
+    v = doc["verdict"]
+    return {
+        "scenario": doc["scenario"], "tick_hz": doc["tick_hz"], "n": sc.n, "p": sc.p,
+        "balanced": bool(sc.graph.balanced()),
+        "kinds": sorted({a.kind for a in sc.attacks}),
+        "windows": sum(a["windows"] for a in agents),
+        "flagged": sum(a["flagged"] for a in agents),
+        "covered": sum(a["covered"] for a in agents),
+        "missed_after_arming": v["missed_after_arming"], "false_alarms": v["false_alarms"],
+        "delay_p50_s": v["delay_p50_s"], "delay_max_s": v["delay_max_s"], "flagged_by": by,
+        "defense_available": sum(sc.designs[i].defense_available for i in attacked),
+        "attacked": len(attacked),
+        "spread_ratio_median": statistics.median(ratios) if ratios else None,
+        "seeds_lower": sum(r < 1 for r in ratios), "seeds": len(ratios),
+        "back_max_s": max(backs) if backs else None,
+        "never_returned": sum(a["never_returned"] for a in agents),
+        "bounded": v["defense_bounded"],
+        #: the longest detection delay of each agent under a ramp attack (over the seeds)
+        "ramp_delays_s": [a["delay_max_s"] for a in agents if a["agent"] in ramps
+                          and a["delay_max_s"] is not None],
+    }
+
+
+def overview_cells(r: dict) -> list[str]:
+    """An ``overview`` row as the text of OVERVIEW_COLUMNS."""
+    ms = lambda v: "-" if v is None else f"{v * 1e3:.0f}"  # noqa: E731
+    sp = "-" if r["spread_ratio_median"] is None else \
+        f"{r['spread_ratio_median']:.2f} ({r['seeds_lower']}/{r['seeds']})"
+    by = r["flagged_by"]
+    back = "-" if r["back_max_s"] is None else f"{r['back_max_s']:.2f}"
+    if r["never_returned"]:
+        back += f" ({r['never_returned']} never)"
+    ramp = "-" if not r["ramp_delays_s"] else f"{max(r['ramp_delays_s']):.2f}"
+    return [str(r["scenario"]), f"{r['tick_hz']:g}", f"{r['n']}/{r['p']}",
+            "balanced" if r["balanced"] else "directed",
+            f"{r['flagged']}/{r['windows'] - r['covered']}", str(r["missed_after_arming"]),
+            str(r["false_alarms"]), f"{ms(r['delay_p50_s'])}/{ms(r['delay_max_s'])}",
+            f"{by['passivity']}/{by['drift']}/{by['both']}",
+            f"{r['defense_available']}/{r['attacked']}", sp, ramp, back]
+
+
+def overview_markdown(rows: list[dict]) -> str:
+    """Overview rows as one Markdown table."""
+    lines = ["| " + " | ".join(OVERVIEW_COLUMNS) + " |", "|" + "---|" * len(OVERVIEW_COLUMNS)]
+    lines += ["| " + " | ".join(overview_cells(r)) + " |" for r in rows]
     return "\n".join(lines) + "\n"
