@@ -63,31 +63,20 @@ def test_every_detector_arms_when_its_design_says_and_within_1_5_s_or_check_says
         assert d.arm_s <= 1.5 or a["agent"] in late, a
 
 
-@pytest.mark.parametrize(("name", "hz"), cases(SHARP))
+@pytest.mark.parametrize(("name", "hz"), cases(SHARP + VELOCITY))
 def test_every_attack_after_arming_is_flagged_fast(name, hz):
     """Targets: every attack that starts after arming flagged; delay median <= 25 ms at
-    1 kHz and <= 50 ms at 200 Hz, max <= 150 ms."""
+    1 kHz and <= 50 ms at 200 Hz, max <= 150 ms. Velocity outputs too: there a constant
+    attack is visible only in its transient, which the drift test's low-passed innovation
+    sees before the passivity test's worst-case bound does (it flagged 26 of msd_velocity's
+    40 windows at 1 kHz; with the passivity test alone delays ran to 2.5 s and one ramp was
+    missed)."""
     doc = sweep(name, hz)
     v = doc["verdict"]
     assert v["missed_after_arming"] == 0
     assert all(not a["missed"] for a in doc["agents"])
     assert v["delay_p50_s"] <= (0.025 if hz == 1000 else 0.050)
     assert v["delay_max_s"] <= 0.150
-
-
-@pytest.mark.parametrize(("name", "hz"), cases(VELOCITY))
-def test_velocity_outputs_are_flagged_but_slowly_when_the_attack_starts_small(name, hz):
-    """Measured, not the targets: with a zero at s = 0 an attack is seen only through its
-    transient; delays run to 1-2.5 s for slow-starting attacks (|u^a| at the flag is then
-    small) and one ramp of msd_velocity, started while its agent still moves fast, is
-    masked by the plant's own dissipation (D of hil.core.detector) and missed. These
-    scenarios run with defense off (DEFENDED below)."""
-    doc = sweep(name, hz)
-    flagged = sum(a["flagged"] for a in doc["agents"])
-    windows = sum(a["windows"] - a["covered"] for a in doc["agents"])
-    assert flagged >= windows - 1 and doc["verdict"]["missed_after_arming"] <= 1
-    assert doc["verdict"]["delay_p50_s"] <= 0.2
-    assert doc["verdict"]["delay_max_s"] <= 3.0
 
 
 #: scenarios that run the defense: their agents have no zero at s = 0, so defense mode's ESO
@@ -189,8 +178,9 @@ def test_case_c_has_more_events_than_case_a():
 
 def test_the_decaying_attack_of_the_conclusion_is_flagged_here():
     """The conclusion says its decaying attack keeps passivity; with a storage function that
-    is one and the derived threshold it is flagged, about 0.8 s in, when its injection is
-    still a few units: the claim is reported as not holding."""
+    is one and the derived threshold it is flagged (by the drift test, about 0.45 s in; the
+    passivity test alone flagged it at 0.8 s), when its injection is still a few units: the
+    claim is reported as not holding."""
     s = sim_summary("paper_undetectable")
     a2 = agent(s, 2)
     assert a2["attacked"] and a2["alarms"]

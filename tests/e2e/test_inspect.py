@@ -22,7 +22,9 @@ def _nodes(run: LiveRun) -> list[dict]:
 
 @pytest.mark.net
 def test_nodes_echo_and_hz_of_a_live_run(start_run: Callable[..., LiveRun]) -> None:
-    run = start_run(f"ins{secrets.token_hex(3)}", 20.0, "--no-attack")
+    # long enough for every query below (each a fresh interpreter, 2-3 s to start beside
+    # the run's real-time threads on 2 cores); the test stops the run when it is done
+    run = start_run(f"ins{secrets.token_hex(3)}", 90.0, "--no-attack")
     try:
         # every node is listed alive, with its pid and scenario time once it has started
         started = wait_for(lambda: (lambda ns: ns if {n["node"] for n in ns if n["alive"]
