@@ -117,9 +117,21 @@ def sample_nodes(root: int, t: float, ev: Events) -> dict[str, int]:
 
 # ----- the run -----------------------------------------------------------------------------
 
-def _hil(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "hil.cli.main", *args], capture_output=True,
-                          text=True, timeout=timeout)
+def _attack(rid: str, agent: int) -> bool:
+    """Command a step attack through the attacker's command key, as ``hil attack start``
+    does, from this process: a fresh interpreter per command took 3-12 s to start beside
+    the run's real-time threads on 2 cores, so the commands came late and the last one
+    after the run's end (the CLI's own path is tested in tests/e2e)."""
+    from hil.errors import UserError
+    from hil.runtime.control import command, locate
+
+    try:
+        _, endpoint = locate(rid, ())
+        _, reply = command(rid, endpoint, {"op": "start", "agent": agent, "kind": "step",
+                                           "amplitude": 15.0, "duration": ATTACK_S}, 5.0)
+    except UserError:
+        return False
+    return bool(reply.get("ok"))
 
 
 def _session_and_t0(rid: str, proc: subprocess.Popen, timeout: float) -> tuple[object, int]:
@@ -231,10 +243,7 @@ def _drive(plan: SoakPlan, proc: subprocess.Popen, rid: str, t0: float, duration
             agents = [a for a in range(1, 6) if not _recovering(a, t, ev)]
             if agents:
                 agent = rng.choice(agents)
-                r = _hil("attack", "start", "--agent", str(agent), "--kind", "step",
-                         "--amplitude", "15", "--duration", str(ATTACK_S), "--json",
-                         "--run", rid)
-                ev.attacks.append({"t": round(t, 3), "agent": agent, "ok": r.returncode == 0})
+                ev.attacks.append({"t": round(t, 3), "agent": agent, "ok": _attack(rid, agent)})
             next_attack += plan.attack_every_s
         if t >= next_say:
             say(f"  {t / 60:.0f} min: {len(ev.kills)} kills, {len(ev.attacks)} attacks, "
