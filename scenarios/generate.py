@@ -270,6 +270,30 @@ tick_hz = 1000.0
 edges = {ring_edges(6, ((1, 4), (3, 6)))}
 ''' + common(SEARCH) + agents_toml(exact_models()) + mixed_attacks())
 
+    write("noisy_exact_passive", f'''name = "noisy_exact_passive"
+description = """exact_passive's agents and graph with a noisy, quantised sensor (uniform noise
+of bound 0.02 per component, quantum 0.005): hil check states the smallest step detectable
+within detect_within_s per agent (12.6-101 at 1 kHz); two steps above it (agents 2 and 5)
+and a ramp and a sine below it (agents 3 and 1)."""
+seed = 1
+duration_s = 9.0
+tick_hz = 1000.0
+
+[graph]                    # undirected ring + chords (edges both ways): balanced
+edges = {ring_edges(6, ((1, 4), (3, 6)))}
+
+[sensor]                   # the reading is Q(y + w), |w_j| <= bound (hil.core.noise)
+noise = "uniform"
+bound = 0.02
+quantum = 0.005
+''' + common(SEARCH) + agents_toml(exact_models()) + "".join([
+        attack(2, "step", 2.0, 3.5, amplitude=30.0),
+        attack(5, "step", 3.0, 4.5, amplitude=-20.0),
+        attack(3, "ramp", 2.5, 5.0, slope=8.0, amplitude=6.0),
+        attack(1, "sine", 3.0, 5.5, amplitude=[3.0, 6.0], omega=[2.0, 12.0],
+               phase=[0.0, 6.283185307]),
+    ]) + "\n")
+
 
 if __name__ == "__main__":
     main()

@@ -97,11 +97,13 @@ def agent_findings(i: int, m: AgentModel, d: AgentDesign, t_d: float | None = No
     add("ok", "resolution", f"an actuator step of {res.min_attack:g} leaves at least "
         f"{d.footprint:.3g} x {res.min_attack:g} of innovation within "
         f"{res.within_s * 1e3:g} ms; the trigger keeps |e| < e_max = {d.e_max:.3g}, the "
-        f"attack-free innovation bound is e_max (1 + l1) = {d.noise_bound:.3g} (l1 = "
+        f"attack-free innovation bound is {'(e_max + w)' if d.measurement_bound else 'e_max'}"
+        f" (1 + l1) = {d.noise_bound:.3g} (l1 = "
         f"{d.l1:.3g})" if d.epsilon_derived else
         f"the trigger keeps |e| < e_max = {d.e_max:.3g}; attack-free innovation bound "
         f"{d.noise_bound:.3g}; a step of {res.min_attack:g} leaves "
         f"{d.footprint * res.min_attack:.3g} within {res.within_s * 1e3:g} ms")
+    _sensor_findings(add, d)
     arm = d.arm_s
     late = first_onset is not None and arm >= first_onset
     msg = (f"armed at t = {arm:.3f} s: the initial error's share of the innovation bound "
@@ -121,6 +123,26 @@ def agent_findings(i: int, m: AgentModel, d: AgentDesign, t_d: float | None = No
             f"the arming tick is flagged within {dr.ramp_delay:.3g} s (tau derived: the "
             "soonest of a ladder of 12 from 2 ticks to 1 s)")
     return out
+
+
+def _sensor_findings(add, d: AgentDesign) -> None:
+    """The sensor's noise and quantisation in the derivation (hil.core.design, **Sensor
+    noise**): the readings' error bound, the floor of e_max, which steps stay detectable."""
+    sn = d.sensor
+    if sn.exact:
+        return
+    res = d.resolution
+    what = (f"{sn.kind} noise of bound {sn.bound:g} per component" if sn.kind != "none"
+            else "no noise") + (f", quantum {sn.quantum:g}" if sn.quantum else "")
+    msg = (f"sensor: {what}: readings within w = {d.measurement_bound:.3g} of y, which every "
+           f"attack-free bound carries beside e_max = {d.e_max:.3g} (floor {d.e_floor:.3g}: "
+           f"two readings of a constant output never fire the trigger); a step of at least "
+           f"{d.detectable:.3g} is detectable within {res.within_s * 1e3:g} ms")
+    if d.detectable > res.min_attack * (1 + 1e-9):
+        add("warn", "noise", msg + f", more than min_attack = {res.min_attack:g}: smaller "
+            "attacks are not guaranteed to be flagged at this noise")
+    else:
+        add("ok", "noise", msg + f" (min_attack = {res.min_attack:g})")
 
 
 def _eso_findings(add, d: AgentDesign, defense: bool, attack_w: float | None) -> bool:
@@ -285,7 +307,11 @@ def design_constants(d: AgentDesign) -> dict[str, object]:
         "lambda_P_o": [float(lamP.min()), float(lamP.max())],
         "alpha": d.alpha, "beta": d.beta, "gamma": d.gamma, "Phi": d.Phi,
         "epsilon": d.epsilon, "epsilon_derived": d.epsilon_derived, "Omega": d.Omega,
-        "e_max": d.e_max, "e_threshold": d.e_threshold, "tau_times_sigma": d.e_threshold / 2.0,
+        "e_max": d.e_max, "e_threshold": d.e_threshold,
+        "sensor": {"noise": d.sensor.kind, "bound": d.sensor.bound, "sigma": d.sensor.sigma,
+                   "quantum": d.sensor.quantum, "measurement_bound": d.measurement_bound,
+                   "e_floor": d.e_floor, "detectable": d.detectable},
+        "tau_times_sigma": d.e_threshold / 2.0,
         "l1": d.l1, "footprint": d.footprint, "noise_bound": d.noise_bound, "R0": d.r0,
         "arm_s": d.arm_s, "release_level": d.release_level,
         "estimator": d.estimator, "defense_available": d.defense_available,

@@ -43,6 +43,14 @@ run's tick ``dt``, and every derivation is returned so that ``hil check`` can pr
   designed jointly with H (the search above); the fallback for a zero at s = 0.
 * **Drift test** (hil.core.drift): the low-passed innovation against its own bound, its
   time constant derived from a ramp of slope min_attack per second.
+* **Sensor noise** (hil.core.noise, an extension): a reading Q(y + w) is off y by at most
+  w = sqrt(p) (bound + quantum / 2). It enters the innovation and the observer exactly where
+  the event error does, so every attack-free bound above uses e_max + w in place of e_max.
+  The resolution rule then gives e_max = min_attack footprint / (2 (1 + l1)) - w, floored
+  at e_floor = 2 w sqrt((gamma + d c2) / gamma), the smallest e_max at which two readings
+  of a constant output never fire the trigger. Where the floor binds, the smallest step
+  detectable within detect_within_s, 2 (e_max + w) (1 + l1) / footprint, exceeds
+  min_attack: ``hil check`` says so.
 """
 
 from __future__ import annotations
@@ -58,9 +66,12 @@ from hil.core.drift import DriftDesign, design_drift, echo_tail
 from hil.core.eso import EsoDesign, design_eso
 from hil.core.loop import LoopResponses, SampledLoop
 from hil.core.model import AgentModel, observable, spectral_abscissa, zoh_gramian
+from hil.core.noise import SensorNoise
 from hil.core.storage import Storage
 
 Array = np.ndarray
+#: a sensor without noise or quantisation (the paper's)
+EXACT = SensorNoise()
 
 METHODS = ("place", "paper-search", "eso", "given")
 #: Bump when a change to the design code changes its results (keys the on-disk cache).
@@ -346,6 +357,12 @@ class AgentDesign:
     drift: DriftDesign | None = None
     #: sum_{j>=s} ||C F^j Bd||: the passivity bound's allowance per unit of level
     echo: Array = field(default_factory=lambda: np.zeros(1))
+    #: the sensor (hil.core.noise), its readings' error bound, the e_max below which noise
+    #: alone fires the trigger, and the smallest step detectable within the resolution's time
+    sensor: SensorNoise = EXACT
+    measurement_bound: float = 0.0
+    e_floor: float = 0.0
+    detectable: float = 0.0
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -423,13 +440,14 @@ def initial_error_bound(x_low: float, x_high: float, m: int, x0: Array | None = 
 
 def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: TriggerSpec,
                  res: Resolution, r0: float, k_lii: float,
-                 estimator: str = "paper", eso_fn: Callable[..., EsoDesign] = design_eso
-                 ) -> AgentDesign:
+                 estimator: str = "paper", eso_fn: Callable[..., EsoDesign] = design_eso,
+                 sensor: SensorNoise = EXACT) -> AgentDesign:
     """Derive the trigger, detector and switching constants of one agent (module docstring).
 
     ``k_lii`` = K L_s[i, i] (the agent's own consensus feedback, for the defense radius);
     ``estimator`` "eso" designs the ESO of defense mode after the detector (hil.core.eso),
-    with ``eso_fn`` (design_eso's signature: a caller may cache it).
+    with ``eso_fn`` (design_eso's signature: a caller may cache it); ``sensor`` the noise
+    and quantisation of the readings (module docstring, **Sensor noise**).
     """
     dt = gains.dt
     notes: list[str] = []
@@ -442,8 +460,15 @@ def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: Trigge
     l1 = resp.l1
     footprint = resp.footprint(max(1, round(res.within_s / dt)))
     derived = trig.epsilon is None
+    w = sensor.measurement_bound(model.p)
+    # the smallest e_max at which no reading of a constant output fires the trigger: two
+    # readings differ by at most 2 w, the trigger fires from e_thr = e_max sqrt(gamma /
+    # (gamma + d c2)) (eta = 0) on
+    e_floor = 2.0 * w * float(np.sqrt((gamma + trig.d * trig.c2) / gamma)) \
+        if w > 0 and gamma > 0 else 0.0
     if derived:
-        e_max = res.min_attack * footprint / (2.0 * (1.0 + l1)) if stable else 0.0
+        e_max = max(res.min_attack * footprint / (2.0 * (1.0 + l1)) - w, e_floor) \
+            if stable else 0.0
         Omega = gamma * e_max**2
         epsilon = Omega + beta * Phi**2
     else:
@@ -454,7 +479,11 @@ def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: Trigge
     e_thr = float(np.sqrt(Omega / (gamma + trig.d * trig.c2))) if Omega > 0 else 0.0
     if trig.eta0 > trig.c2 * Omega / (trig.c1 * gamma) and derived:
         notes.append("eta0 is above (c2/c1) Omega/gamma: e_max holds only once eta has decayed")
-    noise = e_max * (1.0 + l1)
+    # the readings' error bound: the event error and the sensor's, through the same path
+    e_meas = e_max + w
+    noise = e_meas * (1.0 + l1)
+    # the smallest actuator step that still leaves twice the noise bound within_s later
+    detectable = 2.0 * noise / footprint if footprint > 0 else float("inf")
     unit = resp.transient_envelope(1.0) if stable else np.array([np.inf])
     envelope = r0 * unit
     below = np.flatnonzero(envelope <= noise)
@@ -465,13 +494,13 @@ def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: Trigge
     release = noise / (2.0 * peak) if peak > 0 and np.isfinite(noise) else 0.0
     powers = loop.powers() if stable else np.zeros((1, model.p, model.m))
     echo = echo_tail(powers, loop.Bd)
-    drift = design_drift(powers, loop.Hd, loop.Bd, dt, e_max, r0, res.min_attack, arm_ticks,
+    drift = design_drift(powers, loop.Hd, loop.Bd, dt, e_meas, r0, res.min_attack, arm_ticks,
                          noise) if stable and e_max > 0 else None
     eso = None
     est_radius, defense_radius = loop.estimation_radius(), loop.defense_radius(k_lii)
     noise_ratio = loop.noise_ratio() if loop.estimation_radius() < 1 else float("inf")
     if estimator == "eso":
-        eso = eso_fn(loop.Ad, loop.Bd, loop.C, dt, e_max, res.min_attack) \
+        eso = eso_fn(loop.Ad, loop.Bd, loop.C, dt, e_meas, res.min_attack) \
             if stable and e_max > 0 else None
         if eso is not None and eso.available:
             release = eso.level
@@ -493,4 +522,5 @@ def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: Trigge
         bandwidth=(loop.bandwidth() if loop.estimation_radius() < 1 else 0.0)
         if estimator != "eso" else (eso.omega if eso is not None else 0.0),
         noise_ratio=noise_ratio, estimator=estimator, eso=eso, drift=drift, echo=echo,
+        sensor=sensor, measurement_bound=w, e_floor=e_floor, detectable=detectable,
         notes=notes)

@@ -72,6 +72,8 @@ class PlantNode(Node):
     def __init__(self, args: NodeArgs, sc: Scenario) -> None:
         super().__init__(args, sc)
         self.bank = assemble.plants(sc, [self.i0])
+        #: the plant's sensor: the y it publishes is its reading (hil.core.noise)
+        self.sensor = assemble.sensors(sc, [self.i0])[0]
         self.m = sc.models[self.i0].m
         net = sc.cfg.network
         #: which command applies at each tick, and the slips it reports (hil.core.actuator)
@@ -177,7 +179,8 @@ class PlantNode(Node):
         # the controller's observer assumed (k - 2's), and if not which (hil.core.actuator)
         slip, lag = self.policy.tick(k, self.in_failsafe and self.failsafe == "zero")
         flags = slip_flags(lag) if slip else 0
-        self.pub_y.put(encode(Kind.Y, self.agent, k, now, t, bank.output()[0], flags))
+        self.pub_y.put(encode(Kind.Y, self.agent, k, now, t,
+                              self.sensor.read(k, bank.output()[0]), flags))
         if k % self.truth_every == 0:
             self.pub_x.add(encode(Kind.TRUTH_X, self.agent, k // self.truth_every, now, t,
                                   bank.x[0, : self.m]))

@@ -15,10 +15,13 @@ from hil.core.attacks import AttackSchedule, AttackSpec
 from hil.core.controller import ControllerBank, SwitchingLaw
 from hil.core.detector import DetectorConstants, PassivityDetector
 from hil.core.estimator import AttackEstimator
+from hil.core.noise import SensorReader
 from hil.core.observer import Observer
 from hil.core.plant import PlantBank
 from hil.core.trigger import EventTrigger
 from hil.scenario.load import Scenario
+
+Array = np.ndarray
 
 
 def _ticks(seconds: float, dt: float) -> int:
@@ -28,6 +31,18 @@ def _ticks(seconds: float, dt: float) -> int:
 def plants(sc: Scenario, agents: Sequence[int]) -> PlantBank:
     """Plants of the given 0-based agents, at their seeded initial states."""
     return PlantBank([sc.models[i] for i in agents], sc.dt, [sc.x0[i] for i in agents])
+
+
+def sensors(sc: Scenario, agents: Sequence[int]) -> list[SensorReader]:
+    """The sensors of the given 0-based agents (hil.core.noise), seeded by the scenario."""
+    return [SensorReader(sc.sensor(i), sc.seed, i, sc.p) for i in agents]
+
+
+def read_all(readers: list[SensorReader], k: int, y: Array) -> Array:
+    """Tick k's readings of the outputs ``y`` (one row per reader)."""
+    if all(r.noise.exact for r in readers):
+        return y
+    return np.stack([r.read(k, y[j]) for j, r in enumerate(readers)])
 
 
 def triggers(sc: Scenario, agents: Sequence[int]) -> EventTrigger:

@@ -23,6 +23,7 @@ from hil.core.design import (
 from hil.core.eso import constant_rank
 from hil.core.graph import Graph
 from hil.core.model import AgentModel, zoh_gramian
+from hil.core.noise import SensorNoise
 from hil.core.storage import Storage
 from hil.net.jam import JamWindow
 from hil.scenario import shipped
@@ -80,6 +81,11 @@ class Scenario:
         t = self.cfg.agents[i].trigger or self.cfg.trigger
         return TriggerSpec(**t.model_dump())
 
+    def sensor(self, i: int) -> SensorNoise:
+        """Agent i's sensor noise and quantisation (hil.core.noise)."""
+        c = self.cfg.agents[i].sensor or self.cfg.sensor
+        return SensorNoise(c.noise, c.bound, c.sigma, c.quantum)
+
     def estimator(self, i: int) -> str:
         """Agent i's estimator of defense mode, "eso" or "paper" (ObserverCfg.estimator;
         ``auto``: the ESO wherever a constant injection is observable, hil.core.eso)."""
@@ -134,7 +140,7 @@ class Scenario:
         k_lii = self.cfg.control.K * self.graph.laplacian[i, i]
         return design_agent(m, gains, self.storage(i), self.trigger_spec(i),
                             self.resolution(), self.initial_error(i), k_lii,
-                            self.estimator(i), cached_eso)
+                            self.estimator(i), cached_eso, self.sensor(i))
 
     @cached_property
     def designs(self) -> list[AgentDesign]:

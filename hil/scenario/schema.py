@@ -67,6 +67,23 @@ class TriggerCfg(Strict):
     eta0: NonNeg = 0.0
 
 
+class SensorCfg(Strict):
+    """The sensor's noise and quantisation (hil.core.noise): ``noise`` "none", "uniform"
+    (on [-bound, bound] per component) or "gaussian" (deviation ``sigma``, default
+    bound / 3, truncated at +/- bound); ``quantum`` the reading's step (0: exact)."""
+
+    noise: Literal["none", "uniform", "gaussian"] = "none"
+    bound: NonNeg = 0.0
+    sigma: Pos | None = None
+    quantum: NonNeg = 0.0
+
+    @model_validator(mode="after")
+    def _bound_given(self) -> SensorCfg:
+        if self.noise != "none" and self.bound == 0.0:
+            raise ValueError(f"noise = {self.noise!r} needs a bound > 0")
+        return self
+
+
 class AgentCfg(Strict):
     A: Matrix
     B: Matrix
@@ -74,6 +91,7 @@ class AgentCfg(Strict):
     x0: list[float] | None = None
     observer: ObserverCfg | None = None
     trigger: TriggerCfg | None = None
+    sensor: SensorCfg | None = None
 
     _fin = field_validator("A", "B", "C")(_finite_matrix)
 
@@ -346,6 +364,7 @@ class ScenarioCfg(Strict):
     control: ControlCfg = ControlCfg()
     observer: ObserverCfg = ObserverCfg()
     trigger: TriggerCfg = TriggerCfg()
+    sensor: SensorCfg = SensorCfg()
     detector: DetectorCfg = DetectorCfg()
     init: InitCfg = InitCfg()
     network: NetworkCfg = NetworkCfg()

@@ -22,6 +22,7 @@ import numpy as np
 
 from hil.core.controller import Consensus, consensus_apply, controller_step
 from hil.core.jit import jit, mv
+from hil.core.noise import noise_rows
 from hil.core.plant import plant_step
 from hil.core.trigger import trigger_step
 from hil.scenario import assemble
@@ -82,12 +83,14 @@ TraceRows = NamedTuple("TraceRows", [(f.name, Array) for f in fields(Trace)
 
 
 @jit
-def run_ticks(k0, ua, plant, uc_held, trig, trig_state, cons, ctrl, ctrl_out, buf, record):
+def run_ticks(k0, ua, wn, quantum, plant, uc_held, trig, trig_state, cons, ctrl, ctrl_out,
+              buf, record):
     """Ticks k0 .. k0 + len(ua) - 1 of the closed loop (see the module docstring).
 
-    plant: PlantArrays; trig: TriggerParams; trig_state: TriggerState; cons:
-    ConsensusArgs; ctrl: ControllerArgs; ctrl_out: ControllerOut; buf: a TraceRows, written
-    at row k - k0 when ``record``.
+    wn: the sensors' noise of these ticks, (ticks, n, p), and quantum: each agent's
+    reading step (hil.core.noise: the reading is Q(y + w)); plant: PlantArrays; trig:
+    TriggerParams; trig_state: TriggerState; cons: ConsensusArgs; ctrl: ControllerArgs;
+    ctrl_out: ControllerOut; buf: a TraceRows, written at row k - k0 when ``record``.
     """
     Ad, Bd, C, x = plant.Ad, plant.Bd, plant.C, plant.x
     ybar, eta, primed = trig_state.ybar, trig_state.eta, trig_state.primed
@@ -104,6 +107,11 @@ def run_ticks(k0, ua, plant, uc_held, trig, trig_state, cons, ctrl, ctrl_out, bu
     Co = ctrl.obs.C
     for r in range(ua.shape[0]):
         mv(C, x, y)
+        for i in range(n):
+            q = quantum[i]
+            for j in range(P):
+                v = y[i, j] + wn[r, i, j]
+                y[i, j] = q * np.floor(v / q + 0.5) if q > 0.0 else v
         trigger_step(y, ybar, eta, primed, trig.lhs_gain, trig.omega, trig.dc1, trig.decay,
                      trig.inflow, fired)
         mv(Co, xhat, yhat_all)
@@ -149,6 +157,7 @@ class Simulation:
         everyone = list(range(sc.n))
         self.plants = assemble.plants(sc, everyone)
         self.triggers = assemble.triggers(sc, everyone)
+        self.sensors = assemble.sensors(sc, everyone)
         self.bank = assemble.controllers(sc, everyone, defense)
         self.schedule = assemble.schedule(sc, None if attacks else [])
         self.consensus = Consensus(sc.cfg.control.K, sc.graph.laplacian)
@@ -174,11 +183,13 @@ class Simulation:
         plant = PlantArrays(pl.Ad, pl.Bd, pl.C, pl.x)
         ctrl = self.bank.kernel_args()
         out = self.bank.new_out()
+        quantum = np.array([r.noise.quantum for r in self.sensors])
         for k0 in range(0, T, CHUNK):
             k1 = min(T, k0 + CHUNK)
             ua = self.schedule.inject_many(np.arange(k0, k1) * self.sc.dt)
+            wn = noise_rows([r.noise for r in self.sensors], self.sc.seed, k0, k1, self.sc.p)
             rows = _rows(buf, k0, k1) if trace else _rows(buf, 0, 0)
-            run_ticks(k0, ua, plant, self.uc_held, tr.params(),
+            run_ticks(k0, ua, wn, quantum, plant, self.uc_held, tr.params(),
                       TriggerState(tr.ybar, tr.eta, tr.primed),
                       self.consensus.args(), ctrl, out, rows, trace)
 
@@ -187,7 +198,7 @@ class Simulation:
         for k in range(T):
             t = k * sc.dt
             x = self.plants.x.copy()
-            y = self.plants.output()
+            y = assemble.read_all(self.sensors, k, self.plants.output())
             fired = self.triggers.step(y)
             un = self.consensus.apply(self.bank.observer.output())
             step = self.bank.step(self.triggers.ybar, un)

@@ -91,6 +91,7 @@ class NetworkedSimulation:
         everyone = list(range(n))
         self.plants = assemble.plants(sc, everyone)
         self.triggers = assemble.triggers(sc, everyone)
+        self.sensors = assemble.sensors(sc, everyone)
         self.loops = [ControlLoop(sc, i, defense) for i in everyone]
         self.schedule = assemble.schedule(sc, None if attacks else [])
         hold = command_hold_ticks(net.watchdog_s, hz)
@@ -112,7 +113,7 @@ class NetworkedSimulation:
             t, t_ns = k * dt, round(k * dt * 1e9)
             slips = self._plant_tick(k, t_ns, uc)
             b["x"][k] = self.plants.x
-            y = self.plants.output()
+            y = assemble.read_all(self.sensors, k, self.plants.output())
             b["y"][k] = y
             self._gateways(k, t, t_ns, y, slips, b["event"][k])
             self.plants.step(uc)  # the input taken at this tick, over tick k -> k + 1

@@ -22,7 +22,7 @@ SEEDS = list(range(10))
 TICKS = (1000.0, 200.0)
 #: every shipped scenario that passes hil check (paper_case_b fails it, tested below)
 PASSING = ("paper_case_a", "paper_undetectable", "large_hetero_24", "exact_passive",
-           "paper_case_b_damped", "paper_case_c", "msd_velocity")
+           "paper_case_b_damped", "paper_case_c", "msd_velocity", "noisy_exact_passive")
 #: agents with a transmission zero at s = 0 (velocity outputs): a constant attack is visible
 #: only in its transient, and the estimate keeps an offset the output cannot see
 VELOCITY = ("paper_case_b_damped", "paper_case_c", "msd_velocity")
@@ -77,6 +77,27 @@ def test_every_attack_after_arming_is_flagged_fast(name, hz):
     assert all(not a["missed"] for a in doc["agents"])
     assert v["delay_p50_s"] <= (0.025 if hz == 1000 else 0.050)
     assert v["delay_max_s"] <= 0.150
+
+
+@pytest.mark.parametrize("hz", TICKS)
+def test_with_sensor_noise_steps_above_the_detectable_size_are_flagged_and_events_stay_rare(hz):
+    """noisy_exact_passive: the steps on agents 2 and 5 are above the size hil check states
+    detectable within detect_within_s at that noise, so they are flagged in every seed
+    (the ramp and the sine on agents 3 and 1 are below it: measured, not promised); no
+    reading of the noise alone fires the trigger, so events stay well under half the
+    ticks (0 false alarms: the test above)."""
+    from hil.scenario.tick import load_for_run
+
+    sc = load_for_run(str(scenario_path("noisy_exact_passive")), hz)
+    doc = sweep("noisy_exact_passive", hz)
+    for i in (2, 5):
+        a = next(x for x in doc["agents"] if x["agent"] == i)
+        size = max(abs(x.amplitude) for x in sc.attacks if x.agent == i - 1)
+        assert size > sc.designs[i - 1].detectable, (i, size, sc.designs[i - 1].detectable)
+        assert a["flagged"] == a["windows"] == len(SEEDS), a
+    for r in run_sweep(str(scenario_path("noisy_exact_passive")), SEEDS[:2], hz, jobs=2):
+        for a in r.attack_free["agents"]:
+            assert a["events"] < 0.5 * sc.ticks(), a
 
 
 #: scenarios that run the defense: their agents have no zero at s = 0, so defense mode's ESO
@@ -196,16 +217,20 @@ def test_practical_consensus_is_measured_at_the_end_when_the_attack_lasts_to_it(
 
 
 def test_check_fails_on_case_b_as_printed_and_passes_the_others():
-    def check(name: str, *extra: str) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-m", "hil.cli.main", "check",
-                               str(scenario_path(name)), "--json", *extra],
-                              capture_output=True, text=True)
+    from click.testing import CliRunner
+
+    from hil.cli.main import cli
+
+    def check(name: str, *extra: str):
+        # in this process: the designs the sweeps above made are reused (a fresh
+        # interpreter per scenario cost 30 s of the suite)
+        return CliRunner().invoke(cli, ["check", str(scenario_path(name)), "--json", *extra])
 
     r = check("paper_case_b")
-    assert r.returncode == 1
+    assert r.exit_code == 1
     assert "0.5+0.866j" in r.stdout and "0.5-0.866j" in r.stdout
     for name in PASSING:
-        assert check(name).returncode == 0, name
+        assert check(name).exit_code == 0, name
     at200 = json.loads(check("paper_case_a", "--tick-hz", "200").stdout)["constants"]
     at1k = json.loads(check("paper_case_a").stdout)["constants"]
     assert at200["1"]["dt"] == 5e-3 and at1k["1"]["dt"] == 1e-3
