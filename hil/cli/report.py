@@ -15,7 +15,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from hil.cli.console import console
-from hil.cli.tables import detection_table
+from hil.cli.tables import detection_table, tests_table
 from hil.report import tables
 from hil.report.analysis import Analysis, analyse
 from hil.report.compare import compare
@@ -66,6 +66,8 @@ def print_summary(con: Console, a: Analysis, cmp: dict | None) -> None:
     for n in a.notes:
         con.print(f"[yellow]note:[/] {n}")
     con.print(detection_table(a.summary))
+    if (tt := tests_table(a.summary)) is not None:
+        con.print(tt)
     con.print(rich_table(tables.claims(a)))
     if a.auth.get("agents"):
         con.print(rich_table(tables.authentication(a)))

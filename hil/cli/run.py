@@ -172,13 +172,15 @@ def _say_plan(con: Console, cfg: RunConfig, scenario: str, live: str | None) -> 
 
 
 def _say_results(con: Console, cfg: RunConfig, outcome: RunOutcome) -> None:
-    from hil.cli.tables import detection_table
+    from hil.cli.tables import detection_table, tests_table
     from hil.report.timing import detector_health_lines, timing_line
     from hil.runtime.results import link_table, summarise, timing_table
 
     summary = summarise(cfg, outcome)
     (cfg.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     con.print(detection_table(summary))
+    if (tt := tests_table(summary)) is not None:
+        con.print(tt)
     con.print(timing_table(summary))
     con.print(link_table(summary))
     con.print(timing_line(summary["timing"]), highlight=False)

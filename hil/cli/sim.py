@@ -9,7 +9,13 @@ from pathlib import Path
 import click
 
 from hil.cli.console import console
-from hil.cli.tables import detection_table, overview_table, sweep_tables
+from hil.cli.tables import (
+    detection_table,
+    detector_table,
+    overview_table,
+    sweep_tables,
+    tests_table,
+)
 from hil.scenario.tick import load_for_run
 from hil.scenario.verdict import refuse_failing
 from hil.sim.run import simulate
@@ -77,6 +83,8 @@ def sim(scenario: str, out_dir: str, seed: int | None, seeds: str | None,
         summary["forced_past_checks"] = forced
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     con.print(detection_table(summary))
+    if (tt := tests_table(summary)) is not None:
+        con.print(tt)
     con.print(f"wrote {out / 'run.mcap'} ({result.messages} messages) and "
               f"{out / 'summary.json'} in {time.perf_counter() - t0:.1f} s "
               f"(simulation {result.sim_seconds:.2f} s, "
@@ -161,6 +169,7 @@ def _sweep(scenario: str, out_dir: str, seeds_text: str, duration: float | None,
     (out / "sweep.md").write_text(markdown(doc))
     for t in sweep_tables(doc):
         con.print(t)
+    con.print(detector_table(doc))
     con.print(overview_table([doc["overview"]], "overview"))
     con.print(f"wrote {out / 'sweep.json'} and {out / 'sweep.md'} in "
               f"{time.perf_counter() - t0:.1f} s")

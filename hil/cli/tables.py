@@ -99,3 +99,44 @@ def overview_table(rows: list[dict], title: str) -> Table:
                  "median over the seeds (seeds lower); back: longest from an attack's end to "
                  "normal mode")
     return t
+
+
+def detector_table(doc: dict) -> Table:
+    """Every test of a seed sweep side by side (hil.sim.sweep.detector_rows)."""
+    from hil.sim.sweep import detector_rows
+
+    ms = lambda v: "-" if v is None else f"{v * 1e3:.0f}"  # noqa: E731
+    t = compact_table("every test side by side (the switching ones and the baselines)")
+    for c in ("test", "flagged", "delay p50 ms", "max ms", "false alarms"):
+        t.add_column(c, justify="right")
+    for r in detector_rows(doc):
+        t.add_row(r["test"], f"{r['flagged']}/{r['windows']}", ms(r["delay_p50_s"]),
+                  ms(r["delay_max_s"]), str(r["false_alarms"]))
+    t.caption = ("flagged: attack windows with a violation of that test inside them (from "
+                 "the arming tick on); false alarms: violation episodes outside every "
+                 "window, attacked and attack-free runs; only the switching tests raise the "
+                 "alarm ([detector] switch_on)")
+    return t
+
+
+def tests_table(summary: dict) -> Table | None:
+    """Per agent, every test side by side: its delay in each attack window (ms, - not
+    flagged) and its false alarms; None for a summary without them."""
+    agents = [a for a in summary["agents"] if a.get("detectors")]
+    if not agents:
+        return None
+    names = list(agents[0]["detectors"])
+    t = compact_table("every test side by side: delay per attack window ms / false alarms")
+    t.add_column("agent", justify="right")
+    for n in names:
+        t.add_column(n, justify="right", overflow="fold")
+    for a in agents:
+        cells = []
+        for n in names:
+            d = a["detectors"][n]
+            ds = " ".join("-" if v is None else f"{v * 1e3:.0f}" for v in d["delays_s"])
+            cells.append(f"{ds or 'no attack'} / {d['false_alarms']}")
+        t.add_row(str(a["id"]), *cells)
+    t.caption = ("passivity and drift raise the alarm ([detector] switch_on); residual and "
+                 "chi2 are baselines on the same innovation (hil.core.baseline)")
+    return t

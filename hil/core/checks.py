@@ -122,6 +122,13 @@ def agent_findings(i: int, m: AgentModel, d: AgentDesign, t_d: float | None = No
             f"{dr.ratio:.3g} x the passivity test's); a ramp of slope {res.min_attack:g}/s from "
             f"the arming tick is flagged within {dr.ramp_delay:.3g} s (tau derived: the "
             "soonest of a ladder of 12 from 2 ticks to 1 s)")
+    if d.chi is not None:
+        add("ok", "baselines", f"baselines beside it (they do not switch unless switch_on "
+            f"says so): residual ||r|| > r_bar (the passivity test's bound: no false alarm, "
+            f"and it fires wherever the passivity test does); chi2 r' Sigma_r^-1 r > "
+            f"{d.chi.threshold:.3g} (chi2_p quantile at 1 - 1e-7 per tick; Sigma_r from the "
+            f"reading's error as white noise of variance {d.chi.var_v:.3g} per component: "
+            "statistical, its false alarms are counted, not excluded)")
     return out
 
 

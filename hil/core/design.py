@@ -62,6 +62,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
+from hil.core.baseline import ChiSquare, chi_square
 from hil.core.drift import DriftDesign, design_drift, echo_tail
 from hil.core.eso import EsoDesign, design_eso
 from hil.core.loop import LoopResponses, SampledLoop
@@ -360,6 +361,8 @@ class AgentDesign:
     #: the sensor (hil.core.noise), its readings' error bound, the e_max below which noise
     #: alone fires the trigger, and the smallest step detectable within the resolution's time
     sensor: SensorNoise = EXACT
+    #: the chi-square baseline (hil.core.baseline), None for an unstable observer
+    chi: ChiSquare | None = None
     measurement_bound: float = 0.0
     e_floor: float = 0.0
     detectable: float = 0.0
@@ -522,5 +525,7 @@ def design_agent(model: AgentModel, gains: Gains, storage: Storage, trig: Trigge
         bandwidth=(loop.bandwidth() if loop.estimation_radius() < 1 else 0.0)
         if estimator != "eso" else (eso.omega if eso is not None else 0.0),
         noise_ratio=noise_ratio, estimator=estimator, eso=eso, drift=drift, echo=echo,
-        sensor=sensor, measurement_bound=w, e_floor=e_floor, detectable=detectable,
+        sensor=sensor, measurement_bound=w,
+        chi=chi_square(loop.F, loop.Hd, model.C, e_max, sensor) if stable else None,
+        e_floor=e_floor, detectable=detectable,
         notes=notes)

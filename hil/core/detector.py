@@ -36,7 +36,9 @@ statistic and its threshold integrated over the last W ticks). Beside it runs th
 of hil.core.drift (the innovation low-passed, against its own derived bound), so that slowly
 growing attacks are flagged while they grow. A tick violates when either test does
 (``tests``: bit 1 passivity, bit 2 drift, of the ticks decided); a detection is ``confirm``
-consecutive violating ticks.
+consecutive violating ticks. The baselines of hil.core.baseline (bit 4 residual, bit 8
+chi2) run on the same innovation and arming and are recorded in ``tests``; only the tests
+in ``switch`` (default passivity and drift) count towards a detection.
 
 In defense mode and after it both bounds carry an allowance for a compensation error of at
 most the release level (``level`` times the innovation it can leave: the full sum in defense
@@ -76,17 +78,26 @@ class DetectorTerms(NamedTuple):
     #: the drift test's statistic ||z_k|| and bound z_bar_k (hil.core.drift)
     drift: Array
     drift_threshold: Array
-    #: which tests violated at the ticks decided (bit 1 passivity, bit 2 drift)
+    #: which tests violated at the ticks decided (bit 1 passivity, bit 2 drift, and the
+    #: baselines of hil.core.baseline: bit 4 residual, bit 8 chi2)
     tests: Array
 
 
 #: ``DetectorTerms.tests`` bits.
-PASSIVITY, DRIFT = 1, 2
+PASSIVITY, DRIFT, RESIDUAL, CHI2 = 1, 2, 4, 8
+TESTS = (("passivity", PASSIVITY), ("drift", DRIFT), ("residual", RESIDUAL), ("chi2", CHI2))
+#: the tests whose violations raise the alarm that switches the controller, by default
+SWITCHING = PASSIVITY | DRIFT
 
 
 def test_names(bits: int) -> list[str]:
     """The names of the tests in a ``tests`` bit mask."""
-    return [n for b, n in ((PASSIVITY, "passivity"), (DRIFT, "drift")) if int(bits) & b]
+    return [n for n, b in TESTS if int(bits) & b]
+
+
+def test_mask(names: Sequence[str]) -> int:
+    """The ``tests`` bit mask of these test names."""
+    return sum(b for n, b in TESTS if n in set(names))
 
 
 class DetectorParams(NamedTuple):
@@ -116,6 +127,9 @@ class DetectorParams(NamedTuple):
     echo: Array  # the passivity bound's compensation allowance per unit of level
     echo_len: Array
     level: Array  # the release level (the compensation error the allowances are for)
+    chi_inv: Array  # the chi-square baseline's Sigma_r^-1 (n, p, p)
+    chi_thr: Array  # and its threshold
+    switch: int  # the tests whose violations count towards a detection (all agents)
 
 
 class DetectorState(NamedTuple):
@@ -226,6 +240,15 @@ def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
             (params.level[k] * params.d_tail[k, back] if back < params.d_tail_len[k] else 0.0)
         z_bar += 1e-9 * zz + 1e-300
         out.drift[k], out.drift_threshold[k] = zz, z_bar
+        # the baselines (hil.core.baseline) on the same innovation and arming
+        rr, qq = 0.0, 0.0
+        for j in range(p):
+            rr += innovation[k, j] * innovation[k, j]
+            v = 0.0
+            for i in range(p):
+                v += params.chi_inv[k, j, i] * innovation[k, i]
+            qq += innovation[k, j] * v
+        rr = np.sqrt(rr)
         arm = t >= arm_ticks[k]
         armed[k] = arm
         bits = 0
@@ -233,6 +256,10 @@ def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
             bits |= 1
         if arm and zz > z_bar:
             bits |= 2
+        if arm and rr > r_bar * (1.0 + 1e-9) + 1e-300:
+            bits |= 4
+        if arm and qq > params.chi_thr[k]:
+            bits |= 8
         pending[now % (delay + 1), k] = bits
         last = max(now - delay, min(settled[0], now))
         v_any, f_any, tests = False, False, 0
@@ -241,7 +268,7 @@ def detector_step(u_obs, yhat, xhat, innovation, params, state, out):
             if delay > 0 and decide[k] > settled[0]:
                 voided[k] += 1  # its data never came: no evidence either way
                 b = 0
-            v = b != 0
+            v = (b & params.switch) != 0
             streak[k] = streak[k] + 1 if v else 0
             v_any = v_any or v
             tests |= b
@@ -275,6 +302,9 @@ class DetectorConstants:
     echo: Array = field(default_factory=lambda: np.zeros(1))
     #: the release level the allowances are for
     level: float = 0.0
+    #: the chi-square baseline (hil.core.baseline): Sigma_r^-1 and its threshold (inf: off)
+    chi_inv: Array | None = None
+    chi_thr: float = float("inf")
 
 
 #: ``DetectorState.since`` before any defense: no allowance
@@ -294,7 +324,8 @@ class PassivityDetector:
     """N detectors sharing a form; per-agent constants from hil.core.design."""
 
     def __init__(self, agents: Sequence[DetectorConstants], dt: float, form: str,
-                 window_ticks: int, confirm_ticks: int = 1, delay_ticks: int = 0) -> None:
+                 window_ticks: int, confirm_ticks: int = 1, delay_ticks: int = 0,
+                 switch: int = SWITCHING) -> None:
         if form not in FORMS:
             raise ValueError(f"unknown detector form {form!r}; use one of {FORMS}")
         n = len(agents)
@@ -316,7 +347,9 @@ class PassivityDetector:
             np.array([a.arm_ticks for a in agents], dtype=np.int64),
             f([max(0.0, a.residual) for a in agents]), max(0, int(delay_ticks)),
             f([a.lam for a in agents]), f([a.drift_noise for a in agents]), d_env, d_env_len,
-            d_tail, d_tail_len, echo, echo_len, f([a.level for a in agents]))
+            d_tail, d_tail_len, echo, echo_len, f([a.level for a in agents]),
+            f(np.stack([np.zeros((p, p)) if a.chi_inv is None else a.chi_inv
+                        for a in agents])), f([a.chi_thr for a in agents]), int(switch))
         self.state = DetectorState(
                       np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64),
                       np.zeros((W, n)), np.zeros((W, n)), np.zeros(n, dtype=np.int64),

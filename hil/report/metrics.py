@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hil.core.detector import test_names
+from hil.core.detector import TESTS, test_names
 from hil.net import keyexpr as kx
 from hil.net.codec import FLAG_HEARTBEAT, STATUS_FIELDS
 from hil.recording.reader import Series
@@ -64,6 +64,10 @@ class AgentMetrics:
     #: time (STATUS ``degraded``, docs/design.md note 16), and their total length
     degraded_intervals: list[tuple[float, float | None]] = field(default_factory=list)
     degraded_s: float = 0.0
+    #: every test side by side (the switching ones and the baselines, hil.core.baseline),
+    #: by name: per attack window the first violation in it and its delay, and the false
+    #: alarms (violation episodes starting outside every window, joined within join_gap_s)
+    detectors: dict[str, dict] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)
@@ -165,8 +169,34 @@ def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25,
                                status),
         estimate_rms_ratio=_rms_ratio(ch.get(kx.truth_channel(i, "ua")), status, windows),
         degraded_intervals=degraded,
+        detectors=_per_detector(status, windows, credit, join_gap_s),
         degraded_s=_total(degraded, float(status.t_sim[-1]) if status is not None
                           and len(status) else 0.0))
+
+
+def _per_detector(status: Series | None, windows: list[tuple[float, float]],
+                  credit: list[tuple[float, float]], join_gap_s: float) -> dict[str, dict]:
+    """Each test's own verdicts from STATUS ``tests`` (AgentMetrics.detectors)."""
+    if status is None or not len(status) or status.values.shape[1] <= F["tests"]:
+        return {}
+    t = status.t_sim
+    bits = status.values[:, F["tests"]].astype(np.int64)
+    out: dict[str, dict] = {}
+    for name, b in TESTS:
+        on = (bits & b) != 0
+        first = []
+        for (w0, _), (c0, c1) in zip(windows, credit, strict=True):
+            k = np.flatnonzero(on & (t >= c0) & (t < c1))
+            first.append(None if not k.size else float(t[k[0]]) - w0)
+        starts: list[float] = []
+        last_end = -np.inf
+        for a, e in _edges(t, on):
+            if a - last_end > join_gap_s and not _inside(a, credit):
+                starts.append(a)
+            last_end = np.inf if e is None else e
+        out[name] = {"delays_s": first, "false_alarms": len(starts),
+                     "false_alarm_times_s": starts}
+    return out
 
 
 def _tests_at(status: Series | None, t: float) -> list[str]:

@@ -13,7 +13,7 @@ import numpy as np
 
 from hil.core.attacks import AttackSchedule, AttackSpec
 from hil.core.controller import ControllerBank, SwitchingLaw
-from hil.core.detector import DetectorConstants, PassivityDetector
+from hil.core.detector import DetectorConstants, PassivityDetector, test_mask
 from hil.core.estimator import AttackEstimator
 from hil.core.noise import SensorReader
 from hil.core.observer import Observer
@@ -66,7 +66,10 @@ def detector_constants(sc: Scenario, i: int) -> DetectorConstants:
     return DetectorConstants(A=m.A, B=m.B, H=d.gains.H, P=d.storage.P, nu=d.storage.nu,
                              noise=d.noise_bound, envelope=d.envelope, arm_ticks=d.arm_ticks,
                              residual=d.storage.residual, echo=d.echo,
-                             level=float(release_levels(sc, [i])[0]), **drift)
+                             level=float(release_levels(sc, [i])[0]),
+                             chi_inv=None if d.chi is None else d.chi.inv,
+                             chi_thr=float("inf") if d.chi is None else d.chi.threshold,
+                             **drift)
 
 
 def release_levels(sc: Scenario, agents: Sequence[int]) -> np.ndarray:
@@ -89,7 +92,7 @@ def controllers(sc: Scenario, agents: Sequence[int], defense: bool = True,
     det = cfg.detector
     detector = PassivityDetector([detector_constants(sc, i) for i in agents], sc.dt, det.form,
                                  _ticks(det.window_s, sc.dt), 1 + round(det.confirm_s / sc.dt),
-                                 delay_ticks)
+                                 delay_ticks, test_mask(det.switch_on))
     law = SwitchingLaw(len(agents), cfg.control.policy, _ticks(cfg.control.release_s, sc.dt),
                        release_levels(sc, agents),
                        np.array([defense and cfg.control.defense and d.defense_available

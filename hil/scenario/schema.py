@@ -129,6 +129,10 @@ class DetectorCfg(Strict):
     detect_within_s: Pos = 0.025
     arm_within_s: Pos = 1.5  # the design keeps the observer fast enough to arm by then
     confirm_s: NonNeg = 0.0
+    #: the tests whose violations raise the alarm that switches the controller (the others
+    #: run beside them as baselines, hil.core.baseline, and are reported)
+    switch_on: Annotated[list[Literal["passivity", "drift", "residual", "chi2"]],
+                         Field(min_length=1)] = ["passivity", "drift"]
 
 
 class InitCfg(Strict):

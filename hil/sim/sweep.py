@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hil.core.detector import TESTS
 from hil.scenario.load import Scenario
 from hil.scenario.tick import load_for_run
 from hil.sim.run import simulate
@@ -136,13 +137,46 @@ def _agent_row(i: int, runs: list[SeedRun]) -> dict:
         #: which tests raised the alarms of the flagged windows (hil.core.detector)
         "flagged_by": _flagged_by([w for _s, w, _a in windows]),
         "event_rate_attack_free_hz_max": max((rf for _, rf in rate_after), default=None),
+        #: every test side by side (hil.report.metrics AgentMetrics.detectors)
+        "detectors": _detectors(rows, free),
     }
+
+
+def _detectors(rows: list[dict], free: list[dict]) -> dict[str, dict]:
+    """Per test over the seeds: the delay of each attack window (None: not flagged) and
+    the false alarms in the attacked and the attack-free runs."""
+    names = [n for n, _ in TESTS]
+    out = {}
+    for n in names:
+        delays = [d for a in rows for d in (a.get("detectors") or {}).get(n, {}).get(
+            "delays_s", [])]
+        out[n] = {"delays_s": delays,
+                  "false_attacked": sum((a.get("detectors") or {}).get(n, {}).get(
+                      "false_alarms", 0) for a in rows),
+                  "false_free": sum((f.get("detectors") or {}).get(n, {}).get(
+                      "false_alarms", 0) for f in free)}
+    return out
+
+
+def detector_rows(doc: dict) -> list[dict]:
+    """Every test over the whole sweep, the switching ones and the baselines: windows
+    flagged (of all attack windows), delays, false alarms (attacked + attack-free runs)."""
+    rows = []
+    for n, _ in TESTS:
+        delays = [d for a in doc["agents"] for d in a["detectors"][n]["delays_s"]]
+        got = [d for d in delays if d is not None]
+        rows.append({"test": n, "windows": len(delays), "flagged": len(got),
+                     "delay_p50_s": _q(got, 50), "delay_max_s": max(got) if got else None,
+                     "false_alarms": sum(a["detectors"][n]["false_attacked"]
+                                         + a["detectors"][n]["false_free"]
+                                         for a in doc["agents"])})
+    return rows
 
 
 def _flagged_by(windows: list[dict]) -> dict[str, int]:
     out = {"passivity": 0, "drift": 0, "both": 0}
     for w in windows:
-        t = set(w.get("tests") or [])
+        t = set(w.get("tests") or []) & {"passivity", "drift"}
         if t == {"passivity", "drift"}:
             out["both"] += 1
         elif t:
@@ -249,6 +283,10 @@ def markdown(doc: dict) -> str:
                      f"{f(s['spread_max_no_defense'])} | {bad} |")
     if "overview" in doc:
         lines += ["", overview_markdown([doc["overview"]]).rstrip()]
+    lines += ["", "| test | flagged | delay p50 / max ms | false alarms |", "|---|---|---|---|"]
+    for r in detector_rows(doc):
+        lines.append(f"| {r['test']} | {r['flagged']}/{r['windows']} | "
+                     f"{ms(r['delay_p50_s'])} / {ms(r['delay_max_s'])} | {r['false_alarms']} |")
     v = doc["verdict"]
     lines += ["", f"missed after arming: {v['missed_after_arming']}; false alarms: "
               f"{v['false_alarms']}; delay p50 {ms(v['delay_p50_s'])} ms, max "
