@@ -11,39 +11,22 @@ from pathlib import Path
 
 import click
 from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
 
 from hil.cli.console import console
-from hil.cli.tables import detection_table, tests_table
+from hil.cli.tables import detection_table, rich_table, tests_table
 from hil.report import tables
 from hil.report.analysis import Analysis, analyse
 from hil.report.compare import compare
 from hil.report.document import document, num
 from hil.report.figures import Rendered, render
 from hil.report.html import page
-from hil.report.tables import TEXT_COLUMNS, TableData
 from hil.report.timing import timing_line
-
-_STATUS_STYLE = {"ok": "green", "bad": "bold red", "na": "yellow"}
 
 
 def default_out_dir(recording: str) -> Path:
     """``<stem>_report/`` next to the recording."""
     p = Path(recording)
     return p.with_name(f"{p.stem}_report")
-
-
-def rich_table(t: TableData) -> Table:
-    out = Table(title=escape(t.title), header_style="bold",
-                caption=escape(t.note) if t.note else None, caption_justify="left")
-    for h in t.flat_headers():
-        out.add_column(escape(h), justify="left" if h in TEXT_COLUMNS else "right",
-                       overflow="fold")
-    for k, r in enumerate(t.rows):
-        style = _STATUS_STYLE.get(t.status.get(k, ""), "")
-        out.add_row(*(escape(c) for c in r), style=style or None)
-    return out
 
 
 def _pair(a: Analysis, b: Analysis) -> None:

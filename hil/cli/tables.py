@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from rich.table import Table
 
 from hil.report.terminal import compact_table
+
+if TYPE_CHECKING:
+    from hil.report.tables import TableData
 
 #: Headers of at most 8 characters a line, so that the detection table fits 80 columns with
 #: every number whole.
@@ -120,23 +125,28 @@ def detector_table(doc: dict) -> Table:
 
 
 def tests_table(summary: dict) -> Table | None:
-    """Per agent, every test side by side: its delay in each attack window (ms, - not
-    flagged) and its false alarms; None for a summary without them."""
-    agents = [a for a in summary["agents"] if a.get("detectors")]
-    if not agents:
-        return None
-    names = list(agents[0]["detectors"])
-    t = compact_table("every test side by side: delay per attack window ms / false alarms")
-    t.add_column("agent", justify="right")
-    for n in names:
-        t.add_column(n, justify="right", overflow="fold")
-    for a in agents:
-        cells = []
-        for n in names:
-            d = a["detectors"][n]
-            ds = " ".join("-" if v is None else f"{v * 1e3:.0f}" for v in d["delays_s"])
-            cells.append(f"{ds or 'no attack'} / {d['false_alarms']}")
-        t.add_row(str(a["id"]), *cells)
-    t.caption = ("passivity and drift raise the alarm ([detector] switch_on); residual and "
-                 "chi2 are baselines on the same innovation (hil.core.baseline)")
-    return t
+    """Per agent, every test side by side (hil.report.tables.every_test), for a terminal."""
+    from hil.report.tables import every_test
+
+    t = every_test(summary)
+    return None if t is None else rich_table(t)
+
+
+_STATUS_STYLE = {"ok": "green", "bad": "bold red", "na": "yellow"}
+
+
+def rich_table(t: TableData) -> Table:
+    """A report table (hil.report.tables) for a terminal."""
+    from rich.markup import escape
+
+    from hil.report.tables import TEXT_COLUMNS
+
+    out = Table(title=escape(t.title), header_style="bold",
+                caption=escape(t.note) if t.note else None, caption_justify="left")
+    for h in t.flat_headers():
+        out.add_column(escape(h), justify="left" if h in TEXT_COLUMNS else "right",
+                       overflow="fold")
+    for k, r in enumerate(t.rows):
+        style = _STATUS_STYLE.get(t.status.get(k, ""), "")
+        out.add_row(*(escape(c) for c in r), style=style or None)
+    return out

@@ -195,7 +195,8 @@ def page(a: Analysis, figures: list[Rendered], cmp: dict | None = None) -> str:
                                     "inter_event", "modes") if n in html_figs]
     notes = "".join(f'<p class="note">{escape(n)}</p>' for n in a.notes)
     body = [
-        _section("detection", "Detection", table_html(tables.detection(a))),
+        _section("detection", "Detection", table_html(tables.detection(a)) + (
+            table_html(t) if (t := tables.every_test(a.summary)) is not None else "")),
         _section("authentication", "Measurement authentication",
                  table_html(tables.authentication(a))),
         _section("claims", "Claims of the paper", table_html(tables.claims(a))),

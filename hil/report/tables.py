@@ -89,6 +89,30 @@ def detection(a: Analysis) -> TableData:
         "entered).")
 
 
+def every_test(summary: dict) -> TableData | None:
+    """Per agent, every test side by side (the switching ones and the baselines of
+    hil.core.baseline): its delay in each attack window and its false alarms; None for a
+    summary without them."""
+    agents = [r for r in summary["agents"] if r.get("detectors")]
+    if not agents:
+        return None
+    names = list(agents[0]["detectors"])
+    rows = []
+    for r in agents:
+        cells = []
+        for n in names:
+            d = r["detectors"][n]
+            delays = " ".join("-" if v is None else f"{v * 1e3:.0f}" for v in d["delays_s"])
+            cells.append(f"{delays or 'not attacked'} / {d['false_alarms']}")
+        rows.append([str(r["id"]), *cells])
+    return TableData(
+        "Every test side by side: delay in each attack window [ms] / false alarms",
+        ["agent", *names], rows,
+        "passivity and drift raise the alarm ([detector] switch_on); residual (the passivity "
+        "test's bound on ||r||) and chi2 (a white-noise model's threshold) are baselines on "
+        "the same innovation and arming. '-': that window had no violation of the test.")
+
+
 def authentication(a: Analysis) -> TableData:
     """Per agent: measurements the controller accepted and rejected, by reason."""
     reasons = list(a.auth.get("by_reason", {}))
