@@ -108,15 +108,13 @@ def overview_table(rows: list[dict], title: str) -> Table:
 
 def detector_table(doc: dict) -> Table:
     """Every test of a seed sweep side by side (hil.sim.sweep.detector_rows)."""
-    from hil.sim.sweep import detector_rows
+    from hil.sim.sweep import DETECTOR_COLUMNS, detector_cells, detector_rows
 
-    ms = lambda v: "-" if v is None else f"{v * 1e3:.0f}"  # noqa: E731
     t = compact_table("every test side by side (the switching ones and the baselines)")
-    for c in ("test", "flagged", "delay p50 ms", "max ms", "false alarms"):
+    for c in DETECTOR_COLUMNS:
         t.add_column(c, justify="right")
     for r in detector_rows(doc):
-        t.add_row(r["test"], f"{r['flagged']}/{r['windows']}", ms(r["delay_p50_s"]),
-                  ms(r["delay_max_s"]), str(r["false_alarms"]))
+        t.add_row(*detector_cells(r))
     t.caption = ("flagged: attack windows with a violation of that test inside them (from "
                  "the arming tick on); false alarms: violation episodes outside every "
                  "window, attacked and attack-free runs; only the switching tests raise the "

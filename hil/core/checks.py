@@ -139,7 +139,7 @@ def _sensor_findings(add, d: AgentDesign) -> None:
     if sn.exact:
         return
     res = d.resolution
-    what = (f"{sn.kind} noise of bound {sn.bound:g} per component" if sn.kind != "none"
+    what = (f"{sn.kind} noise of bound {sn.bound:g} per component" if sn.noisy
             else "no noise") + (f", quantum {sn.quantum:g}" if sn.quantum else "")
     msg = (f"sensor: {what}: readings within w = {d.measurement_bound:.3g} of y, which every "
            f"attack-free bound carries beside e_max = {d.e_max:.3g} (floor {d.e_floor:.3g}: "

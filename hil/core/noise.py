@@ -38,19 +38,23 @@ class SensorNoise:
     quantum: float = 0.0
 
     @property
+    def noisy(self) -> bool:
+        """Whether the sensor adds noise (quantisation aside)."""
+        return self.kind != "none" and self.bound > 0.0
+
+    @property
     def exact(self) -> bool:
-        return (self.kind == "none" or self.bound == 0.0) and self.quantum == 0.0
+        return not self.noisy and self.quantum == 0.0
 
     def measurement_bound(self, p: int) -> float:
         """The largest ||Q(y + w) - y|| over every y: sqrt(p) (bound + quantum / 2)."""
-        noisy = self.bound if self.kind != "none" else 0.0
-        return float(np.sqrt(p) * (noisy + self.quantum / 2.0))
+        return float(np.sqrt(p) * ((self.bound if self.noisy else 0.0) + self.quantum / 2.0))
 
     def values(self, u: Array) -> Array:
         """Noise samples from uniforms ``u`` in [0, 1) (inverse CDF: no rejection, so a
         block of draws is the same whichever way it is cut)."""
         b = self.bound
-        if self.kind == "none" or b == 0.0:
+        if not self.noisy:
             return np.zeros_like(u)
         if self.kind == "uniform":
             return b * (2.0 * u - 1.0)
@@ -95,7 +99,7 @@ def noise_rows(noises: list[SensorNoise], seed: int, k0: int, k1: int, p: int) -
     """The noise of ticks k0 .. k1 - 1 of every agent, (k1 - k0, n, p)."""
     out = np.zeros((k1 - k0, len(noises), p))
     for i, nz in enumerate(noises):
-        if nz.kind == "none" or nz.bound == 0.0:
+        if not nz.noisy:
             continue
         for b in range(k0 // BLOCK, (k1 - 1) // BLOCK + 1):
             rows = noise_block(nz, seed, i, b, p)

@@ -145,17 +145,24 @@ def _agent_row(i: int, runs: list[SeedRun]) -> dict:
 def _detectors(rows: list[dict], free: list[dict]) -> dict[str, dict]:
     """Per test over the seeds: the delay of each attack window (None: not flagged) and
     the false alarms in the attacked and the attack-free runs."""
-    names = [n for n, _ in TESTS]
-    out = {}
-    for n in names:
-        delays = [d for a in rows for d in (a.get("detectors") or {}).get(n, {}).get(
-            "delays_s", [])]
-        out[n] = {"delays_s": delays,
-                  "false_attacked": sum((a.get("detectors") or {}).get(n, {}).get(
-                      "false_alarms", 0) for a in rows),
-                  "false_free": sum((f.get("detectors") or {}).get(n, {}).get(
-                      "false_alarms", 0) for f in free)}
-    return out
+    def of(a: dict, n: str) -> dict:  # a summary without STATUS tests has none
+        return (a.get("detectors") or {}).get(n, {})
+
+    return {n: {"delays_s": [d for a in rows for d in of(a, n).get("delays_s", [])],
+                "false_attacked": sum(of(a, n).get("false_alarms", 0) for a in rows),
+                "false_free": sum(of(f, n).get("false_alarms", 0) for f in free)}
+            for n, _ in TESTS}
+
+
+#: The columns of a ``detector_rows`` row, as ``detector_cells`` fills them.
+DETECTOR_COLUMNS = ("test", "flagged", "delay p50 ms", "max ms", "false alarms")
+
+
+def detector_cells(r: dict) -> list[str]:
+    """A ``detector_rows`` row as the text of DETECTOR_COLUMNS."""
+    ms = lambda v: "-" if v is None else f"{v * 1e3:.0f}"  # noqa: E731
+    return [r["test"], f"{r['flagged']}/{r['windows']}", ms(r["delay_p50_s"]),
+            ms(r["delay_max_s"]), str(r["false_alarms"])]
 
 
 def detector_rows(doc: dict) -> list[dict]:
@@ -283,10 +290,9 @@ def markdown(doc: dict) -> str:
                      f"{f(s['spread_max_no_defense'])} | {bad} |")
     if "overview" in doc:
         lines += ["", overview_markdown([doc["overview"]]).rstrip()]
-    lines += ["", "| test | flagged | delay p50 / max ms | false alarms |", "|---|---|---|---|"]
-    for r in detector_rows(doc):
-        lines.append(f"| {r['test']} | {r['flagged']}/{r['windows']} | "
-                     f"{ms(r['delay_p50_s'])} / {ms(r['delay_max_s'])} | {r['false_alarms']} |")
+    lines += ["", "| " + " | ".join(DETECTOR_COLUMNS) + " |",
+              "|" + "---|" * len(DETECTOR_COLUMNS)]
+    lines += ["| " + " | ".join(detector_cells(r)) + " |" for r in detector_rows(doc)]
     v = doc["verdict"]
     lines += ["", f"missed after arming: {v['missed_after_arming']}; false alarms: "
               f"{v['false_alarms']}; delay p50 {ms(v['delay_p50_s'])} ms, max "
