@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.core.detector import SWITCHING, test_mask
 from hil.errors import UserError
 from hil.net.codec import STATUS_FIELDS
 from hil.recording.reader import Recording, RecordingError, Series, read_recording
@@ -72,7 +73,12 @@ class Analysis:
         """Re-evaluate the claims with a no-defense run's spread (adds 'defense_helps')."""
         self.summary.update(summarise(
             self.ch, self.agents, self.duration_s, self.designs, self.tick_s, self.decaying,
-            self.summary["defense"], spread_without_defense))
+            self.summary["defense"], spread_without_defense, switch=switching(self.scenario)))
+
+
+def switching(sc: Scenario | None) -> int:
+    """The tests that raise the alarm in the scenario's runs (default without a scenario)."""
+    return test_mask(sc.cfg.detector.switch_on) if sc is not None else SWITCHING
 
 
 def load(path: str | Path) -> Recording:
@@ -193,7 +199,8 @@ def analyse(path: str | Path) -> Analysis:
     attacks = sc.attacks if sc and _bool(run.get("attacks"), True) else []
     designs = sc.designs if sc else None
     decaying = decaying_agents(attacks)
-    body = summarise(rec.series, agents, span, designs, tick_s, decaying, defense)
+    body = summarise(rec.series, agents, span, designs, tick_s, decaying, defense,
+                     switch=switching(sc))
     summary = {**_header(sc, rec, run, span, tick_s, defense), **body}
     layout = _status_layout_note(rec.series)
     if layout:

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hil.core.detector import TESTS, test_names
+from hil.core.detector import SWITCHING, TESTS, test_names
 from hil.net import keyexpr as kx
 from hil.net.codec import FLAG_HEARTBEAT, STATUS_FIELDS
 from hil.recording.reader import Series
@@ -123,8 +123,9 @@ def _inside(t: float, windows: list[tuple[float, float]]) -> tuple[float, float]
 
 
 def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25,
-                  grace_s: float = 0.0) -> AgentMetrics:
-    """Metrics of agent i (1-based) from its channels (``grace_s``: the module docstring)."""
+                  grace_s: float = 0.0, switch: int = SWITCHING) -> AgentMetrics:
+    """Metrics of agent i (1-based) from its channels (``grace_s``: the module docstring;
+    ``switch``: the tests that raise the alarm, [detector] switch_on)."""
     windows = attack_windows(ch.get(kx.truth_channel(i, "ua")), join_gap_s)
     credit = [(a, b + grace_s) for a, b in windows]
     status = ch.get(kx.agent_channel(i, "status"))
@@ -166,7 +167,7 @@ def agent_metrics(i: int, ch: dict[str, Series], join_gap_s: float = 0.25,
                         if not any(_inside(a, [c]) for a, _ in alarms)
                         and not any(a < w[0] and (b is None or b > w[0]) for a, b in alarms)],
         detections=_per_window(windows, credit, alarms, ch.get(kx.truth_channel(i, "ua")),
-                               status),
+                               status, switch),
         estimate_rms_ratio=_rms_ratio(ch.get(kx.truth_channel(i, "ua")), status, windows),
         degraded_intervals=degraded,
         detectors=_per_detector(status, windows, credit, join_gap_s),
@@ -199,21 +200,22 @@ def _per_detector(status: Series | None, windows: list[tuple[float, float]],
     return out
 
 
-def _tests_at(status: Series | None, t: float) -> list[str]:
+def _tests_at(status: Series | None, t: float, switch: int) -> list[str]:
     """Which tests' violations raised the alarm at ``t`` (STATUS ``tests``, hil.core.detector):
-    the bits of the raising tick, or of the ticks just before it (a confirmed detection)."""
+    the switching tests' bits of the raising tick, or of the ticks just before it (a
+    confirmed detection); a baseline that violated too did not raise it."""
     if status is None or not len(status) or status.values.shape[1] <= F["tests"]:
         return []
     k = int(np.searchsorted(status.t_sim, t))
     bits = 0
     for j in range(max(0, k - 3), min(k + 1, len(status))):
         bits |= int(status.values[j, F["tests"]])
-    return test_names(bits)
+    return test_names(bits & switch)
 
 
 def _per_window(windows: list[tuple[float, float]], credit: list[tuple[float, float]],
                 alarms: list[tuple[float, float | None]], ua: Series | None,
-                status: Series | None = None) -> list[dict]:
+                status: Series | None = None, switch: int = SWITCHING) -> list[dict]:
     rows = []
     for w, c in zip(windows, credit, strict=True):
         flag = next((a for a, _ in alarms if _inside(a, [c])), None)
@@ -223,7 +225,7 @@ def _per_window(windows: list[tuple[float, float]], credit: list[tuple[float, fl
         row: dict = {"onset": w[0], "end": w[1], "flagged_at": flag,
                      "delay_s": None if flag is None else flag - w[0], "ua_at_flag": None,
                      "returned_after_s": None, "covered": covered,
-                     "tests": [] if flag is None else _tests_at(status, flag)}
+                     "tests": [] if flag is None else _tests_at(status, flag, switch)}
         if flag is not None and ua is not None and len(ua):
             k = min(int(np.searchsorted(ua.t_sim, min(flag, w[1] - 1e-12))), len(ua) - 1)
             row["ua_at_flag"] = float(np.linalg.norm(ua.values[k]))

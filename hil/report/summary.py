@@ -15,6 +15,7 @@ import numpy as np
 
 from hil.core.attacks import AttackSpec
 from hil.core.design import AgentDesign
+from hil.core.detector import SWITCHING, test_mask
 from hil.net import keyexpr as kx
 from hil.recording.reader import Series
 from hil.report import claims as claims_mod
@@ -25,7 +26,8 @@ from hil.scenario.load import Scenario
 def summarise(ch: dict[str, Series], agents: list[int], duration: float,
               designs: Sequence[AgentDesign] | None = None, dt: float | None = None,
               decaying: set[int] | frozenset[int] = frozenset(), defense: bool = True,
-              spread_without_defense: dict | None = None, tail_from: float | None = None) -> dict:
+              spread_without_defense: dict | None = None, tail_from: float | None = None,
+              switch: int = SWITCHING) -> dict:
     """Per-agent rows, output spread, event rates and the claims of one run's channels.
 
     ``designs[i - 1]`` is agent i's design. ``tail_from``: each agent's event rate is also
@@ -33,7 +35,7 @@ def summarise(ch: dict[str, Series], agents: list[int], duration: float,
     attacked and attack-free runs alike, so that the two can be compared).
     """
     grace = {i: designs[i - 1].arm_s for i in agents} if designs is not None else {}
-    metrics = [agent_metrics(i, ch, grace_s=grace.get(i, 0.0)) for i in agents]
+    metrics = [agent_metrics(i, ch, grace_s=grace.get(i, 0.0), switch=switch) for i in agents]
     phases = phases_of(metrics, duration)
     spread = output_spread(ch, agents, phases)
     rates = event_rates(ch, agents, phases)
@@ -108,7 +110,7 @@ def build_summary(sc: Scenario, ch: dict[str, Series], mode: str, duration: floa
                   spread_without_defense: dict | None = None, **extra: object) -> dict:
     body = summarise(ch, list(range(1, sc.n + 1)), duration, sc.designs, sc.dt,
                      decaying_agents(attacks), defense, spread_without_defense,
-                     tail_start(sc.attacks))
+                     tail_start(sc.attacks), test_mask(sc.cfg.detector.switch_on))
     doc = {
         "scenario": sc.name,
         "scenario_path": sc.path,

@@ -183,7 +183,7 @@ def detector_rows(doc: dict) -> list[dict]:
 def _flagged_by(windows: list[dict]) -> dict[str, int]:
     out = {"passivity": 0, "drift": 0, "both": 0}
     for w in windows:
-        t = set(w.get("tests") or []) & {"passivity", "drift"}
+        t = set(w.get("tests") or []) & {"passivity", "drift"}  # a switched-on baseline aside
         if t == {"passivity", "drift"}:
             out["both"] += 1
         elif t:

@@ -49,6 +49,8 @@ def test_every_attack_window_has_each_tests_verdict():
     for a in s["agents"]:
         for name, d in a["detectors"].items():
             assert len(d["delays_s"]) == len(a["windows"]), name
+        for w in a["detections"]:  # which test raised the alarm: never a baseline
+            assert set(w["tests"]) <= {"passivity", "drift"}, w
         # the residual test flags every window the passivity test flags, no later (the
         # same innovation and bound)
         dp, dr = a["detectors"]["passivity"]["delays_s"], a["detectors"]["residual"]["delays_s"]
@@ -60,7 +62,11 @@ def test_a_scenario_may_switch_on_a_baseline():
     """switch_on = ["residual"]: the alarm is then the residual test's, tick for tick."""
     text = scenario_path("paper_case_a").read_text().replace(
         "[detector]\n", '[detector]\nswitch_on = ["residual"]\n', 1)
-    tr = Simulation(_case_a(text)).run(4.0)
+    sc = _case_a(text)
+    s = simulate(sc, None, 4.0, attacks=True, defense=True, twin=False).summary
+    flagged_windows = [w for a in s["agents"] for w in a["detections"] if w["flagged_at"]]
+    assert flagged_windows and all(w["tests"] == ["residual"] for w in flagged_windows)
+    tr = Simulation(sc).run(4.0)
     flagged = tr.flag.any(axis=0)
     assert flagged.any()
     first = np.argmax(tr.flag, axis=0)
