@@ -145,7 +145,9 @@ class NodeStats:
             "ticks": self.ticks, "deadline_misses": self.deadline_misses,
             "msgs_in": self.msgs_in, "msgs_out": self.msgs_out, "sent": dict(self.sent_by),
             "rejected": dict(self.rejected),
-            "rx_latency": {k: h.summary() for k, h in self.rx.items()},
+            # a snapshot: the receive thread adds a link's first arrival while the health
+            # thread reads (iterating the live dict raised and killed the health thread)
+            "rx_latency": {k: h.summary() for k, h in list(self.rx.items())},
         }
         if self.ticks:
             out["lateness"] = self.lateness.summary()

@@ -391,3 +391,33 @@ def test_warm_up_compiles_every_signature_the_run_uses(sc, tmp_path) -> None:
     plant.tick(0, 0.0)
     plant.tick(1, sc.dt)
     assert _signatures() == before
+
+
+def test_health_reads_the_stats_while_new_links_arrive():
+    """The health thread reads NodeStats while receive threads add a link's first arrival;
+    reading the live dict raised 'dictionary changed size during iteration' and killed the
+    health thread (a controller then never reported its time: seen in tests/e2e)."""
+    import sys
+    import threading
+
+    from hil.nodes.stats import NodeStats
+
+    stats = NodeStats()
+    stop = threading.Event()
+
+    def arrivals() -> None:
+        for k in range(300):
+            stats.received(f"link-{k}", 0, 1000)
+        stop.set()
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # switch threads as often as the interpreter allows
+    t = threading.Thread(target=arrivals)
+    t.start()
+    try:
+        while not stop.is_set():
+            stats.as_dict()
+    finally:
+        stop.set()
+        t.join()
+        sys.setswitchinterval(old)
